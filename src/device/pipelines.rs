@@ -1,0 +1,77 @@
+//! Compute pipelines, created when a model is loaded and shared between nodes that need the
+//! same shader entry point with the same `override` constants.
+
+use crate::error::Result;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// A compiled compute pipeline and the layout of its bind group 0.
+pub struct Kernel {
+    pub label: String,
+    pub pipeline: wgpu::ComputePipeline,
+    pub layout: wgpu::BindGroupLayout,
+}
+
+type Key = (&'static str, &'static str, Vec<(String, u64)>);
+
+#[derive(Default)]
+pub struct PipelineCache {
+    modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
+    kernels: Mutex<HashMap<Key, Arc<Kernel>>>,
+}
+
+impl PipelineCache {
+    /// The kernel for `entry` of shader `family` (source `wgsl`) with the given override
+    /// constants, compiled once per distinct key. Validation errors are returned, not panicked.
+    pub fn get(
+        &self,
+        ctx: &super::Context,
+        family: &'static str,
+        wgsl: &'static str,
+        entry: &'static str,
+        constants: &[(&str, f64)],
+    ) -> Result<Arc<Kernel>> {
+        let key: Key = (family, entry, constants.iter().map(|(k, v)| (k.to_string(), v.to_bits())).collect());
+        let mut kernels = self.kernels.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(k) = kernels.get(&key) {
+            return Ok(k.clone());
+        }
+        let module = {
+            let mut modules = self.modules.lock().unwrap_or_else(|p| p.into_inner());
+            match modules.get(family) {
+                Some(m) => m.clone(),
+                None => {
+                    let m = ctx.scoped(&format!("shaders/{family}.wgsl does not compile"), || {
+                        Ok(ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                            label: Some(family),
+                            source: wgpu::ShaderSource::Wgsl(wgsl.into()),
+                        }))
+                    })?;
+                    let m = Arc::new(m);
+                    modules.insert(family, m.clone());
+                    m
+                }
+            }
+        };
+        let label = if constants.is_empty() {
+            format!("{family}/{entry}")
+        } else {
+            let c: Vec<String> = constants.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            format!("{family}/{entry}[{}]", c.join(","))
+        };
+        let pipeline = ctx.scoped(&format!("pipeline {label}"), || {
+            Ok(ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: None,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions { constants, zero_initialize_workgroup_memory: false },
+                cache: None,
+            }))
+        })?;
+        let layout = pipeline.get_bind_group_layout(0);
+        let kernel = Arc::new(Kernel { label, pipeline, layout });
+        kernels.insert(key, kernel.clone());
+        Ok(kernel)
+    }
+}

@@ -1,0 +1,221 @@
+//! Ops: one family per module, each owning its WGSL (`shaders/<family>.wgsl`), attribute
+//! parsing, shape rule, dispatch and reference test. [`REGISTRY`] maps JSON op names to builders.
+//!
+//! Life of an op: `build` (parse attributes, check and upload parameters, create pipelines) when
+//! the model is loaded; `output_shapes` and `encode` when a session is created for an input size.
+
+pub mod attrs;
+pub mod concat;
+pub mod conv;
+pub mod elementwise;
+pub mod nconv;
+pub mod pad;
+pub mod pool;
+pub mod upsample;
+
+pub use attrs::Attrs;
+
+use crate::device::{Context, Kernel};
+use crate::error::{Error, Result};
+use crate::graph::{Graph, NodeSpec, ParamTensor};
+use std::sync::Arc;
+
+/// A tensor shape (NCHW for images).
+pub type Shape = Vec<usize>;
+
+/// What a dispatch binds, in binding order after the uniform at binding 0.
+#[derive(Clone)]
+pub enum Bind {
+    /// The node's i-th input tensor.
+    Input(usize),
+    /// The node's i-th output tensor.
+    Output(usize),
+    /// A parameter buffer the op uploaded at build time.
+    Param(Arc<wgpu::Buffer>),
+}
+
+/// One unit of GPU work recorded for a node.
+pub enum Step {
+    /// A compute dispatch. `uniform` (u32 words; f32 as bits) is bound at binding 0 when non-empty.
+    Dispatch { kernel: Arc<Kernel>, uniform: Vec<u32>, binds: Vec<Bind>, workgroups: [u32; 3] },
+    /// A buffer-to-buffer copy, in bytes.
+    Copy { src: Bind, src_offset: u64, dst: Bind, dst_offset: u64, size: u64 },
+}
+
+/// An op instance built from one node.
+pub trait Op: Send + Sync {
+    /// The shape rule: checks the input shapes and gives the output shapes. Messages need not
+    /// name the node; the caller adds it.
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String>;
+    /// Multiply-adds ×2 (or comparable arithmetic) for the given shapes, for `depthc info`.
+    fn flops(&self, _inputs: &[Shape], _outputs: &[Shape]) -> u64 {
+        0
+    }
+    /// The GPU work for the given (already checked) shapes.
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step>;
+}
+
+/// What a builder gets: the node, its parameters, and the device.
+pub struct BuildCtx<'a> {
+    pub node: &'a NodeSpec,
+    pub graph: &'a Graph,
+    pub gpu: &'a Context,
+}
+
+impl<'a> BuildCtx<'a> {
+    pub fn attrs(&self) -> Attrs<'a> {
+        Attrs::new(&self.node.name, &self.node.attrs)
+    }
+
+    pub fn err(&self, msg: impl Into<String>) -> Error {
+        Error::graph(&self.node.name, format!("{}: {}", self.node.op, msg.into()))
+    }
+
+    /// Fails unless the node has exactly these parameter roles (optional ones may be absent).
+    pub fn expect_params(&self, required: &[&str], optional: &[&str]) -> Result<()> {
+        for r in required {
+            if !self.node.params.contains_key(*r) {
+                return Err(self.err(format!("missing parameter '{r}'")));
+            }
+        }
+        for role in self.node.params.keys() {
+            if !required.contains(&role.as_str()) && !optional.contains(&role.as_str()) {
+                return Err(self.err(format!("unknown parameter role '{role}' (expected {required:?}, optional {optional:?})")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Fails unless the node has `n` inputs (or a count in `range`) and `m` outputs.
+    pub fn expect_arity(&self, inputs: std::ops::RangeInclusive<usize>, outputs: usize) -> Result<()> {
+        if !inputs.contains(&self.node.inputs.len()) {
+            return Err(self.err(format!("takes {inputs:?} inputs, got {}", self.node.inputs.len())));
+        }
+        if self.node.outputs.len() != outputs {
+            return Err(self.err(format!("has {outputs} outputs, got {}", self.node.outputs.len())));
+        }
+        Ok(())
+    }
+
+    /// The parameter tensor for `role`, if the node names one.
+    pub fn param(&self, role: &str) -> Option<(&'a str, &'a ParamTensor)> {
+        let name = self.node.params.get(role)?;
+        self.graph.params.get(name).map(|p| (name.as_str(), p))
+    }
+
+    /// The parameter for `role`, checked against `shape` (`None` entries match any size).
+    pub fn param_shaped(&self, role: &str, shape: &[Option<usize>]) -> Result<Option<&'a ParamTensor>> {
+        let Some((name, p)) = self.param(role) else { return Ok(None) };
+        let ok = p.shape.len() == shape.len() && p.shape.iter().zip(shape).all(|(a, b)| b.is_none_or(|b| *a == b));
+        if !ok {
+            let want: Vec<String> = shape.iter().map(|d| d.map_or("?".into(), |d| d.to_string())).collect();
+            return Err(Error::graph_tensor(
+                Some(&self.node.name),
+                name,
+                format!("parameter '{role}' has shape {:?}, expected [{}]", p.shape, want.join(", ")),
+            ));
+        }
+        Ok(Some(p))
+    }
+
+    /// Uploads f32 data as a read-only storage buffer labelled `<node>/<what>`.
+    pub fn upload(&self, what: &str, data: &[f32]) -> Result<Arc<wgpu::Buffer>> {
+        upload_f32(self.gpu, &format!("{}/{}", self.node.name, what), data)
+    }
+
+    /// A kernel of shader family `family` (source `wgsl`), entry point `entry`.
+    pub fn kernel(&self, family: &'static str, wgsl: &'static str, entry: &'static str, constants: &[(&str, f64)]) -> Result<Arc<Kernel>> {
+        self.gpu.pipelines.get(self.gpu, family, wgsl, entry, constants)
+    }
+}
+
+pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc<wgpu::Buffer>> {
+    let bytes = (data.len().max(1) * 4) as u64;
+    let limit = gpu.limits.max_storage_buffer_binding_size as u64;
+    if bytes > limit {
+        return Err(Error::Limit { what: format!("parameter buffer {label}"), needed: bytes, limit });
+    }
+    let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    if !data.is_empty() {
+        gpu.queue.write_buffer(&buf, 0, bytemuck::cast_slice(data));
+    }
+    Ok(Arc::new(buf))
+}
+
+type BuildFn = fn(&BuildCtx) -> Result<Box<dyn Op>>;
+
+/// JSON op name → builder. Adding an op: write its module, add a line here.
+pub const REGISTRY: &[(&str, BuildFn)] = &[
+    ("conv2d", conv::build_conv2d),
+    ("batch_norm", elementwise::build_batch_norm),
+    ("nconv2d", nconv::build_nconv2d),
+    ("conf_max_pool2d", pool::build_conf_max_pool2d),
+    ("max_pool2d", pool::build_max_pool2d),
+    ("upsample_nearest", upsample::build_upsample_nearest),
+    ("upsample_bilinear", upsample::build_upsample_bilinear),
+    ("pad", pad::build_pad),
+    ("concat", concat::build_concat),
+    ("add", elementwise::build_binary),
+    ("sub", elementwise::build_binary),
+    ("mul", elementwise::build_binary),
+    ("div", elementwise::build_binary),
+    ("relu", elementwise::build_unary),
+    ("sigmoid", elementwise::build_unary),
+    ("softplus", elementwise::build_unary),
+    ("greater", elementwise::build_unary),
+    ("scale", elementwise::build_unary),
+];
+
+/// Builds the op for `node`, or says the op is unknown.
+pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    match REGISTRY.iter().find(|(name, _)| *name == ctx.node.op) {
+        Some((_, f)) => f(ctx),
+        None => {
+            let known: Vec<&str> = REGISTRY.iter().map(|(n, _)| *n).collect();
+            Err(Error::graph(&ctx.node.name, format!("unknown op '{}' (known: {})", ctx.node.op, known.join(", "))))
+        }
+    }
+}
+
+/// Workgroup counts covering `threads` invocations of a 1-D kernel with `wg` lanes, spread over
+/// x and y because one dimension is limited to 65535 groups. Kernels rebuild the linear index
+/// as `(wid.y * num_workgroups.x + wid.x) * wg + lid.x` and return when it is past the end.
+pub fn grid_1d(threads: usize, wg: u32) -> [u32; 3] {
+    let groups = threads.div_ceil(wg as usize).max(1);
+    let x = groups.min(65535);
+    let y = groups.div_ceil(x);
+    [x as u32, y as u32, 1]
+}
+
+/// Number of elements of a shape.
+pub fn numel(s: &[usize]) -> usize {
+    s.iter().product()
+}
+
+/// Checks an NCHW shape and returns its four dims.
+pub fn nchw(s: &Shape, what: &str) -> std::result::Result<[usize; 4], String> {
+    match s.as_slice() {
+        [n, c, h, w] => Ok([*n, *c, *h, *w]),
+        _ => Err(format!("{what} must be 4-D [N, C, H, W], got {s:?}")),
+    }
+}
+
+/// Output size of a sliding window along one axis (PyTorch floor rule), or an error.
+pub fn window_out(size: usize, k: usize, s: usize, p: usize, d: usize) -> std::result::Result<usize, String> {
+    let span = d * (k - 1) + 1;
+    let padded = size + 2 * p;
+    if padded < span {
+        return Err(format!("input size {size} with padding {p} is smaller than the window {span} (kernel {k}, dilation {d})"));
+    }
+    Ok((padded - span) / s + 1)
+}
+
+/// f32 as a uniform word.
+pub fn fbits(v: f32) -> u32 {
+    v.to_bits()
+}

@@ -1,0 +1,130 @@
+//! Helpers shared by unit and integration tests: the test device, one-node graphs, a seeded
+//! random generator, error metrics and a timeout so a GPU hang fails instead of stalling CI.
+
+use crate::device::Context;
+use crate::exec::{Model, Session, Tensor};
+use crate::graph::{Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// The device tests run on. Fails loudly when there is none: in CI lavapipe must exist.
+pub fn gpu() -> Arc<Context> {
+    static CTX: OnceLock<Arc<Context>> = OnceLock::new();
+    CTX.get_or_init(|| match Context::new() {
+        Ok(c) => c,
+        Err(e) => panic!("tests need a Vulkan device (lavapipe in CI): {e}"),
+    })
+    .clone()
+}
+
+/// Runs `f` on another thread and fails the test if it takes longer than `secs`.
+pub fn with_timeout<T: Send + 'static>(secs: u64, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+    });
+    match rx.recv_timeout(Duration::from_secs(secs)) {
+        Ok(Ok(v)) => v,
+        Ok(Err(p)) => std::panic::resume_unwind(p),
+        Err(_) => panic!("timed out after {secs} s (GPU hang?)"),
+    }
+}
+
+/// A small deterministic generator (xorshift64*), so tests need no extra crate.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+    /// A seed that differs per run, for "fresh random inputs"; printed so failures reproduce.
+    pub fn fresh(test: &str) -> Rng {
+        let seed = std::env::var("DEPTHC_TEST_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1)
+        });
+        eprintln!("{test}: DEPTHC_TEST_SEED={seed}");
+        Rng::new(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.uniform()
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+    pub fn vec(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| self.range(lo, hi)).collect()
+    }
+    /// Values in [lo, hi) where a fraction `density` is non-zero, the rest exactly 0.
+    pub fn sparse(&mut self, n: usize, density: f32, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| if self.uniform() < density { self.range(lo, hi) } else { 0.0 }).collect()
+    }
+}
+
+/// ‖a − b‖₂ / ‖b‖₂ (b the reference); ‖a − b‖₂ when b is all zeros.
+pub fn rel_l2(a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    let (mut num, mut den) = (0f64, 0f64);
+    for (&x, &y) in a.iter().zip(b) {
+        num += (x as f64 - y as f64).powi(2);
+        den += (y as f64).powi(2);
+    }
+    if den == 0.0 {
+        num.sqrt()
+    } else {
+        (num / den).sqrt()
+    }
+}
+
+/// A graph of one node, inputs named `in0..`, outputs `out0..`, shapes left fully symbolic.
+pub fn one_node_graph(op: &str, n_inputs: usize, n_outputs: usize, attrs: serde_json::Value, params: &[(&str, ParamTensor)]) -> Graph {
+    let sym = |p: &str, rank: usize| -> Vec<Dim> { (0..rank).map(|i| Dim::Sym(format!("{p}{i}"))).collect() };
+    let inputs: Vec<ValueInfo> = (0..n_inputs).map(|i| ValueInfo { name: format!("in{i}"), dtype: "f32".into(), shape: sym(&format!("i{i}d"), 4) }).collect();
+    let outputs: Vec<ValueInfo> = (0..n_outputs).map(|i| ValueInfo { name: format!("out{i}"), dtype: "f32".into(), shape: sym(&format!("o{i}d"), 4) }).collect();
+    let node = NodeSpec {
+        name: format!("{op}_under_test"),
+        op: op.into(),
+        inputs: inputs.iter().map(|v| v.name.clone()).collect(),
+        outputs: outputs.iter().map(|v| v.name.clone()).collect(),
+        attrs: attrs.as_object().cloned().unwrap_or_default(),
+        params: params.iter().map(|(role, _)| (role.to_string(), format!("p.{role}"))).collect(),
+    };
+    Graph {
+        provenance: serde_json::Value::Null,
+        inputs,
+        outputs,
+        nodes: vec![node],
+        params: params.iter().map(|(role, t)| (format!("p.{role}"), t.clone())).collect(),
+    }
+}
+
+/// Builds `graph` on the test device and runs it once on `inputs` (in graph-input order).
+pub fn run_graph(graph: Graph, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> {
+    let ctx = gpu();
+    let names: Vec<String> = graph.inputs.iter().map(|v| v.name.clone()).collect();
+    let model = Model::from_graph(&ctx, graph, "test graph")?;
+    let named: Vec<(&str, &Tensor)> = names.iter().map(String::as_str).zip(inputs.iter()).collect();
+    let mut session = Session::for_inputs(&model, &named)?;
+    Ok(session.run(&named)?.into_iter().map(|(_, t)| t).collect())
+}
+
+/// One op on the test device: `run_graph(one_node_graph(...))`.
+pub fn run_op(op: &str, attrs: serde_json::Value, params: &[(&str, ParamTensor)], inputs: &[Tensor], n_outputs: usize) -> crate::Result<Vec<Tensor>> {
+    run_graph(one_node_graph(op, inputs.len(), n_outputs, attrs, params), inputs)
+}
+
+/// Asserts relative L2 ≤ `tol`, with a message naming the case.
+pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
+    assert_eq!(got.shape, want.shape, "{case}: shape");
+    let e = rel_l2(&got.data, &want.data);
+    assert!(e <= tol, "{case}: relative L2 error {e:.3e} > {tol:.1e}");
+}

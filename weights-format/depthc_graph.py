@@ -1,0 +1,196 @@
+"""Builder for depthc model files (SPEC.md, format version 1). numpy + safetensors only.
+
+    g = Graph(provenance={...})
+    x = g.input("sparse_depth", ["N", 1, "H", "W"])
+    w = g.param("conv1.weight", array)              # registers an f32 tensor, returns its name
+    y = g.add_node("conv1", "conv2d", [x], ["y"], attrs={"padding": [1, 1]}, params={"weight": w})
+    g.output("y", ["N", 8, "H", "W"])
+    g.write("model.safetensors")
+
+``add_node`` checks the op, attribute names and parameter roles against the SPEC table below, and
+``write`` checks the whole graph (one producer per tensor, no dangling edge, outputs produced).
+"""
+
+import json
+
+import numpy as np
+from safetensors.numpy import save_file
+
+FORMAT = "depthc-graph"
+FORMAT_VERSION = 1
+GRAPH_KEY = "depthc.graph"
+
+_CONV_ATTRS = {"stride", "padding", "dilation"}
+_ELTWISE2 = dict(inputs=(2, 2), outputs=1, attrs=set(), params=(set(), set()))
+_ELTWISE1 = dict(inputs=(1, 1), outputs=1, attrs=set(), params=(set(), set()))
+
+# op -> number of inputs (min, max), number of outputs, attribute names, (required, optional) roles
+OPS = {
+    "conv2d": dict(inputs=(1, 1), outputs=1,
+                   attrs=_CONV_ATTRS | {"groups", "activation", "softplus_beta", "softplus_threshold"},
+                   params=({"weight"}, {"bias"})),
+    "batch_norm": dict(inputs=(1, 1), outputs=1, attrs={"eps"},
+                       params=({"weight", "bias", "running_mean", "running_var"}, set())),
+    "nconv2d": dict(inputs=(2, 2), outputs=2, attrs=_CONV_ATTRS | {"eps"},
+                    params=({"weight", "bias"}, set())),
+    "conf_max_pool2d": dict(inputs=(2, 2), outputs=2, attrs={"kernel", "stride", "conf_scale"},
+                            params=(set(), set())),
+    "max_pool2d": dict(inputs=(1, 1), outputs=1, attrs={"kernel", "stride", "padding"}, params=(set(), set())),
+    "upsample_nearest": dict(inputs=(1, 2), outputs=1, attrs={"size", "scale"}, params=(set(), set())),
+    "upsample_bilinear": dict(inputs=(1, 1), outputs=1, attrs={"scale", "align_corners"}, params=(set(), set())),
+    "pad": dict(inputs=(1, 2), outputs=1, attrs={"pads", "value"}, params=(set(), set())),
+    "concat": dict(inputs=(1, None), outputs=1, attrs={"axis"}, params=(set(), set())),
+    "add": _ELTWISE2, "sub": _ELTWISE2, "mul": _ELTWISE2, "div": _ELTWISE2,
+    "relu": _ELTWISE1, "sigmoid": _ELTWISE1,
+    "softplus": dict(inputs=(1, 1), outputs=1, attrs={"beta", "threshold"}, params=(set(), set())),
+    "greater": dict(inputs=(1, 1), outputs=1, attrs={"value"}, params=(set(), set())),
+    "scale": dict(inputs=(1, 1), outputs=1, attrs={"factor", "offset"}, params=(set(), set())),
+}
+
+
+class GraphError(ValueError):
+    pass
+
+
+def _json_value(v):
+    """Attributes as plain JSON values (ints stay ints, floats become Python floats)."""
+    if isinstance(v, (list, tuple)):
+        return [_json_value(e) for e in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    return v
+
+
+class Graph:
+    def __init__(self, provenance):
+        self.provenance = dict(provenance)
+        self.inputs = []
+        self.outputs = []
+        self.nodes = []
+        self.params = {}          # tensor name -> float32 array
+        self._producer = {}       # tensor name -> node name or "<input>"
+        self._node_names = set()
+
+    # --- declarations ----------------------------------------------------------------------------
+
+    def input(self, name, shape, dtype="f32"):
+        self._produce(name, "<graph input>")
+        self.inputs.append({"name": name, "dtype": dtype, "shape": list(shape)})
+        return name
+
+    def output(self, name, shape, dtype="f32"):
+        self.outputs.append({"name": name, "dtype": dtype, "shape": list(shape)})
+        return name
+
+    def param(self, name, array):
+        """Register a parameter tensor (stored as f32) and return its name. Registering the same
+        name twice is allowed only with identical contents (shared weights)."""
+        arr = np.ascontiguousarray(np.asarray(array, dtype=np.float32))
+        if name in self.params:
+            if self.params[name].shape != arr.shape or not np.array_equal(self.params[name], arr):
+                raise GraphError(f"parameter {name!r} registered twice with different contents")
+        else:
+            self.params[name] = arr
+        return name
+
+    def add_node(self, name, op, inputs, outputs, attrs=None, params=None):
+        """Append a node; returns its output name (one output) or the tuple of output names."""
+        if name in self._node_names:
+            raise GraphError(f"node name {name!r} used twice")
+        spec = OPS.get(op)
+        if spec is None:
+            raise GraphError(f"node {name!r}: unknown op {op!r}")
+        lo, hi = spec["inputs"]
+        if len(inputs) < lo or (hi is not None and len(inputs) > hi):
+            raise GraphError(f"node {name!r} ({op}): {len(inputs)} inputs")
+        if len(outputs) != spec["outputs"]:
+            raise GraphError(f"node {name!r} ({op}): {len(outputs)} outputs, expected {spec['outputs']}")
+        attrs = {k: _json_value(v) for k, v in (attrs or {}).items()}
+        unknown = set(attrs) - spec["attrs"]
+        if unknown:
+            raise GraphError(f"node {name!r} ({op}): unknown attributes {sorted(unknown)}")
+        params = dict(params or {})
+        required, optional = spec["params"]
+        if not required <= set(params) or not set(params) <= required | optional:
+            raise GraphError(f"node {name!r} ({op}): parameter roles {sorted(params)}")
+        for role, tensor in params.items():
+            if tensor not in self.params:
+                raise GraphError(f"node {name!r} ({op}): parameter {role} -> {tensor!r} not registered")
+        for t in outputs:
+            self._produce(t, name)
+        self._node_names.add(name)
+        node = {"name": name, "op": op, "inputs": list(inputs), "outputs": list(outputs)}
+        if attrs:
+            node["attrs"] = attrs
+        if params:
+            node["params"] = params
+        self.nodes.append(node)
+        return outputs[0] if len(outputs) == 1 else tuple(outputs)
+
+    def _produce(self, tensor, by):
+        if tensor in self._producer:
+            raise GraphError(f"tensor {tensor!r} produced by {self._producer[tensor]!r} and by {by!r}")
+        if tensor in self.params:
+            raise GraphError(f"tensor {tensor!r} is also a parameter name")
+        self._producer[tensor] = by
+
+    # --- output ----------------------------------------------------------------------------------
+
+    def validate(self):
+        for node in self.nodes:
+            for t in node["inputs"]:
+                if t not in self._producer:
+                    raise GraphError(f"node {node['name']!r} reads {t!r}, which nothing produces")
+        for o in self.outputs:
+            if o["name"] not in self._producer:
+                raise GraphError(f"graph output {o['name']!r} is not produced by anything")
+        used = {t for n in self.nodes for t in n.get("params", {}).values()}
+        unused = set(self.params) - used
+        if unused:
+            raise GraphError(f"parameters not used by any node: {sorted(unused)}")
+
+    def document(self):
+        self.validate()
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "provenance": self.provenance,
+            "inputs": self.inputs,
+            "outputs": self.outputs,
+            "nodes": self.nodes,
+        }
+
+    def to_json(self):
+        return json.dumps(self.document(), indent=1)
+
+    def write(self, path, extra_tensors=None, extra_metadata=None):
+        """Write the model file; ``extra_tensors`` (f32) and ``extra_metadata`` (strings) are added
+        beside the graph (fixtures use them)."""
+        tensors = dict(self.params)
+        for k, v in (extra_tensors or {}).items():
+            if k in tensors:
+                raise GraphError(f"extra tensor {k!r} clashes with a parameter")
+            tensors[k] = np.ascontiguousarray(np.asarray(v, dtype=np.float32))
+        metadata = {GRAPH_KEY: self.to_json()}
+        for k, v in (extra_metadata or {}).items():
+            metadata[k] = v if isinstance(v, str) else json.dumps(v)
+        save_file(tensors, path, metadata=metadata)
+
+
+def read(path):
+    """Return ``(graph document, {tensor name: np.ndarray}, metadata)`` of a depthc model file."""
+    from safetensors import safe_open
+
+    with safe_open(path, "np") as f:
+        metadata = f.metadata() or {}
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    if GRAPH_KEY not in metadata:
+        raise GraphError(f"{path}: no {GRAPH_KEY!r} metadata")
+    doc = json.loads(metadata[GRAPH_KEY])
+    if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
+        raise GraphError(f"{path}: not a {FORMAT} v{FORMAT_VERSION} document")
+    return doc, tensors, metadata
