@@ -1,1 +1,42 @@
-fn main() {}
+//! The `depthc` command line. One file per subcommand under `src/cli/`.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "depthc", version, about = "LiDAR depth completion on the GPU (WGSL through wgpu/Vulkan)")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List Vulkan adapters with their limits and features.
+    Devices(cli::devices::DevicesArgs),
+    /// Describe a model file: inputs, outputs, ops, parameters, FLOPs, provenance.
+    Info(cli::info::InfoArgs),
+    /// Run a model on input files and write every output to a safetensors file.
+    Run(cli::run::RunArgs),
+    /// Time a model (whole and per node) at a given input size.
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = match args.command {
+        Command::Devices(a) => cli::devices::main(a),
+        Command::Info(a) => cli::info::main(a),
+        Command::Run(a) => cli::run::main(a),
+        Command::Bench(a) => cli::bench::main(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

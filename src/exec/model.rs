@@ -155,6 +155,11 @@ impl Model {
         Ok(self.node_flops(&all).iter().sum())
     }
 
+    /// FLOPs of each node for the shapes `all` (from [`Model::infer_shapes`]).
+    pub fn node_flops_public(&self, all: &[Shape]) -> Vec<u64> {
+        self.node_flops(all)
+    }
+
     pub(crate) fn node_flops(&self, all: &[Shape]) -> Vec<u64> {
         self.nodes
             .iter()
