@@ -24,6 +24,15 @@ pub fn read_safetensors(path: &Path) -> Result<Vec<(String, Tensor)>> {
 
 /// One tensor of a safetensors file: `name`, or the only F32 tensor in it.
 pub fn read_tensor(path: &Path, name: &str) -> Result<Tensor> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| Error::io(path, format!("not a readable safetensors file ({e})")))?;
+    let dtypes: Vec<(String, Dtype)> = st.tensors().into_iter().map(|(n, v)| (n, v.dtype())).collect();
+    let only = if dtypes.len() == 1 { dtypes.first() } else { None };
+    if let Some((n, dt)) = dtypes.iter().find(|(n, _)| n == name).or(only) {
+        if *dt != Dtype::F32 {
+            return Err(Error::io(path, format!("tensor '{n}' is {dt:?}; depthc inputs are F32")));
+        }
+    }
     let all = read_safetensors(path)?;
     let names: Vec<String> = all.iter().map(|(n, _)| n.clone()).collect();
     if let Some(pos) = all.iter().position(|(n, _)| n == name) {
