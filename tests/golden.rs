@@ -1,0 +1,106 @@
+//! The official checkpoints, converted by `weights-format/convert.py`, reproduce the outputs
+//! of the original PyTorch implementations stored in `../shared/golden/official/`.
+
+mod common;
+
+use depthc::io::images::{crop_bottom_center, read_depth_png, KITTI_DEPTH_SCALE};
+use depthc::testing::{gpu, with_timeout};
+use depthc::{Model, Session, Tensor};
+
+/// The acceptance bounds: depth within 2 mm max and 2e-5 m mean, confidences within 1e-4.
+const PRED_MAX_M: f64 = 2e-3;
+const PRED_MEAN_M: f64 = 2e-5;
+const CONF_MAX: f64 = 1e-4;
+
+fn golden(model: &str, frame: &str) -> std::path::PathBuf {
+    common::shared().join(format!("golden/official/{model}__{frame}.safetensors"))
+}
+
+fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
+    let model_path = common::converted_model(checkpoint);
+    let ctx = gpu();
+    let model = Model::load(&ctx, &model_path).unwrap_or_else(|e| panic!("{checkpoint}: {e}"));
+    let mut failures = Vec::new();
+    for frame in frames {
+        let g = common::tensors_with_prefix(&golden(prefix, frame), "");
+        let get = |n: &str| g.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone());
+        let input = get("sparse_depth").expect("golden has sparse_depth");
+        let mut session = Session::for_inputs(&model, &[("sparse_depth", &input)]).unwrap();
+        let out = session.run(&[("sparse_depth", &input)]).unwrap_or_else(|e| panic!("{prefix} {frame}: {e}"));
+        for (_, t) in &out {
+            assert!(t.data.iter().all(|v| v.is_finite()), "{prefix} {frame}: non-finite output");
+        }
+        let out_of = |n: &str| out.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone()).unwrap_or_else(|| panic!("model has no output '{n}'"));
+        let pairs: &[(&str, &str, f64, f64)] = &[
+            ("depth", "pred", PRED_MAX_M, PRED_MEAN_M),
+            ("confidence", "pred_conf", CONF_MAX, CONF_MAX),
+            ("input_confidence", "input_conf", CONF_MAX, CONF_MAX),
+        ];
+        for &(ours, theirs, max_tol, mean_tol) in pairs {
+            let Some(want) = get(theirs) else { continue };
+            let got = out_of(ours);
+            assert_eq!(got.shape, want.shape, "{prefix} {frame} {ours}");
+            let (mean, max) = common::abs_diff(&got.data, &want.data);
+            eprintln!("{prefix} {frame} {ours}: max |diff| {max:.3e}, mean {mean:.3e}");
+            if max > max_tol || mean > mean_tol {
+                failures.push(format!("{prefix} {frame} {ours}: max {max:.3e} (tol {max_tol:.0e}), mean {mean:.3e} (tol {mean_tol:.0e})"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn ncnn_unguided_kitti_matches_original() {
+    with_timeout(900, || check_model("ncnn_unguided_kitti_ep3.state_dict.safetensors", "ncnn_unguided_kitti", &["K1", "K3"]));
+}
+
+#[test]
+fn ncnn_conf_l1_kitti_matches_original() {
+    with_timeout(900, || check_model("ncnn_conf_l1_kitti.state_dict.safetensors", "ncnn_conf_l1_kitti", &["K1", "K3"]));
+}
+
+#[test]
+fn ncnn_conf_l2_kitti_matches_original() {
+    with_timeout(900, || check_model("ncnn_conf_l2_kitti.state_dict.safetensors", "ncnn_conf_l2_kitti", &["K1", "K3"]));
+}
+
+#[test]
+fn ncnn_conf_l1_nyu_matches_original() {
+    with_timeout(900, || check_model("ncnn_conf_l1_nyu.state_dict.safetensors", "ncnn_conf_l1_nyu", &["N1", "N2", "N3"]));
+}
+
+/// `depthc run` end to end: the CLI on the golden K1 input, scored against the KITTI ground
+/// truth (same crop), lands within 0.5 mm of the original's MAE of 179.8 mm.
+#[test]
+fn cli_run_ncnn_conf_l1_kitti_mae_matches_original() {
+    with_timeout(900, || {
+        let model = common::converted_model("ncnn_conf_l1_kitti.state_dict.safetensors");
+        let out = std::env::temp_dir().join(format!("depthc-golden-{}.safetensors", std::process::id()));
+        let input = golden("ncnn_conf_l1_kitti", "K1");
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_depthc"))
+            .args(["run", model.to_str().unwrap(), "--input"])
+            .arg(format!("sparse_depth={}", input.display()))
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .expect("run depthc");
+        let stdout = String::from_utf8_lossy(&status.stdout);
+        assert!(status.status.success(), "depthc run failed: {}\n{}", stdout, String::from_utf8_lossy(&status.stderr));
+        assert!(stdout.contains("run") && stdout.contains("ms"), "prints wall time: {stdout}");
+        let depth = depthc::io::tensors::read_tensor(&out, "depth").unwrap();
+        let _ = std::fs::remove_file(&out);
+        let gt = read_depth_png(&common::shared().join("data/kitti/groundtruth/K1.png"), KITTI_DEPTH_SCALE).unwrap();
+        let gt: Tensor = crop_bottom_center(&gt, 352, 1216).unwrap();
+        let (mut sum, mut n) = (0f64, 0usize);
+        for (&p, &g) in depth.data.iter().zip(&gt.data) {
+            if g > 0.0 {
+                sum += (p as f64 - g as f64).abs();
+                n += 1;
+            }
+        }
+        let mae_mm = sum / n as f64 * 1000.0;
+        eprintln!("NCNN-conf L1 KITTI on K1 via depthc run: MAE {mae_mm:.2} mm over {n} pixels (original 179.8)");
+        assert!((mae_mm - 179.8).abs() <= 0.5, "MAE {mae_mm:.2} mm, original 179.8 mm");
+    });
+}
