@@ -59,7 +59,9 @@ def load_state_dict(path):
 
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # the NCNN checkpoint also pickles optimizer / scheduler objects
+    except Exception as e:  # a checkpoint that pickles arbitrary objects: only for trusted files
+        print(f"warning: {path}: weights_only load failed ({type(e).__name__}); unpickling fully",
+              file=sys.stderr)
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     state = ckpt["net"] if isinstance(ckpt, dict) and "net" in ckpt else ckpt
     if hasattr(state, "state_dict"):
@@ -185,7 +187,10 @@ def _unet(g, state, prefix, x, final, out):
 
 def build_graph(state, arch=None, provenance=None):
     """Build the depthc graph of ``arch`` from a state dict (``{name: ndarray}``)."""
-    arch = arch or detect_arch(state)
+    found = detect_arch(state)
+    arch = arch or found
+    if arch != found:
+        raise SystemExit(f"the tensor names are those of {found}, not of {arch}")
     g = Graph(provenance or default_provenance(arch))
     image = ["N", 1, "H", "W"]
     x0 = g.input("sparse_depth", image)

@@ -14,7 +14,6 @@
 import json
 
 import numpy as np
-from safetensors.numpy import save_file
 
 FORMAT = "depthc-graph"
 FORMAT_VERSION = 1
@@ -165,7 +164,7 @@ class Graph:
         }
 
     def to_json(self):
-        return json.dumps(self.document(), indent=1)
+        return json.dumps(self.document())
 
     def write(self, path, extra_tensors=None, extra_metadata=None):
         """Write the model file; ``extra_tensors`` (f32) and ``extra_metadata`` (strings) are added
@@ -178,7 +177,29 @@ class Graph:
         metadata = {GRAPH_KEY: self.to_json()}
         for k, v in (extra_metadata or {}).items():
             metadata[k] = v if isinstance(v, str) else json.dumps(v)
-        save_file(tensors, path, metadata=metadata)
+        save_safetensors(path, tensors, metadata)
+
+
+def save_safetensors(path, tensors, metadata):
+    """Write a safetensors file with a deterministic header (sorted keys, tensors in name order), so
+    that regenerated files are byte-identical. Layout: u64 LE header size, JSON header padded with
+    spaces to a multiple of 8 bytes, then the little-endian f32 data."""
+    header = {"__metadata__": {k: metadata[k] for k in sorted(metadata)}}
+    offset = 0
+    blobs = []
+    for name in sorted(tensors):
+        arr = np.ascontiguousarray(tensors[name], dtype="<f4")
+        data = arr.tobytes()
+        header[name] = {"dtype": "F32", "shape": list(arr.shape), "data_offsets": [offset, offset + len(data)]}
+        blobs.append(data)
+        offset += len(data)
+    head = json.dumps(header, separators=(",", ":")).encode("utf-8")
+    head += b" " * (-len(head) % 8)
+    with open(path, "wb") as f:
+        f.write(len(head).to_bytes(8, "little"))
+        f.write(head)
+        for data in blobs:
+            f.write(data)
 
 
 def read(path):
