@@ -1,5 +1,456 @@
-//! placeholder, being written
-use super::{BuildCtx, Op};
+//! Spatial resampling (`shaders/upsample.wgsl`): `upsample_nearest` to an explicit size, a
+//! reference tensor's size or an integer scale, and `upsample_bilinear` with integer scale
+//! factors. Bilinear follows PyTorch's `F.interpolate` arithmetic, f32 rounding included;
+//! nearest uses the SPEC's exact integer rule `src = floor(dst·in/out)`, which equals PyTorch's
+//! f32 formula except at rare size pairs (e.g. 26→22 at dst 11, where PyTorch gives one less).
+
+use super::{fbits, grid_1d, nchw, numel, Bind, BuildCtx, Op, Shape, Step};
+use crate::device::Kernel;
 use crate::error::Result;
-pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> { Err(ctx.err("not written yet")) }
-pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> { Err(ctx.err("not written yet")) }
+use std::sync::Arc;
+
+const FAMILY: &str = "upsample";
+const WGSL: &str = include_str!("../../shaders/upsample.wgsl");
+
+/// Largest output H or W: the kernels turn destination indices into f32, exact below 2^24.
+const MAX_SIDE: usize = 1 << 24;
+
+/// Checks that a shape's element count can be indexed with u32 in the kernels.
+fn check_u32(s: &[usize], what: &str) -> std::result::Result<(), String> {
+    if numel(s) > u32::MAX as usize {
+        return Err(format!("{what} {s:?} has more than 2^32 - 1 elements"));
+    }
+    Ok(())
+}
+
+/// `out = [h, w]` checked for emptiness and size limits.
+fn check_out(h: usize, w: usize) -> std::result::Result<(), String> {
+    if h == 0 || w == 0 {
+        return Err(format!("output size {h}x{w} is empty"));
+    }
+    if h > MAX_SIDE || w > MAX_SIDE {
+        return Err(format!("output size {h}x{w} exceeds {MAX_SIDE} along an axis"));
+    }
+    Ok(())
+}
+
+/// How `upsample_nearest` gets its output size.
+#[derive(Clone, Copy, Debug)]
+enum SizeRule {
+    /// The second input's H, W.
+    Like,
+    /// Attribute `size` [h, w].
+    Size([usize; 2]),
+    /// Attribute `scale` [sh, sw]: H·sh, W·sw.
+    Scale([usize; 2]),
+}
+
+struct Nearest {
+    kernel: Arc<Kernel>,
+    rule: SizeRule,
+}
+
+/// `upsample_nearest`: x [, like] → y. Exactly one of `like`, `size`, `scale` sets the size.
+pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=2, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let size = if attrs.has("size") { Some(attrs.pair("size", 1, 1)?) } else { None };
+    let scale = if attrs.has("scale") { Some(attrs.pair("scale", 1, 1)?) } else { None };
+    attrs.finish("upsample_nearest")?;
+    let like = ctx.node.inputs.len() == 2;
+    let rule = match (like, size, scale) {
+        (true, None, None) => SizeRule::Like,
+        (false, Some(s), None) => SizeRule::Size(s),
+        (false, None, Some(s)) => SizeRule::Scale(s),
+        (false, None, None) => {
+            return Err(ctx.err("no output size: give a second input (like), attribute 'size' [h, w] or attribute 'scale' [sh, sw]"))
+        }
+        _ => {
+            let mut given = Vec::new();
+            if like {
+                given.push("a second input (like)");
+            }
+            if size.is_some() {
+                given.push("attribute 'size'");
+            }
+            if scale.is_some() {
+                given.push("attribute 'scale'");
+            }
+            return Err(ctx.err(format!("the output size is set by {}: give exactly one of like, size, scale", given.join(" and "))));
+        }
+    };
+    let kernel = ctx.kernel(FAMILY, WGSL, "upsample_nearest_f32", &[])?;
+    Ok(Box::new(Nearest { kernel, rule }))
+}
+
+impl Op for Nearest {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let [n, c, h, w] = nchw(&inputs[0], "input x")?;
+        let (oh, ow) = match self.rule {
+            SizeRule::Like => {
+                let [_, _, lh, lw] = nchw(&inputs[1], "input like")?;
+                (lh, lw)
+            }
+            SizeRule::Size([sh, sw]) => (sh, sw),
+            SizeRule::Scale([sh, sw]) => match (h.checked_mul(sh), w.checked_mul(sw)) {
+                (Some(a), Some(b)) => (a, b),
+                _ => return Err(format!("scale [{sh}, {sw}] of {h}x{w} overflows")),
+            },
+        };
+        check_out(oh, ow)?;
+        // The kernel computes dst·in in u32.
+        for (size, out) in [(h, oh), (w, ow)] {
+            if (out - 1).checked_mul(size).is_none_or(|p| p > u32::MAX as usize) {
+                return Err(format!("resizing {size} to {out} is too large for the integer index rule ((out - 1)·in must fit in 32 bits)"));
+            }
+        }
+        let out = vec![n, c, oh, ow];
+        check_u32(&inputs[0], "input")?;
+        check_u32(&out, "output")?;
+        Ok(vec![out])
+    }
+
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
+        let (h, w) = (inputs[0][2], inputs[0][3]);
+        let (oh, ow) = (outputs[0][2], outputs[0][3]);
+        let n = numel(&outputs[0]);
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: vec![n as u32, h as u32, w as u32, oh as u32, ow as u32, 0, 0, 0],
+            binds: vec![Bind::Input(0), Bind::Output(0)],
+            workgroups: grid_1d(n, 256),
+        }]
+    }
+}
+
+struct Bilinear {
+    kernel: Arc<Kernel>,
+    scale: [usize; 2],
+    align_corners: bool,
+}
+
+/// `upsample_bilinear`: x → y, attributes `scale` [sh, sw] (integers ≥ 1, default [2, 2]) and
+/// `align_corners` (default false).
+pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let scale = attrs.pair("scale", 2, 1)?;
+    let align_corners = attrs.bool("align_corners", false)?;
+    attrs.finish("upsample_bilinear")?;
+    let kernel = ctx.kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
+    Ok(Box::new(Bilinear { kernel, scale, align_corners }))
+}
+
+impl Bilinear {
+    /// PyTorch `area_pixel_compute_scale` for one axis, in f32.
+    fn ratio(&self, size: usize, out: usize, scale: usize) -> f32 {
+        if self.align_corners {
+            if out > 1 {
+                (size - 1) as f32 / (out - 1) as f32
+            } else {
+                0.0
+            }
+        } else {
+            (1.0 / scale as f64) as f32
+        }
+    }
+}
+
+impl Op for Bilinear {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let [n, c, h, w] = nchw(&inputs[0], "input x")?;
+        let [sh, sw] = self.scale;
+        let (Some(oh), Some(ow)) = (h.checked_mul(sh), w.checked_mul(sw)) else {
+            return Err(format!("scale [{sh}, {sw}] of {h}x{w} overflows"));
+        };
+        check_out(oh, ow)?;
+        let out = vec![n, c, oh, ow];
+        check_u32(&inputs[0], "input")?;
+        check_u32(&out, "output")?;
+        Ok(vec![out])
+    }
+
+    fn flops(&self, _: &[Shape], outputs: &[Shape]) -> u64 {
+        // Three lerps per output, a multiply-add pair each.
+        6 * numel(&outputs[0]) as u64
+    }
+
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
+        let (h, w) = (inputs[0][2], inputs[0][3]);
+        let (oh, ow) = (outputs[0][2], outputs[0][3]);
+        let n = numel(&outputs[0]);
+        let (rh, rw) = (self.ratio(h, oh, self.scale[0]), self.ratio(w, ow, self.scale[1]));
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: vec![n as u32, h as u32, w as u32, oh as u32, ow as u32, fbits(rh), fbits(rw), self.align_corners as u32],
+            binds: vec![Bind::Input(0), Bind::Output(0)],
+            workgroups: grid_1d(n, 256),
+        }]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::exec::Tensor;
+    use crate::graph::Dim;
+    use crate::testing::{assert_close, one_node_graph, run_graph, run_op, Rng};
+    use serde_json::{json, Value};
+
+    /// The SPEC's nearest source index, exact.
+    fn nearest_index(dst: usize, size: usize, out: usize) -> usize {
+        dst * size / out
+    }
+
+    fn nearest_ref(x: &Tensor, oh: usize, ow: usize) -> Tensor {
+        let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
+        let mut y = Tensor::zeros(vec![n, c, oh, ow]);
+        for p in 0..n * c {
+            for i in 0..oh {
+                let si = nearest_index(i, h, oh);
+                for j in 0..ow {
+                    let sj = nearest_index(j, w, ow);
+                    y.data[(p * oh + i) * ow + j] = x.data[(p * h + si) * w + sj];
+                }
+            }
+        }
+        y
+    }
+
+    /// PyTorch bilinear taps for one axis: (i0, i1, lambda1), computed in f32 like PyTorch.
+    fn bilinear_axis(size: usize, scale: usize, align_corners: bool) -> Vec<(usize, usize, f64)> {
+        let out = size * scale;
+        let ratio: f32 = if align_corners {
+            if out > 1 {
+                (size - 1) as f32 / (out - 1) as f32
+            } else {
+                0.0
+            }
+        } else {
+            (1.0 / scale as f64) as f32
+        };
+        (0..out)
+            .map(|d| {
+                let src = if align_corners { ratio * d as f32 } else { (ratio * (d as f32 + 0.5) - 0.5).max(0.0) };
+                let i0 = (src.floor() as usize).min(size - 1);
+                let l1 = (src - i0 as f32).clamp(0.0, 1.0);
+                let i1 = if i0 < size - 1 { i0 + 1 } else { i0 };
+                (i0, i1, l1 as f64)
+            })
+            .collect()
+    }
+
+    fn bilinear_ref(x: &Tensor, scale: [usize; 2], align_corners: bool) -> Tensor {
+        let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
+        let (ah, aw) = (bilinear_axis(h, scale[0], align_corners), bilinear_axis(w, scale[1], align_corners));
+        let (oh, ow) = (ah.len(), aw.len());
+        let mut y = Tensor::zeros(vec![n, c, oh, ow]);
+        let at = |p: usize, i: usize, j: usize| x.data[(p * h + i) * w + j] as f64;
+        for p in 0..n * c {
+            for (i, &(h0, h1, lh)) in ah.iter().enumerate() {
+                for (j, &(w0, w1, lw)) in aw.iter().enumerate() {
+                    let top = at(p, h0, w0) * (1.0 - lw) + at(p, h0, w1) * lw;
+                    let bot = at(p, h1, w0) * (1.0 - lw) + at(p, h1, w1) * lw;
+                    y.data[(p * oh + i) * ow + j] = (top * (1.0 - lh) + bot * lh) as f32;
+                }
+            }
+        }
+        y
+    }
+
+    fn random(rng: &mut Rng, shape: [usize; 4]) -> Tensor {
+        Tensor::new(shape.to_vec(), rng.vec(shape.iter().product(), -2.0, 2.0)).unwrap()
+    }
+
+    #[test]
+    fn upsample_nearest_matches_reference() {
+        let mut rng = Rng::fresh("upsample_nearest_matches_reference");
+        // (x shape, attrs, like shape, output H, W)
+        type Case = ([usize; 4], Value, Option<[usize; 4]>, [usize; 2]);
+        let cases: Vec<Case> = vec![
+            ([2, 3, 5, 7], json!({"size": [13, 16]}), None, [13, 16]),
+            ([2, 5, 57, 38], json!({}), Some([1, 1, 114, 76]), [114, 76]),
+            ([1, 7, 13, 16], json!({"size": [5, 7]}), None, [5, 7]),
+            ([2, 13, 3, 5], json!({"scale": [2, 3]}), None, [6, 15]),
+            ([1, 1, 1, 9], json!({"scale": [3, 1]}), None, [3, 9]),
+            ([2, 1, 6, 4], json!({}), Some([3, 2, 9, 1]), [9, 1]),
+        ];
+        for (shape, attrs, like, [oh, ow]) in cases {
+            let x = random(&mut rng, shape);
+            let mut ins = vec![x.clone()];
+            if let Some(l) = like {
+                ins.push(random(&mut rng, l));
+            }
+            let got = run_op("upsample_nearest", attrs.clone(), &[], &ins, 1).unwrap();
+            let want = nearest_ref(&x, oh, ow);
+            assert_eq!(got[0].shape, want.shape, "{shape:?} {attrs} like {like:?}: shape");
+            assert_eq!(got[0].data, want.data, "{shape:?} {attrs} like {like:?}: nearest is a gather, must be exact");
+        }
+    }
+
+    /// Index lists produced by PyTorch 2.x `F.interpolate(x, size=..., mode="nearest")` on an
+    /// arange input, for non-integer ratios (including the network's odd `floor(n/2) → n`).
+    /// Where PyTorch's f32 arithmetic differs from the SPEC's exact rule, `torch_differs` lists
+    /// (dst, PyTorch's index): we follow the SPEC there, one above PyTorch.
+    #[test]
+    fn upsample_nearest_matches_torch_indices() {
+        let runs = |counts: &[usize]| -> Vec<f32> { counts.iter().enumerate().flat_map(|(v, &k)| std::iter::repeat_n(v as f32, k)).collect() };
+        #[rustfmt::skip]
+        type Case = (usize, usize, Vec<f32>, Vec<(usize, f32)>);
+        let cases: Vec<Case> = vec![
+            (5, 13, vec![0., 0., 0., 1., 1., 1., 2., 2., 3., 3., 3., 4., 4.], vec![]),
+            (57, 28, (0..28).map(|i| (2 * i) as f32).collect(), vec![]),
+            (7, 3, vec![0., 2., 4.], vec![]),
+            (13, 5, vec![0., 2., 5., 7., 10.], vec![]),
+            (16, 7, vec![0., 2., 4., 6., 9., 11., 13.], vec![]),
+            (9, 19, vec![0., 0., 0., 1., 1., 2., 2., 3., 3., 4., 4., 5., 5., 6., 6., 7., 7., 8., 8.], vec![]),
+            (2, 82, runs(&[42, 40]), vec![(41, 0.)]),
+            (3, 123, runs(&[42, 41, 40]), vec![(41, 0.), (82, 1.)]),
+            (26, 22, vec![0., 1., 2., 3., 4., 5., 7., 8., 9., 10., 11., 12., 14., 15., 16., 17., 18., 20., 21., 22., 23., 24.], vec![(11, 12.)]),
+        ];
+        for (size, out, torch, differs) in cases {
+            let mut want = torch.clone();
+            for &(d, t) in &differs {
+                assert_eq!(torch[d], t, "{size} -> {out}: table");
+                want[d] = t + 1.0;
+            }
+            let exact: Vec<f32> = (0..out).map(|d| nearest_index(d, size, out) as f32).collect();
+            assert_eq!(exact, want, "{size} -> {out}: reference vs torch table");
+            let data: Vec<f32> = (0..size).map(|v| v as f32).collect();
+            // Along W and along H.
+            let xw = Tensor::new(vec![1, 1, 1, size], data.clone()).unwrap();
+            let got = run_op("upsample_nearest", json!({"size": [1, out]}), &[], &[xw], 1).unwrap();
+            assert_eq!(got[0].data, want, "W {size} -> {out}");
+            let xh = Tensor::new(vec![1, 1, size, 1], data).unwrap();
+            let got = run_op("upsample_nearest", json!({"size": [out, 1]}), &[], &[xh], 1).unwrap();
+            assert_eq!(got[0].data, want, "H {size} -> {out}");
+        }
+    }
+
+    #[test]
+    fn upsample_bilinear_matches_reference() {
+        let mut rng = Rng::fresh("upsample_bilinear_matches_reference");
+        let cases: Vec<([usize; 4], Option<[usize; 2]>)> = vec![
+            ([2, 3, 1, 1], None),
+            ([2, 5, 3, 5], None),
+            ([2, 3, 28, 38], None),
+            ([1, 5, 7, 1], Some([3, 2])),
+            ([2, 3, 5, 9], Some([1, 4])),
+            ([1, 1, 4, 6], Some([1, 1])),
+        ];
+        for (shape, scale) in cases {
+            for align_corners in [false, true] {
+                let x = random(&mut rng, shape);
+                let mut attrs = json!({"align_corners": align_corners});
+                if let Some(s) = scale {
+                    attrs["scale"] = json!(s);
+                }
+                let got = run_op("upsample_bilinear", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+                let want = bilinear_ref(&x, scale.unwrap_or([2, 2]), align_corners);
+                assert_close(&format!("bilinear {shape:?} {attrs}"), &got[0], &want, 1e-6);
+            }
+        }
+    }
+
+    /// Outputs of PyTorch 2.x `F.interpolate(x, scale_factor=s, mode="bilinear", align_corners=a)`
+    /// for x = [[0, 1, 4], [9, 16, 25]], printed as f32.
+    #[test]
+    fn upsample_bilinear_matches_torch_values() {
+        let x = Tensor::new(vec![1, 1, 2, 3], vec![0., 1., 4., 9., 16., 25.]).unwrap();
+        #[rustfmt::skip]
+        let cases: Vec<(bool, [usize; 2], Vec<f64>)> = vec![
+            (false, [2, 2], vec![0.0, 0.25, 0.75, 1.75, 3.25, 4.0, 2.25, 2.875, 4.125, 5.875, 8.125, 9.25,
+                6.75, 8.125, 10.875, 14.125, 17.875, 19.75, 9.0, 10.75, 14.25, 18.25, 22.75, 25.0]),
+            (false, [3, 2], vec![0.0, 0.25, 0.75, 1.75, 3.25, 4.0,
+                1.341104507446289e-07, 0.25000014901161194, 0.7500002384185791, 1.7500003576278687, 3.250000238418579, 4.000000476837158,
+                3.000000476837158, 3.750000476837158, 5.250000476837158, 7.250000476837158, 9.750000953674316, 11.000000953674316,
+                6.0, 7.25, 9.75, 12.75, 16.25, 18.0, 9.0, 10.75, 14.25, 18.25, 22.75, 25.0, 9.0, 10.75, 14.25, 18.25, 22.75, 25.0]),
+            (true, [2, 2], vec![0.0, 0.4000000059604645, 0.800000011920929, 1.6000001430511475, 2.8000001907348633, 4.0,
+                3.0, 4.200000286102295, 5.400000095367432, 7.0, 9.0, 11.0, 6.0, 8.0, 10.0, 12.399999618530273, 15.200000762939453, 18.0,
+                9.0, 11.800000190734863, 14.600000381469727, 17.799999237060547, 21.400001525878906, 25.0]),
+            (true, [3, 2], vec![0.0, 0.4000000059604645, 0.800000011920929, 1.6000001430511475, 2.8000001907348633, 4.0,
+                1.8000000715255737, 2.6800003051757812, 3.56000018119812, 4.840000629425049, 6.519999980926514, 8.199999809265137,
+                3.6000001430511475, 4.960000038146973, 6.320000648498535, 8.080000877380371, 10.239999771118164, 12.40000057220459,
+                5.400000095367432, 7.240000247955322, 9.079999923706055, 11.320000648498535, 13.960000038146973, 16.600000381469727,
+                7.200000286102295, 9.520000457763672, 11.84000015258789, 14.5600004196167, 17.68000030517578, 20.80000114440918,
+                9.0, 11.800000190734863, 14.600000381469727, 17.799999237060547, 21.400001525878906, 25.0]),
+        ];
+        for (align_corners, scale, want) in cases {
+            let attrs = json!({"scale": scale, "align_corners": align_corners});
+            let got = run_op("upsample_bilinear", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+            let want = Tensor::new(vec![1, 1, 2 * scale[0], 3 * scale[1]], want.iter().map(|&v| v as f32).collect()).unwrap();
+            assert_close(&format!("torch {attrs}"), &got[0], &want, 1e-6);
+            // Our own reference agrees with torch as well.
+            assert_close(&format!("reference vs torch {attrs}"), &bilinear_ref(&x, scale, align_corners), &want, 1e-6);
+        }
+    }
+
+    fn expect_err(op: &str, attrs: Value, inputs: &[Tensor], words: &[&str]) {
+        match run_op(op, attrs.clone(), &[], inputs, 1) {
+            Ok(_) => panic!("{op} {attrs}: accepted, expected an error mentioning {words:?}"),
+            Err(e) => {
+                let msg = e.to_string();
+                for w in words {
+                    assert!(msg.contains(w), "{op} {attrs}: error {msg:?} does not mention {w:?}");
+                }
+            }
+        }
+    }
+
+    /// Like `run_op`, but declares each graph input with the rank of the tensor given for it.
+    fn run_any_rank(op: &str, attrs: Value, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> {
+        let mut g = one_node_graph(op, inputs.len(), 1, attrs, &[]);
+        for (i, (decl, t)) in g.inputs.iter_mut().zip(inputs).enumerate() {
+            decl.shape = (0..t.shape.len()).map(|d| Dim::Sym(format!("r{i}d{d}"))).collect();
+        }
+        run_graph(g, inputs)
+    }
+
+    #[test]
+    fn upsample_rejects_non_4d_inputs() {
+        let x = Tensor::zeros(vec![1, 2, 3, 4]);
+        for (op, attrs, ins, what) in [
+            ("upsample_nearest", json!({}), vec![x.clone(), Tensor::zeros(vec![6, 8, 1])], "like"),
+            ("upsample_nearest", json!({"scale": 2}), vec![Tensor::zeros(vec![2, 3, 4])], "x"),
+            ("upsample_bilinear", json!({}), vec![Tensor::zeros(vec![2, 3, 4])], "x"),
+        ] {
+            match run_any_rank(op, attrs.clone(), &ins) {
+                Ok(_) => panic!("{op} {attrs}: a non-4-D input was accepted"),
+                Err(e) => {
+                    let msg = e.to_string();
+                    assert!(msg.contains(&format!("input {what} must be 4-D")), "{op} {attrs}: error {msg:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn upsample_nearest_rejects_missing_or_conflicting_size() {
+        let x = Tensor::zeros(vec![1, 2, 3, 4]);
+        let like = Tensor::zeros(vec![1, 2, 6, 8]);
+        expect_err("upsample_nearest", json!({}), std::slice::from_ref(&x), &["no output size"]);
+        expect_err("upsample_nearest", json!({"size": [6, 8]}), &[x.clone(), like.clone()], &["like", "size", "exactly one"]);
+        expect_err("upsample_nearest", json!({"scale": [2, 2]}), &[x.clone(), like.clone()], &["like", "scale", "exactly one"]);
+        expect_err("upsample_nearest", json!({"size": [6, 8], "scale": [2, 2]}), std::slice::from_ref(&x), &["size", "scale", "exactly one"]);
+        expect_err("upsample_nearest", json!({"size": [0, 8]}), std::slice::from_ref(&x), &["size"]);
+        expect_err("upsample_nearest", json!({"scale": [1.5, 2]}), std::slice::from_ref(&x), &["scale"]);
+        expect_err("upsample_nearest", json!({"size": [1, 70000]}), &[Tensor::zeros(vec![1, 1, 1, 70000])], &["too large"]);
+    }
+
+    #[test]
+    fn upsample_rejects_unknown_attribute() {
+        let x = Tensor::zeros(vec![1, 2, 3, 4]);
+        expect_err("upsample_nearest", json!({"scale": [2, 2], "mode": "nearest"}), std::slice::from_ref(&x), &["unknown attribute 'mode'"]);
+        expect_err("upsample_bilinear", json!({"scale_factor": 2}), std::slice::from_ref(&x), &["unknown attribute 'scale_factor'"]);
+    }
+
+    #[test]
+    fn upsample_bilinear_rejects_bad_attributes_and_inputs() {
+        let x = Tensor::zeros(vec![1, 2, 3, 4]);
+        expect_err("upsample_bilinear", json!({"scale": [0, 2]}), std::slice::from_ref(&x), &["scale"]);
+        expect_err("upsample_bilinear", json!({"scale": [2.5, 2]}), std::slice::from_ref(&x), &["scale"]);
+        expect_err("upsample_bilinear", json!({"align_corners": 1}), std::slice::from_ref(&x), &["align_corners"]);
+        expect_err("upsample_bilinear", json!({}), &[x.clone(), x.clone()], &["inputs"]);
+    }
+}
