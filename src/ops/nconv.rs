@@ -13,10 +13,8 @@ use std::sync::Arc;
 const FAMILY: &str = "nconv";
 const WGSL: &str = include_str!("../../shaders/nconv.wgsl");
 const WG: u32 = 64;
-/// Limits of the shader's private arrays (`MAX_OT`, `MAX_PX`, `MAX_SPAN`).
-const MAX_OT: usize = 8;
-const MAX_PX: usize = 8;
-const MAX_SPAN: usize = 32;
+/// Output channels per invocation at most (the shader's unrolled accumulators).
+const MAX_OT: usize = 4;
 
 struct NConv2d {
     kernel: Arc<Kernel>,
@@ -32,17 +30,6 @@ struct NConv2d {
     weight: Arc<wgpu::Buffer>,
     bias: Arc<wgpu::Buffer>,
     wsum: Arc<wgpu::Buffer>,
-}
-
-/// Output pixels per invocation: as many as the private arrays allow (at most 8), fewer when
-/// the row segment they need would not fit; 0 means no row cache (taps loaded one by one).
-fn pixels_per_invocation(kw: usize, sw: usize, dw: usize) -> (usize, bool) {
-    let reach = (kw - 1) * dw + 1;
-    if reach > MAX_SPAN {
-        return (MAX_PX.min(4), false);
-    }
-    let px = ((MAX_SPAN - reach) / sw + 1).min(MAX_PX);
-    (px, true)
 }
 
 /// `nconv2d`: inputs x, c `[N, C, H, W]` → x', c' `[N, O, Ho, Wo]`; params `weight`
@@ -67,7 +54,7 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         return Err(Error::graph_tensor(Some(&ctx.node.name), wname, format!("nconv2d weight has an empty dimension: {:?}", weight.shape)));
     }
     let bias = ctx.param_shaped("bias", &[Some(o)])?.ok_or_else(|| ctx.err("missing parameter 'bias'"))?;
-    if let Some(i) = weight.data.iter().position(|v| !(*v >= 0.0) || !v.is_finite()) {
+    if let Some(i) = weight.data.iter().position(|v| !v.is_finite() || *v < 0.0) {
         let idx = [i / (c * kh * kw), i / (kh * kw) % c, i / kw % kh, i % kw];
         return Err(Error::graph_tensor(
             Some(&ctx.node.name),
@@ -88,7 +75,12 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     // Output-channel tile: at most MAX_OT, spread evenly over the tiles.
     let tiles = o.div_ceil(MAX_OT);
     let ot = o.div_ceil(tiles);
-    let (px, row_cache) = pixels_per_invocation(kw, stride[1], dilation[1]);
+    // 8 output pixels per invocation (4 for 1-wide kernels, which reuse no input along W), and
+    // a window sliding along the row in registers when taps are consecutive. On lavapipe this
+    // is the fastest of {4, 8} x {slide, no slide} for the NCNN layers (5x5, 3x3, 1x1).
+    let wide = kw > 1;
+    let px = if wide { 8 } else { 4 };
+    let slide = stride[1] == 1 && dilation[1] == 1;
     let o_pad = tiles * ot;
     // Weights regrouped as [tiles, C, kh, kw, OT], zero past o; padded sums are 1 (never written).
     let mut wt = vec![0f32; o_pad * per_o];
@@ -117,8 +109,8 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("DH", dilation[0] as f64),
         ("DW", dilation[1] as f64),
         ("OT", ot as f64),
-        ("PX", px as f64),
-        ("ROW_CACHE", if row_cache { 1.0 } else { 0.0 }),
+        ("WIDE", if wide { 1.0 } else { 0.0 }),
+        ("SLIDE", if slide { 1.0 } else { 0.0 }),
     ];
     let kernel = ctx.kernel(FAMILY, WGSL, "nconv2d_f32", &constants)?;
     Ok(Box::new(NConv2d {
@@ -150,6 +142,9 @@ impl Op for NConv2d {
         }
         let ho = window_out(h, self.k[0], self.stride[0], self.padding[0], self.dilation[0]).map_err(|e| format!("along H: {e}"))?;
         let wo = window_out(w, self.k[1], self.stride[1], self.padding[1], self.dilation[1]).map_err(|e| format!("along W: {e}"))?;
+        if n * self.o.div_ceil(self.ot) > 65535 {
+            return Err(format!("batch {n} is too large (at most {} for {} output channels)", 65535 / self.o.div_ceil(self.ot), self.o));
+        }
         let out = vec![n, self.o, ho, wo];
         Ok(vec![out.clone(), out])
     }
@@ -165,9 +160,11 @@ impl Op for NConv2d {
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
         let xblocks = wo.div_ceil(self.px);
         let otiles = self.o.div_ceil(self.ot);
-        let total = n * otiles * ho * xblocks;
+        let total = ho * xblocks;
+        if n == 0 || total == 0 {
+            return Vec::new();
+        }
         let uniform = vec![
-            n as u32,
             c as u32,
             h as u32,
             w as u32,
@@ -179,7 +176,9 @@ impl Op for NConv2d {
             total as u32,
             fbits(self.eps),
             0,
+            0,
         ];
+        let [gx, gy, _] = grid_1d(total, WG);
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
             uniform,
@@ -192,17 +191,16 @@ impl Op for NConv2d {
                 Bind::Output(0),
                 Bind::Output(1),
             ],
-            workgroups: grid_1d(total, WG),
+            workgroups: [gx, gy, (n * otiles).max(1) as u32],
         }]
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::pixels_per_invocation;
     use crate::exec::Tensor;
     use crate::graph::ParamTensor;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, rel_l2, run_op, Rng};
     use serde_json::json;
 
     struct Geometry {
@@ -222,7 +220,7 @@ mod tests {
         let mut xo = Tensor::zeros(vec![n, o_n, ho, wo]);
         let mut co = Tensor::zeros(vec![n, o_n, ho, wo]);
         for bn in 0..n {
-            for o in 0..o_n {
+            for (o, &bo) in b.iter().enumerate() {
                 let wsum: f64 = w.data[o * ci_n * kh * kw..(o + 1) * ci_n * kh * kw].iter().map(|&v| v as f64).sum();
                 for oy in 0..ho {
                     for ox in 0..wo {
@@ -246,7 +244,7 @@ mod tests {
                             }
                         }
                         let oi = ((bn * o_n + o) * ho + oy) * wo + ox;
-                        xo.data[oi] = (num / (den + g.eps) + b[o] as f64) as f32;
+                        xo.data[oi] = (num / (den + g.eps) + bo as f64) as f32;
                         co.data[oi] = (den / wsum) as f32;
                     }
                 }
@@ -277,6 +275,8 @@ mod tests {
             (2, 3, 13, 6, 9, 3, 3, [1, 1], [1, 1], [1, 1]),
             (1, 2, 2, 3, 41, 1, 9, [1, 2], [0, 4], [1, 4]),
             (1, 1, 3, 1, 37, 1, 3, [1, 1], [0, 1], [1, 1]),
+            (2, 3, 2, 9, 14, 1, 1, [2, 2], [1, 1], [1, 1]),
+            (1, 2, 4, 8, 30, 5, 5, [1, 1], [2, 2], [2, 1]),
         ];
         for &(n, c, o, h, w, kh, kw, stride, padding, dilation) in cases {
             let (wt, b) = params(&mut rng, o, c, kh, kw);
@@ -287,7 +287,8 @@ mod tests {
             let got = run_op("nconv2d", attrs.clone(), &[("weight", wt.clone()), ("bias", b.clone())], &[x.clone(), cf.clone()], 2).unwrap();
             let g = Geometry { stride, padding, dilation, eps: 1e-20f32 as f64 };
             let (want_x, want_c) = nconv_ref(&x, &cf, &wt, &b.data, &g);
-            let case = format!("n{n} c{c} o{o} {h}x{w} k{kh}x{kw} {attrs} px={:?}", pixels_per_invocation(kw, stride[1], dilation[1]));
+            let case = format!("n{n} c{c} o{o} {h}x{w} k{kh}x{kw} {attrs}");
+            eprintln!("{case}: rel L2 x' {:.1e}, c' {:.1e}", rel_l2(&got[0].data, &want_x.data), rel_l2(&got[1].data, &want_c.data));
             assert_close(&format!("{case} x'"), &got[0], &want_x, 1e-5);
             assert_close(&format!("{case} c'"), &got[1], &want_c, 1e-5);
             // Where no confidence reaches a window, x' is exactly the bias and c' exactly 0.
