@@ -14,6 +14,7 @@ pub mod error;
 pub mod exec;
 pub mod graph;
 pub mod io;
+pub mod models;
 pub mod ops;
 #[doc(hidden)]
 pub mod testing;
