@@ -14,8 +14,10 @@ pub mod error;
 pub mod exec;
 pub mod graph;
 pub mod io;
+pub mod metrics;
 pub mod models;
 pub mod ops;
+pub mod synth;
 #[doc(hidden)]
 pub mod testing;
 

@@ -22,6 +22,12 @@ enum Command {
     Run(cli::run::RunArgs),
     /// Time a model (whole and per node) at a given input size.
     Bench(cli::bench::BenchArgs),
+    /// KITTI depth-completion metrics (MAE, RMSE, iMAE, iRMSE, REL, δ) of predictions vs ground truth.
+    Eval(cli::eval::EvalArgs),
+    /// Project a raw Velodyne scan into camera 2 as a sparse KITTI depth PNG.
+    Project(cli::project::ProjectArgs),
+    /// Generate seeded synthetic frames (sparse LiDAR, dense ground truth, image) with exact ground truth.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +37,9 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::main(a),
         Command::Run(a) => cli::run::main(a),
         Command::Bench(a) => cli::bench::main(a),
+        Command::Eval(a) => cli::eval::main(a),
+        Command::Project(a) => cli::project::main(a),
+        Command::Synth(a) => cli::synth::main(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,7 +1,10 @@
 pub mod bench;
 pub mod devices;
+pub mod eval;
 pub mod info;
+pub mod project;
 pub mod run;
+pub mod synth;
 
 use depthc::{Error, Result};
 

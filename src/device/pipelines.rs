@@ -42,10 +42,13 @@ impl PipelineCache {
                 Some(m) => m.clone(),
                 None => {
                     let m = ctx.scoped(&format!("shaders/{family}.wgsl does not compile"), || {
-                        Ok(ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                            label: Some(family),
-                            source: wgpu::ShaderSource::Wgsl(wgsl.into()),
-                        }))
+                        // Our own shaders, whose loops are all bounded by uniforms: skip the loop
+                        // counters naga would inject, which stop lavapipe from unrolling register
+                        // tiles. Bounds checks stay on.
+                        let checks = wgpu::ShaderRuntimeChecks { force_loop_bounding: false, ..wgpu::ShaderRuntimeChecks::checked() };
+                        let desc = wgpu::ShaderModuleDescriptor { label: Some(family), source: wgpu::ShaderSource::Wgsl(wgsl.into()) };
+                        // SAFETY: the shaders are this crate's, every loop terminates.
+                        Ok(unsafe { ctx.device.create_shader_module_trusted(desc, checks) })
                     })?;
                     let m = Arc::new(m);
                     modules.insert(family, m.clone());

@@ -1,0 +1,178 @@
+//! `depthc eval`: KITTI depth-completion metrics of predicted depth maps against ground truth
+//! (the formulas and the devkit's fill rule are in `depthc::metrics`).
+
+use depthc::io::images::{crop_bottom_center, read_depth_png, read_exr, KITTI_DEPTH_SCALE};
+use depthc::metrics::{frame_metrics, mean, FrameMetrics};
+use depthc::{Error, Result, Tensor};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Predictions: a folder of KITTI uint16 depth PNGs (or float EXRs, metres), or one file.
+    #[arg(long)]
+    pred: PathBuf,
+    /// Ground truth: a folder of KITTI uint16 depth PNGs, or one file. Files are paired with the
+    /// predictions by sorted name.
+    #[arg(long)]
+    gt: PathBuf,
+    /// Score the predictions as they are, without the devkit's background fill of missing pixels.
+    #[arg(long)]
+    no_fill: bool,
+    /// `kitti`: crop ground truth and predictions that are not 352x1216 bottom-centre to 352x1216.
+    #[arg(long)]
+    crop: Option<String>,
+    /// Print JSON (per-frame metrics, errors and means) instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn is_depth_file(p: &Path, allow_exr: bool) -> bool {
+    let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    p.is_file() && (ext.as_deref() == Some("png") || (allow_exr && ext.as_deref() == Some("exr")))
+}
+
+fn list(dir: &Path, allow_exr: bool) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_depth_file(p, allow_exr))
+        .collect();
+    files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    Ok(files)
+}
+
+/// The (prediction, ground truth) pairs.
+fn pairs(pred: &Path, gt: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
+    match (pred.is_dir(), gt.is_dir()) {
+        (true, true) => {
+            let (p, g) = (list(pred, true)?, list(gt, false)?);
+            if p.len() != g.len() {
+                return Err(Error::io(
+                    pred,
+                    format!("{} prediction files but {} ground-truth files in {} (files are paired by sorted name)", p.len(), g.len(), gt.display()),
+                ));
+            }
+            if g.is_empty() {
+                return Err(Error::io(gt, "no .png ground-truth files"));
+            }
+            Ok(p.into_iter().zip(g).collect())
+        }
+        (false, false) => Ok(vec![(pred.to_path_buf(), gt.to_path_buf())]),
+        _ => Err(Error::input("--pred/--gt", "give two folders or two files")),
+    }
+}
+
+fn read_pred(path: &Path) -> Result<Tensor> {
+    if path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("exr")) {
+        read_exr(path)
+    } else {
+        read_depth_png(path, KITTI_DEPTH_SCALE)
+    }
+}
+
+fn crop(t: Tensor, how: Option<&str>, path: &Path) -> Result<Tensor> {
+    match how {
+        None => Ok(t),
+        Some("kitti") if t.shape.len() == 4 && (t.shape[2], t.shape[3]) != (352, 1216) => {
+            crop_bottom_center(&t, 352, 1216).map_err(|e| Error::io(path, format!("--crop kitti: {e}")))
+        }
+        Some("kitti") => Ok(t),
+        Some(other) => Err(Error::input("--crop", format!("unknown crop '{other}' (known: kitti)"))),
+    }
+}
+
+fn score(pred: &Path, gt: &Path, args: &EvalArgs) -> Result<FrameMetrics> {
+    let how = args.crop.as_deref();
+    let g = crop(read_depth_png(gt, KITTI_DEPTH_SCALE)?, how, gt)?;
+    let p = crop(read_pred(pred)?, how, pred)?;
+    frame_metrics(&p, &g, !args.no_fill).map_err(|e| Error::io(pred, format!("{e} (vs {})", gt.display())))
+}
+
+fn name(p: &Path) -> String {
+    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
+}
+
+#[derive(serde::Serialize)]
+struct FrameReport {
+    pred: String,
+    gt: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    metrics: Option<FrameMetrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+}
+
+#[derive(serde::Serialize)]
+struct Report {
+    fill: bool,
+    crop: Option<String>,
+    frames: Vec<FrameReport>,
+    scored: usize,
+    failed: usize,
+    mean: Option<FrameMetrics>,
+}
+
+fn row(label: &str, m: &FrameMetrics) -> String {
+    format!(
+        "{label:<28} {:>8} {:>9.1} {:>9.1} {:>8.3} {:>8.3} {:>7.4} {:>6.4} {:>6.4} {:>6.4} {:>6.1}%",
+        m.pixels,
+        m.mae_mm,
+        m.rmse_mm,
+        m.imae_per_km,
+        m.irmse_per_km,
+        m.rel,
+        m.delta1,
+        m.delta2,
+        m.delta3,
+        100.0 * m.coverage
+    )
+}
+
+pub fn main(args: EvalArgs) -> Result<()> {
+    if let Some(c) = args.crop.as_deref() {
+        if c != "kitti" {
+            return Err(Error::input("--crop", format!("unknown crop '{c}' (known: kitti)")));
+        }
+    }
+    let pairs = pairs(&args.pred, &args.gt)?;
+    if !args.json {
+        println!(
+            "{:<28} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>6} {:>7}",
+            "frame", "pixels", "MAE mm", "RMSE mm", "iMAE", "iRMSE", "REL", "d1", "d2", "d3", "covered"
+        );
+    }
+    let mut frames = Vec::new();
+    for (p, g) in &pairs {
+        let label = if name(p) == name(g) { name(g) } else { format!("{} ~ {}", name(p), name(g)) };
+        let r = score(p, g, &args);
+        if !args.json {
+            match &r {
+                Ok(m) => println!("{}", row(&label, m)),
+                Err(e) => eprintln!("error: {label}: {e}"),
+            }
+        }
+        let (metrics, error) = match r {
+            Ok(m) => (Some(m), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        frames.push(FrameReport { pred: p.display().to_string(), gt: g.display().to_string(), metrics, error });
+    }
+    let ok: Vec<FrameMetrics> = frames.iter().filter_map(|f| f.metrics.clone()).collect();
+    let failed = frames.len() - ok.len();
+    let avg = mean(&ok);
+    if args.json {
+        let report = Report { fill: !args.no_fill, crop: args.crop.clone(), scored: ok.len(), failed, mean: avg, frames };
+        let text = serde_json::to_string_pretty(&report).map_err(|e| Error::input("--json", e.to_string()))?;
+        println!("{text}");
+    } else if let Some(m) = &avg {
+        println!("{}", row(&format!("mean of {} frames", ok.len()), m));
+        println!(
+            "(MAE/RMSE in mm, iMAE/iRMSE in 1/km, per-frame means; {}; covered = GT pixels with a raw prediction)",
+            if args.no_fill { "no fill" } else { "missing predictions filled as the KITTI devkit does" }
+        );
+    }
+    if failed > 0 {
+        return Err(Error::io(&args.pred, format!("{failed} of {} frames could not be scored", pairs.len())));
+    }
+    Ok(())
+}
