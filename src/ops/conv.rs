@@ -1,4 +1,758 @@
-//! placeholder, being written
-use super::{BuildCtx, Op};
-use crate::error::Result;
-pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> { Err(ctx.err("conv2d kernel not written yet")) }
+//! `conv2d` (`shaders/conv.wgsl`): direct convolution with any kernel size, stride, padding,
+//! dilation and groups, optional bias and a fused activation epilogue (relu, sigmoid, softplus;
+//! `batch_norm` and activations that follow are folded in at load by `graph::passes`).
+//!
+//! Each invocation computes a register tile of OT output channels (8, or 4 when a group has at
+//! most 4) x RT output rows x PT consecutive output columns (8, fewer for very wide strided
+//! windows). The weights are re-laid out here, once, into 64 KiB uniform buffers ("chunks") so
+//! that the OT weights of a channel tile at one (ci, ky, kx) are contiguous vec4s, zero-padded
+//! past the group's channels; a workgroup works on one channel tile, so its weight reads are
+//! workgroup-uniform (on lavapipe still a gather, but much cheaper than a storage-buffer read,
+//! which there is a loop over the SIMD lanes). A node is one dispatch per chunk; when one
+//! channel tile's input channels do not fit a chunk, later chunks add to the partial sums of
+//! earlier ones.
+//!
+//! Kernels, chosen at build time from the window and per session from the input width (see the
+//! shader for what each one does): `conv2d_r2_f32` (RT = 2, the fast path: W a multiple of 4 and
+//! two output rows needing at most 4 input rows, e.g. 3x3 / 2x2 / 1x1 at vertical stride 1),
+//! `conv2d_x4_f32` (RT = 1, other windows with W a multiple of 4), `conv2d_f32` (any W) and
+//! `conv2d_direct_f32` (windows wider than 7 columns or than the register span).
+//!
+//! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
+//! 64->64 at 88x304 ~ 35 GFLOP/s (`conv2d_r2_f32`), against ~19 for the RT = 1 kernels.
+
+use super::{fbits, nchw, window_out, Bind, BuildCtx, Op, Shape, Step};
+use crate::device::Kernel;
+use crate::error::{Error, Result};
+use crate::graph::ParamTensor;
+use std::sync::Arc;
+
+const FAMILY: &str = "conv";
+const WGSL: &str = include_str!("../../shaders/conv.wgsl");
+
+/// Invocations per workgroup (the `WG` override).
+const WG: u32 = 64;
+/// Span elements an invocation holds in registers (`XS_MAX` in the shader).
+const XS_MAX: usize = 32;
+/// Kernel columns the register kernels unroll (`row_taps` in the shader).
+const KW_MAX: usize = 7;
+/// Input rows per input channel `conv2d_r2_f32` unrolls.
+const R2_ROWS: usize = 4;
+/// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
+const CHUNK_VEC4: usize = 4096;
+
+/// One uniform buffer of weights: channel tiles `ct0 .. ct0 + tiles` (global over groups),
+/// input channels `ci0 .. ci0 + cic` of each tile's group.
+struct Chunk {
+    buffer: Arc<wgpu::Buffer>,
+    ct0: usize,
+    tiles: usize,
+    ci0: usize,
+    cic: usize,
+}
+
+/// A kernel and the output rows each of its invocations computes.
+struct Tiling {
+    kernel: Arc<Kernel>,
+    rt: usize,
+}
+
+struct Conv2d {
+    /// Scalar input loads (any W), or the direct kernel.
+    kernel: Tiling,
+    /// vec4 input loads, used when W is a multiple of 4.
+    kernel_x4: Option<Tiling>,
+    chunks: Vec<Chunk>,
+    bias: Arc<wgpu::Buffer>,
+    out_channels: usize,
+    groups: usize,
+    /// Input channels per group.
+    cg: usize,
+    k: [usize; 2],
+    stride: [usize; 2],
+    padding: [usize; 2],
+    dilation: [usize; 2],
+    /// Output channels (4 · OV) and output columns per invocation.
+    ot: usize,
+    pt: usize,
+    beta: f32,
+    threshold: f32,
+}
+
+/// Input columns spanned by `pt` outputs of a window of `k` taps.
+fn span(pt: usize, k: usize, s: usize, d: usize) -> usize {
+    (pt - 1) * s + (k - 1) * d + 1
+}
+
+/// `conv2d`: x `[N, C, H, W]`, weight `[O, C/groups, kh, kw]`, optional bias `[O]`.
+pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&["weight"], &["bias"])?;
+    let attrs = ctx.attrs();
+    let stride = attrs.pair("stride", 1, 1)?;
+    let padding = attrs.pair("padding", 0, 0)?;
+    let dilation = attrs.pair("dilation", 1, 1)?;
+    let groups = attrs.usize("groups", 1)?;
+    let activation = attrs.choice("activation", &["none", "relu", "sigmoid", "softplus"], "none")?;
+    let beta = attrs.f32("softplus_beta", 1.0)?;
+    let threshold = attrs.f32("softplus_threshold", 20.0)?;
+    attrs.finish("conv2d")?;
+    if groups == 0 {
+        return Err(ctx.err("attribute 'groups' must be at least 1"));
+    }
+    if activation == "softplus" && beta == 0.0 {
+        return Err(ctx.err("softplus_beta must not be 0"));
+    }
+
+    let w = ctx.param_shaped("weight", &[None, None, None, None])?.ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
+    let [o, cg, kh, kw] = [w.shape[0], w.shape[1], w.shape[2], w.shape[3]];
+    let weight_err = |msg: String| {
+        let name = ctx.node.params.get("weight").map(String::as_str).unwrap_or("weight");
+        Error::graph_tensor(Some(&ctx.node.name), name, format!("conv2d: parameter 'weight' {msg}"))
+    };
+    if o == 0 || cg == 0 || kh == 0 || kw == 0 {
+        return Err(weight_err(format!("has shape {:?}; every dim must be at least 1", w.shape)));
+    }
+    if o % groups != 0 {
+        return Err(weight_err(format!("has {o} output channels, not divisible by groups = {groups}")));
+    }
+    let bias = ctx.param_shaped("bias", &[Some(o)])?;
+    let og = o / groups;
+
+    // Channel tile: 8, or 4 when a group has at most 4 channels (or the kernel is so large that
+    // one input channel of an 8-channel tile would not fit a chunk).
+    let mut ov = if og <= 4 { 1 } else { 2 };
+    if kh * kw * ov > CHUNK_VEC4 {
+        ov = 1;
+    }
+    if kh * kw * ov > CHUNK_VEC4 {
+        return Err(weight_err(format!("kernel {kh}x{kw} is too large (at most {CHUNK_VEC4} taps)")));
+    }
+    let ot = 4 * ov;
+    let tpg = og.div_ceil(ot);
+
+    // Pixels per invocation and kernel choice. The register kernels hold the span of PT
+    // outputs in registers; halve PT until it fits (strided wide windows).
+    let mut pt = 8;
+    while pt > 1 && span(pt, kw, stride[1], dilation[1]) > XS_MAX {
+        pt /= 2;
+    }
+    let sp = span(pt, kw, stride[1], dilation[1]);
+    let registers = kw <= KW_MAX && sp <= XS_MAX;
+    if !registers {
+        pt = 8;
+    }
+    // vec4 loads need each span to start at a fixed offset within its first aligned vec4.
+    let xm = (4 - padding[1] % 4) % 4;
+    let x4 = registers && (pt * stride[1]) % 4 == 0 && xm + sp <= XS_MAX;
+    let r2 = x4 && stride[0] + (kh - 1) * dilation[0] < R2_ROWS;
+
+    let chunks = upload_chunks(ctx, w, groups, tpg, ov)?;
+    let total_tiles = groups * tpg;
+    let mut bt = vec![0f32; total_tiles * ot];
+    if let Some(b) = bias {
+        for g in 0..groups {
+            for oc in 0..og {
+                bt[(g * tpg + oc / ot) * ot + oc % ot] = b.data[g * og + oc];
+            }
+        }
+    }
+
+    let act = match activation {
+        "relu" => 1,
+        "sigmoid" => 2,
+        "softplus" => 3,
+        _ => 0,
+    };
+    let constants = |pw: usize, rt: usize| {
+        [
+            ("KH", kh as f64),
+            ("KW", kw as f64),
+            ("SH", stride[0] as f64),
+            ("SW", stride[1] as f64),
+            ("DH", dilation[0] as f64),
+            ("DW", dilation[1] as f64),
+            ("PW", pw as f64),
+            ("OV", ov as f64),
+            ("PT", pt as f64),
+            ("RT", rt as f64),
+            ("ACT", act as f64),
+            ("WG", WG as f64),
+        ]
+    };
+    let entry = if registers { "conv2d_f32" } else { "conv2d_direct_f32" };
+    let kernel = Tiling { kernel: ctx.kernel(FAMILY, WGSL, entry, &constants(0, 1))?, rt: 1 };
+    let kernel_x4 = match (x4, r2) {
+        (true, true) => Some(Tiling { kernel: ctx.kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?, rt: 2 }),
+        (true, false) => Some(Tiling { kernel: ctx.kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?, rt: 1 }),
+        _ => None,
+    };
+    Ok(Box::new(Conv2d {
+        kernel,
+        kernel_x4,
+        chunks,
+        bias: ctx.upload("bias", &bt)?,
+        out_channels: o,
+        groups,
+        cg,
+        k: [kh, kw],
+        stride,
+        padding,
+        dilation,
+        ot,
+        pt,
+        beta,
+        threshold,
+    }))
+}
+
+/// Re-lays the weights `[O, cg, kh, kw]` out into 64 KiB uniform chunks: whole channel tiles
+/// while they fit, else one tile and a range of its input channels. Within a chunk:
+/// `[tile][ci][ky][kx][OT]`, zero past the group's channels.
+fn upload_chunks(ctx: &BuildCtx, w: &ParamTensor, groups: usize, tpg: usize, ov: usize) -> Result<Vec<Chunk>> {
+    let [o, cg, kh, kw] = [w.shape[0], w.shape[1], w.shape[2], w.shape[3]];
+    let (og, ot, taps) = (o / groups, 4 * ov, kh * kw);
+    let per_ci = taps * ov;
+    let (tiles_per_chunk, cic) = if cg * per_ci <= CHUNK_VEC4 { (CHUNK_VEC4 / (cg * per_ci), cg) } else { (1, CHUNK_VEC4 / per_ci) };
+    let total_tiles = groups * tpg;
+    // As many chunks as needed, balanced.
+    let tiles_per_chunk = total_tiles.div_ceil(total_tiles.div_ceil(tiles_per_chunk));
+    let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
+    if limit < (CHUNK_VEC4 * 16) as u64 {
+        return Err(Error::Limit { what: format!("uniform buffer for the weights of '{}'", ctx.node.name), needed: (CHUNK_VEC4 * 16) as u64, limit });
+    }
+    let mut chunks = Vec::new();
+    for ct0 in (0..total_tiles).step_by(tiles_per_chunk) {
+        let tiles = tiles_per_chunk.min(total_tiles - ct0);
+        for ci0 in (0..cg).step_by(cic) {
+            let cn = cic.min(cg - ci0);
+            let mut data = vec![0f32; CHUNK_VEC4 * 4];
+            for tl in 0..tiles {
+                let (g, t) = ((ct0 + tl) / tpg, (ct0 + tl) % tpg);
+                for j in 0..ot.min(og - t * ot) {
+                    let oc = g * og + t * ot + j;
+                    for cl in 0..cn {
+                        let src = (oc * cg + ci0 + cl) * taps;
+                        for (k, &v) in w.data[src..src + taps].iter().enumerate() {
+                            data[((tl * cn + cl) * taps + k) * ot + j] = v;
+                        }
+                    }
+                }
+            }
+            let buffer = ctx.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&format!("{}/weight{}", ctx.node.name, chunks.len())),
+                size: (CHUNK_VEC4 * 16) as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            ctx.gpu.queue.write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
+            chunks.push(Chunk { buffer: Arc::new(buffer), ct0, tiles, ci0, cic: cn });
+        }
+    }
+    Ok(chunks)
+}
+
+impl Conv2d {
+    fn out_hw(&self, h: usize, w: usize) -> std::result::Result<[usize; 2], String> {
+        let ho = window_out(h, self.k[0], self.stride[0], self.padding[0], self.dilation[0]).map_err(|e| format!("along H: {e}"))?;
+        let wo = window_out(w, self.k[1], self.stride[1], self.padding[1], self.dilation[1]).map_err(|e| format!("along W: {e}"))?;
+        Ok([ho, wo])
+    }
+}
+
+impl Op for Conv2d {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let [n, c, h, w] = nchw(&inputs[0], "input")?;
+        if c != self.cg * self.groups {
+            return Err(format!(
+                "input has {c} channels, but weight [{}, {}, {}, {}] with groups = {} needs {}",
+                self.out_channels,
+                self.cg,
+                self.k[0],
+                self.k[1],
+                self.groups,
+                self.cg * self.groups
+            ));
+        }
+        let [ho, wo] = self.out_hw(h, w)?;
+        Ok(vec![vec![n, self.out_channels, ho, wo]])
+    }
+
+    fn flops(&self, _: &[Shape], outputs: &[Shape]) -> u64 {
+        let out = &outputs[0];
+        2 * out.iter().product::<usize>() as u64 * (self.cg * self.k[0] * self.k[1]) as u64
+    }
+
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
+        let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
+        let [ho, wo] = [outputs[0][2], outputs[0][3]];
+        let og = self.out_channels / self.groups;
+        let tpg = og.div_ceil(self.ot);
+        let tiling = match &self.kernel_x4 {
+            Some(k) if w % 4 == 0 => k,
+            _ => &self.kernel,
+        };
+        let xtiles = wo.div_ceil(self.pt);
+        let ntiles = ho.div_ceil(tiling.rt) * xtiles;
+        let groups_px = ntiles.div_ceil(WG as usize).max(1);
+        let gx = groups_px.min(65535);
+        let zsplit = groups_px.div_ceil(gx);
+        self.chunks
+            .iter()
+            .map(|ch| {
+                let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.cg) << 1);
+                let uniform = vec![
+                    c as u32,
+                    h as u32,
+                    w as u32,
+                    ho as u32,
+                    wo as u32,
+                    self.cg as u32,
+                    og as u32,
+                    self.out_channels as u32,
+                    tpg as u32,
+                    xtiles as u32,
+                    ntiles as u32,
+                    zsplit as u32,
+                    self.padding[0] as u32,
+                    self.padding[1] as u32,
+                    fbits(self.beta),
+                    fbits(self.threshold),
+                    ch.ct0 as u32,
+                    ch.ci0 as u32,
+                    ch.cic as u32,
+                    flags,
+                ];
+                Step::Dispatch {
+                    kernel: tiling.kernel.clone(),
+                    uniform,
+                    binds: vec![Bind::Input(0), Bind::Param(ch.buffer.clone()), Bind::Param(self.bias.clone()), Bind::Output(0)],
+                    workgroups: [gx as u32, ch.tiles as u32, (n * zsplit) as u32],
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::exec::{Model, Tensor};
+    use crate::graph::{Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
+    use crate::testing::{self, assert_close, rel_l2, run_op, Rng};
+    use serde_json::json;
+
+    #[derive(Clone)]
+    struct Case {
+        n: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        o: usize,
+        k: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        dilation: [usize; 2],
+        groups: usize,
+        bias: bool,
+        act: &'static str,
+        beta: f64,
+        threshold: f64,
+    }
+
+    fn case(n: usize, c: usize, h: usize, w: usize, o: usize, k: usize) -> Case {
+        Case {
+            n,
+            c,
+            h,
+            w,
+            o,
+            k: [k, k],
+            stride: [1, 1],
+            padding: [0, 0],
+            dilation: [1, 1],
+            groups: 1,
+            bias: true,
+            act: "none",
+            beta: 1.0,
+            threshold: 20.0,
+        }
+    }
+
+    fn softplus_ref(x: f64, beta: f64, threshold: f64) -> f64 {
+        if x * beta > threshold {
+            x
+        } else {
+            (x * beta).exp().ln_1p() / beta
+        }
+    }
+
+    /// Plain f64 convolution (PyTorch semantics), then the activation.
+    fn reference(cs: &Case, x: &Tensor, w: &ParamTensor, b: Option<&ParamTensor>) -> Tensor {
+        let [n, c, h, wd] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
+        let (o, cg, kh, kw) = (cs.o, c / cs.groups, cs.k[0], cs.k[1]);
+        let og = o / cs.groups;
+        let out = |size: usize, a: usize| (size + 2 * cs.padding[a] - cs.dilation[a] * (cs.k[a] - 1) - 1) / cs.stride[a] + 1;
+        let (ho, wo) = (out(h, 0), out(wd, 1));
+        let mut y = Tensor::zeros(vec![n, o, ho, wo]);
+        for b_ in 0..n {
+            for oc in 0..o {
+                let g = oc / og;
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut s = b.map_or(0.0, |b| b.data[oc] as f64);
+                        for ci in 0..cg {
+                            for ky in 0..kh {
+                                let iy = (oy * cs.stride[0] + ky * cs.dilation[0]) as isize - cs.padding[0] as isize;
+                                if iy < 0 || iy >= h as isize {
+                                    continue;
+                                }
+                                for kx in 0..kw {
+                                    let ix = (ox * cs.stride[1] + kx * cs.dilation[1]) as isize - cs.padding[1] as isize;
+                                    if ix < 0 || ix >= wd as isize {
+                                        continue;
+                                    }
+                                    let xv = x.data[((b_ * c + g * cg + ci) * h + iy as usize) * wd + ix as usize] as f64;
+                                    let wv = w.data[((oc * cg + ci) * kh + ky) * kw + kx] as f64;
+                                    s += xv * wv;
+                                }
+                            }
+                        }
+                        let v = match cs.act {
+                            "relu" => s.max(0.0),
+                            "sigmoid" => 1.0 / (1.0 + (-s).exp()),
+                            "softplus" => softplus_ref(s, cs.beta, cs.threshold),
+                            _ => s,
+                        };
+                        y.data[((b_ * o + oc) * ho + oy) * wo + ox] = v as f32;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    fn attrs_of(cs: &Case) -> serde_json::Value {
+        let mut a = json!({
+            "stride": cs.stride, "padding": cs.padding, "dilation": cs.dilation, "groups": cs.groups, "activation": cs.act,
+        });
+        if cs.act == "softplus" {
+            a["softplus_beta"] = json!(cs.beta);
+            a["softplus_threshold"] = json!(cs.threshold);
+        }
+        a
+    }
+
+    fn params_of(cs: &Case, rng: &mut Rng) -> (ParamTensor, Option<ParamTensor>) {
+        let cg = cs.c / cs.groups;
+        let fan_in = (cg * cs.k[0] * cs.k[1]) as f32;
+        let bound = 1.0 / fan_in.sqrt();
+        let w = ParamTensor { shape: vec![cs.o, cg, cs.k[0], cs.k[1]], data: rng.vec(cs.o * cg * cs.k[0] * cs.k[1], -bound, bound) };
+        let b = cs.bias.then(|| ParamTensor { shape: vec![cs.o], data: rng.vec(cs.o, -0.5, 0.5) });
+        (w, b)
+    }
+
+    /// Runs `cs` on random inputs in ±`x_range` at its width and, when that is not a multiple
+    /// of 4, at the next multiple of 4 too (the vec4 kernels); returns the worst relative L2
+    /// error after asserting it is within `tol`. `inspect` sees each reference output.
+    fn check_with(cs: &Case, rng: &mut Rng, x_range: f32, tol: f64, inspect: &mut dyn FnMut(&Tensor)) -> f64 {
+        let (w, b) = params_of(cs, rng);
+        let mut params = vec![("weight", w.clone())];
+        if let Some(b) = &b {
+            params.push(("bias", b.clone()));
+        }
+        let mut worst = 0f64;
+        let mut widths = vec![cs.w];
+        if cs.w % 4 != 0 {
+            widths.push(cs.w.next_multiple_of(4));
+        }
+        for wd in widths {
+            let cs = Case { w: wd, ..cs.clone() };
+            let x = Tensor::new(vec![cs.n, cs.c, cs.h, cs.w], rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range)).unwrap();
+            let label = format!(
+                "N{} C{} {}x{} O{} k{:?} s{:?} p{:?} d{:?} g{} bias {} {}",
+                cs.n, cs.c, cs.h, cs.w, cs.o, cs.k, cs.stride, cs.padding, cs.dilation, cs.groups, cs.bias, cs.act
+            );
+            let got = run_op("conv2d", attrs_of(&cs), &params, std::slice::from_ref(&x), 1).unwrap_or_else(|e| panic!("{label}: {e}"));
+            let want = reference(&cs, &x, &w, b.as_ref());
+            inspect(&want);
+            assert_close(&label, &got[0], &want, tol);
+            worst = worst.max(rel_l2(&got[0].data, &want.data));
+        }
+        worst
+    }
+
+    fn check(cs: &Case, rng: &mut Rng, tol: f64) -> f64 {
+        check_with(cs, rng, 1.0, tol, &mut |_| {})
+    }
+
+    fn check_all(test: &str, cases: &[Case], rng: &mut Rng) {
+        let mut worst = 0f64;
+        for cs in cases {
+            worst = worst.max(check(cs, rng, 1e-5));
+        }
+        eprintln!("{test}: {} cases, worst relative L2 error {worst:.2e}", cases.len());
+    }
+
+    /// Kernel sizes 1 to 7 and channel counts 1 to 33 both ways, batch 2, with and without bias.
+    #[test]
+    fn conv2d_matches_reference() {
+        let mut rng = Rng::fresh("conv2d_matches_reference");
+        let mut cases = Vec::new();
+        for (k, p) in [(1, 0), (3, 1), (5, 2), (7, 3)] {
+            let mut cs = case(1, 5, 13, 31, 7, k);
+            cs.padding = [p, p];
+            cases.push(cs);
+        }
+        for (c, o) in [(1, 33), (33, 1), (3, 13), (13, 5), (7, 3), (1, 1)] {
+            let mut cs = case(2, c, 7, 13, o, 3);
+            cs.padding = [1, 1];
+            cs.bias = c != 13 && c != 1;
+            cases.push(cs);
+        }
+        check_all("conv2d_matches_reference", &cases, &mut rng);
+    }
+
+    /// Padding 0 to 3 (each start offset within the vec4 loads) and asymmetric, stride 2,
+    /// dilation 2, mixed per-axis strides and dilations.
+    #[test]
+    fn conv2d_strided_dilated_padded_match_reference() {
+        let mut rng = Rng::fresh("conv2d_strided_dilated_padded_match_reference");
+        let mut cases = Vec::new();
+        for p in [[0, 0], [1, 2], [2, 1], [3, 3]] {
+            let mut cs = case(1, 3, 9, 13, 5, 3);
+            cs.padding = p;
+            cases.push(cs);
+        }
+        let mut cs = case(1, 3, 13, 31, 13, 3);
+        cs.stride = [2, 2];
+        cs.padding = [1, 1];
+        cases.push(cs.clone());
+        cs.padding = [0, 0];
+        cs.k = [5, 5];
+        cases.push(cs);
+        let mut cs = case(1, 5, 13, 31, 7, 3);
+        cs.dilation = [2, 2];
+        cs.padding = [2, 2];
+        cases.push(cs.clone());
+        cs.dilation = [1, 2];
+        cs.padding = [1, 2];
+        cases.push(cs.clone());
+        cs.k = [3, 5];
+        cs.stride = [1, 2];
+        cs.padding = [0, 3];
+        cases.push(cs.clone());
+        cs.stride = [2, 1];
+        cs.dilation = [2, 1];
+        cs.padding = [2, 1];
+        cases.push(cs);
+        check_all("conv2d_strided_dilated_padded_match_reference", &cases, &mut rng);
+    }
+
+    /// Groups 2 (several channel tiles per group) and depthwise; 1x1 inputs, outputs narrower
+    /// than the pixel tile, single rows; windows too wide for the register span.
+    #[test]
+    fn conv2d_groups_and_odd_shapes_match_reference() {
+        let mut rng = Rng::fresh("conv2d_groups_and_odd_shapes_match_reference");
+        let mut cases = Vec::new();
+        let mut cs = case(2, 6, 13, 7, 20, 3);
+        cs.groups = 2;
+        cs.padding = [1, 1];
+        cases.push(cs.clone());
+        cs.c = 13;
+        cs.o = 13;
+        cs.groups = 13;
+        cases.push(cs.clone());
+        cs.o = 26;
+        cs.bias = false;
+        cases.push(cs);
+        let mut cs = case(1, 3, 1, 1, 5, 1);
+        cases.push(cs.clone());
+        cs.k = [3, 3];
+        cs.padding = [1, 1];
+        cases.push(cs.clone());
+        cs.h = 1;
+        cs.w = 31;
+        cases.push(cs.clone());
+        cs.h = 7;
+        cs.w = 5;
+        cs.padding = [0, 0];
+        cases.push(cs);
+        let mut cs = case(1, 3, 13, 31, 5, 3);
+        cs.dilation = [3, 11];
+        cs.padding = [3, 11];
+        cases.push(cs.clone());
+        cs.k = [9, 9];
+        cs.dilation = [1, 1];
+        cs.padding = [4, 4];
+        cases.push(cs.clone());
+        // Fewer pixels per invocation for a strided wide window; a dilation too wide for any.
+        cs.k = [3, 7];
+        cs.stride = [1, 4];
+        cs.padding = [1, 3];
+        cases.push(cs.clone());
+        cs.k = [3, 3];
+        cs.stride = [1, 1];
+        cs.dilation = [1, 16];
+        cs.padding = [1, 16];
+        cases.push(cs);
+        check_all("conv2d_groups_and_odd_shapes_match_reference", &cases, &mut rng);
+    }
+
+    #[test]
+    fn conv2d_activations_match_reference() {
+        let mut rng = Rng::fresh("conv2d_activations_match_reference");
+        let mut worst = 0f64;
+        for (act, beta, threshold) in [("relu", 1.0, 20.0), ("sigmoid", 1.0, 20.0), ("softplus", 1.0, 2.0), ("softplus", 10.0, 20.0)] {
+            let mut cs = case(2, 5, 7, 13, 9, 3);
+            cs.padding = [1, 1];
+            cs.act = act;
+            cs.beta = beta;
+            cs.threshold = threshold;
+            // Inputs large enough that beta * y falls on both sides of the threshold.
+            let (mut above, mut below) = (0, 0);
+            worst = worst.max(check_with(&cs, &mut rng, 6.0, 1e-5, &mut |want| {
+                for &y in &want.data {
+                    if y as f64 * beta > cs.threshold {
+                        above += 1;
+                    } else {
+                        below += 1;
+                    }
+                }
+            }));
+            if act == "softplus" {
+                assert!(above > 0 && below > 0, "softplus beta {beta}: {above} outputs above the threshold {threshold}, {below} below");
+            }
+        }
+        eprintln!("conv2d_activations_match_reference: worst relative L2 error {worst:.2e}");
+    }
+
+    /// Layer sizes of the NCNN-conf UNet (32 and 64 channels), and weights too large for one
+    /// uniform chunk: several channel-tile chunks, and input channels split over chunks.
+    #[test]
+    fn conv2d_large_channels_match_reference() {
+        let mut rng = Rng::fresh("conv2d_large_channels_match_reference");
+        let mut worst = 0f64;
+        for (c, o, groups) in [(32, 32, 1), (64, 40, 1), (240, 8, 1), (300, 20, 2)] {
+            let mut cs = case(1, c, 9, 20, o, 3);
+            cs.padding = [1, 1];
+            cs.groups = groups;
+            cs.act = "relu";
+            worst = worst.max(check(&cs, &mut rng, 1e-5));
+        }
+        eprintln!("conv2d_large_channels_match_reference: worst relative L2 error {worst:.2e}");
+    }
+
+    #[test]
+    fn conv2d_rejects_wrong_weight_shape() {
+        let mut rng = Rng::fresh("conv2d_rejects_wrong_weight_shape");
+        let x = Tensor::new(vec![1, 4, 5, 5], rng.vec(100, -1.0, 1.0)).unwrap();
+        // Input channels do not match the weight's.
+        let w = ParamTensor { shape: vec![2, 3, 3, 3], data: vec![0.1; 54] };
+        let e = run_op("conv2d", json!({}), &[("weight", w)], std::slice::from_ref(&x), 1).expect_err("channel mismatch accepted");
+        assert!(e.to_string().contains("weight"), "{e}");
+        // Not 4-D.
+        let w = ParamTensor { shape: vec![2, 4, 3], data: vec![0.1; 24] };
+        let e = run_op("conv2d", json!({}), &[("weight", w)], std::slice::from_ref(&x), 1).expect_err("3-D weight accepted");
+        assert!(e.to_string().contains("weight"), "{e}");
+        // Bias of the wrong length.
+        let w = ParamTensor { shape: vec![2, 4, 3, 3], data: vec![0.1; 72] };
+        let b = ParamTensor { shape: vec![3], data: vec![0.0; 3] };
+        let e = run_op("conv2d", json!({}), &[("weight", w.clone()), ("bias", b)], std::slice::from_ref(&x), 1).expect_err("bad bias accepted");
+        assert!(e.to_string().contains("bias"), "{e}");
+        // Window larger than the padded input.
+        let x = Tensor::new(vec![1, 4, 2, 5], rng.vec(40, -1.0, 1.0)).unwrap();
+        let e = run_op("conv2d", json!({}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("window larger than input accepted");
+        assert!(e.to_string().contains("window"), "{e}");
+        // Input not 4-D.
+        let mut g = testing::one_node_graph("conv2d", 1, 1, json!({}), &[("weight", w)]);
+        g.inputs[0].shape.truncate(3);
+        let x3 = Tensor::new(vec![4, 5, 5], rng.vec(100, -1.0, 1.0)).unwrap();
+        let e = testing::run_graph(g, &[x3]).expect_err("3-D input accepted");
+        assert!(e.to_string().contains("4-D"), "{e}");
+    }
+
+    #[test]
+    fn conv2d_rejects_bad_attributes() {
+        let x = Tensor::new(vec![1, 4, 5, 5], vec![0.5; 100]).unwrap();
+        let w = ParamTensor { shape: vec![2, 4, 3, 3], data: vec![0.1; 72] };
+        let e = run_op("conv2d", json!({"kernel_size": [3, 3]}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown attribute accepted");
+        assert!(e.to_string().contains("kernel_size"), "{e}");
+        let e = run_op("conv2d", json!({"activation": "tanh"}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown activation accepted");
+        assert!(e.to_string().contains("activation"), "{e}");
+        let e = run_op("conv2d", json!({"stride": [0, 1]}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("stride 0 accepted");
+        assert!(e.to_string().contains("stride"), "{e}");
+        // Groups not dividing the output channels (3 of 2) or the input channels (4 of 3).
+        let e = run_op("conv2d", json!({"groups": 3}), &[("weight", ParamTensor { shape: vec![2, 1, 3, 3], data: vec![0.1; 18] })], std::slice::from_ref(&x), 1)
+            .expect_err("groups not dividing O accepted");
+        assert!(e.to_string().contains("groups"), "{e}");
+        let e = run_op("conv2d", json!({"groups": 3}), &[("weight", ParamTensor { shape: vec![3, 1, 3, 3], data: vec![0.1; 27] })], std::slice::from_ref(&x), 1)
+            .expect_err("groups not dividing C accepted");
+        assert!(e.to_string().contains("groups"), "{e}");
+        let e = run_op("conv2d", json!({"groups": 0}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("groups 0 accepted");
+        assert!(e.to_string().contains("groups"), "{e}");
+        let e = run_op("conv2d", json!({}), &[("weight", w.clone()), ("scale", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown param accepted");
+        assert!(e.to_string().contains("scale"), "{e}");
+    }
+
+    /// `conv2d -> batch_norm -> relu`, built by hand, folds into one node and matches the
+    /// reference computed from the unfolded parameters.
+    #[test]
+    fn conv2d_batch_norm_relu_folds_and_matches_reference() {
+        let mut rng = Rng::fresh("conv2d_batch_norm_relu_folds_and_matches_reference");
+        let mut cs = case(2, 5, 9, 13, 7, 3);
+        cs.padding = [1, 1];
+        let (w, b) = params_of(&cs, &mut rng);
+        let b = b.unwrap();
+        let o = cs.o;
+        let p = |rng: &mut Rng, lo, hi| ParamTensor { shape: vec![o], data: rng.vec(o, lo, hi) };
+        let (gamma, beta, mean, var) = (p(&mut rng, 0.5, 2.0), p(&mut rng, -1.0, 1.0), p(&mut rng, -1.0, 1.0), p(&mut rng, 0.1, 3.0));
+        let sym = |s: &str| Dim::Sym(s.into());
+        let vi = |name: &str| ValueInfo { name: name.into(), dtype: "f32".into(), shape: vec![sym("N"), sym(&format!("{name}_c")), sym(&format!("{name}_h")), sym(&format!("{name}_w"))] };
+        let node = |name: &str, op: &str, i: &str, o: &str, attrs: serde_json::Value, params: &[(&str, &str)]| NodeSpec {
+            name: name.into(),
+            op: op.into(),
+            inputs: vec![i.into()],
+            outputs: vec![o.into()],
+            attrs: attrs.as_object().cloned().unwrap_or_default(),
+            params: params.iter().map(|(r, t)| (r.to_string(), t.to_string())).collect(),
+        };
+        let graph = Graph {
+            provenance: serde_json::Value::Null,
+            inputs: vec![vi("x")],
+            outputs: vec![vi("y")],
+            nodes: vec![
+                node("conv", "conv2d", "x", "t0", json!({"padding": [1, 1]}), &[("weight", "conv.w"), ("bias", "conv.b")]),
+                node("bn", "batch_norm", "t0", "t1", json!({}), &[("weight", "bn.g"), ("bias", "bn.b"), ("running_mean", "bn.m"), ("running_var", "bn.v")]),
+                node("act", "relu", "t1", "y", json!({}), &[]),
+            ],
+            params: [("conv.w", w.clone()), ("conv.b", b.clone()), ("bn.g", gamma.clone()), ("bn.b", beta.clone()), ("bn.m", mean.clone()), ("bn.v", var.clone())]
+                .into_iter()
+                .map(|(n, t)| (n.to_string(), t))
+                .collect(),
+        };
+        let model = Model::from_graph(&testing::gpu(), graph.clone(), "t").unwrap();
+        assert_eq!(model.nodes.len(), 1, "conv2d -> batch_norm -> relu should fold into one node");
+        assert_eq!(model.nodes[0].op_name, "conv2d");
+
+        let x = Tensor::new(vec![cs.n, cs.c, cs.h, cs.w], rng.vec(cs.n * cs.c * cs.h * cs.w, -1.0, 1.0)).unwrap();
+        let got = testing::run_graph(graph, std::slice::from_ref(&x)).unwrap();
+        let mut want = reference(&cs, &x, &w, Some(&b));
+        let plane = want.shape[2] * want.shape[3];
+        for (i, v) in want.data.iter_mut().enumerate() {
+            let ch = (i / plane) % o;
+            let s = gamma.data[ch] as f64 / (var.data[ch] as f64 + 1e-5).sqrt();
+            *v = ((*v as f64 - mean.data[ch] as f64) * s + beta.data[ch] as f64).max(0.0) as f32;
+        }
+        assert_close("conv2d -> batch_norm -> relu", &got[0], &want, 1e-5);
+    }
+
+    #[test]
+    fn conv2d_flops() {
+        let x = Tensor::new(vec![2, 4, 5, 5], vec![0.5; 200]).unwrap();
+        let w = ParamTensor { shape: vec![6, 2, 3, 3], data: vec![0.1; 108] };
+        let g = testing::one_node_graph("conv2d", 1, 1, json!({"groups": 2, "padding": [1, 1]}), &[("weight", w)]);
+        let model = Model::from_graph(&testing::gpu(), g, "t").unwrap();
+        let f = model.flops(&[("in0".into(), x.shape.clone())]).unwrap();
+        assert_eq!(f, 2 * 2 * 6 * 25 * 2 * 9);
+    }
+}

@@ -1,0 +1,434 @@
+// conv2d: direct convolution, register-tiled. Each invocation computes a tile of OT = 4 * OV
+// output channels x RT output rows x PT consecutive output columns, accumulating in registers.
+//
+// Written for lavapipe (llvmpipe) first, where a storage-buffer load is a loop over the SIMD
+// lanes (cost per lane and per component), a uniform-buffer load is a gather (a cheap scalar
+// load only at constant offsets) and fma() is a multiply and an add. So: the weights live in
+// uniform buffers (64 KiB chunks); the input columns an invocation needs from one input row (its
+// "span") are loaded once, as vec4s where the row layout allows, and reused by every tap and
+// every output row they contribute to; and every register index is a constant once the override
+// constants are applied: loops over taps, pixels and tile rows are unrolled by hand, guarded by
+// the overrides (dead branches fold away), and the epilogue stores one column at a time,
+// shifting the tile through registers, instead of indexing the accumulators dynamically (which
+// would put them in memory and compile very slowly).
+//
+// Kernels (ops::conv picks one per node, and per session by W):
+//   conv2d_r2_f32     RT = 2, input rows unrolled (NR <= 4), vec4 loads: W % 4 == 0.
+//   conv2d_x4_f32     RT = 1, loop over kernel rows, vec4 loads: W % 4 == 0.
+//   conv2d_f32        RT = 1, loop over kernel rows, scalar loads: any W.
+//   conv2d_direct_f32 RT = 1, loops over kernel rows and columns: any window.
+// The first three need KW <= 7 and the span within XS_MAX.
+//
+// Weight chunk layout (built once in ops::conv): for channel tile `tl` of the chunk, input
+// channel `cl` of the chunk's input-channel range and tap (ky, kx), the OT weights are
+// contiguous, zero past the group's channel count:
+//   cw[(((tl * cp.cic + cl) * KH + ky) * KW + kx) * OV + v] = channels 4v .. 4v+3 of the tile.
+// A chunk covers channel tiles `ct0 ..` and input channels `ci0 .. ci0 + cic` of each group;
+// when a group's input channels need several chunks, later chunks add to the output (`first`
+// is 0) and only the last one (`last` 1) adds the bias and applies the activation.
+//
+// Grid: x (and the part of z above N) = pixel tiles, y = channel tile within the chunk,
+// z = batch item * zsplit. A pixel tile is RT output rows x PT consecutive columns.
+
+struct ConvParams {
+    c: u32,       // input channels (all groups)
+    h: u32,
+    w: u32,
+    hout: u32,
+    wout: u32,
+    cg: u32,      // input channels per group
+    og: u32,      // output channels per group
+    o: u32,       // output channels (all groups)
+    tpg: u32,     // channel tiles per group: ceil(og / OT)
+    xtiles: u32,  // pixel tiles per output row: ceil(wout / PT)
+    ntiles: u32,  // pixel tiles per image: ceil(hout / RT) * xtiles
+    zsplit: u32,  // z workgroups per batch item
+    pad_h: i32,
+    pad_w: i32,
+    beta: f32,      // softplus beta
+    threshold: f32, // softplus threshold
+    ct0: u32,     // first channel tile of this chunk (global over groups)
+    ci0: u32,     // first input channel of this chunk, within the group
+    cic: u32,     // input channels in this chunk
+    flags: u32,   // bit 0: first chunk (overwrite), bit 1: last chunk (bias + activation)
+}
+
+override KH: u32 = 3u;
+override KW: u32 = 3u;
+override SH: u32 = 1u;
+override SW: u32 = 1u;
+override DH: u32 = 1u;
+override DW: u32 = 1u;
+// Padding along W, as a constant for the vec4 kernels (to place the span in its vec4s).
+override PW: u32 = 1u;
+// Register tile: OT = 4 * OV output channels (OV <= 2) x RT output rows (RT <= 2) x PT
+// consecutive output columns (PT <= 8).
+override OV: u32 = 2u;
+override PT: u32 = 8u;
+override RT: u32 = 1u;
+// Fused epilogue: 0 none, 1 relu, 2 sigmoid, 3 softplus.
+override ACT: u32 = 0u;
+override WG: u32 = 64u;
+
+// Input columns one invocation reads in one input row, relative to its first one.
+override SPAN: u32 = (PT - 1u) * SW + (KW - 1u) * DW + 1u;
+// The register span: element j at xs[j / 4][j % 4]; SPAN <= XS_MAX (scalar loads) or
+// XM + SPAN <= XS_MAX (vec4 loads).
+const XS_MAX: u32 = 32u;
+const ACC_MAX: u32 = 32u;
+// Input rows one tile reads per input channel (conv2d_r2_f32: NR <= 4).
+override NR: u32 = (RT - 1u) * SH + (KH - 1u) * DH + 1u;
+// vec4 kernels: the span starts XM columns into its first aligned vec4 and covers NX4 of them.
+override XM: u32 = (4u - PW % 4u) % 4u;
+override NX4: u32 = (XM + SPAN + 3u) / 4u;
+
+@group(0) @binding(0) var<uniform> cp: ConvParams;
+@group(0) @binding(1) var<storage, read> cx: array<f32>;
+// The same input viewed as vec4s (the vec4 kernels, when W is a multiple of 4).
+@group(0) @binding(1) var<storage, read> cx4: array<vec4<f32>>;
+@group(0) @binding(2) var<uniform> cw: array<vec4<f32>, 4096>;
+@group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> cy: array<f32>;
+
+// log(1 + e) accurate for small e (Goldberg's correction), as PyTorch's log1p.
+fn log1p_f32(e: f32) -> f32 {
+    let u = 1.0 + e;
+    if (u == 1.0) {
+        return e;
+    }
+    return log(u) * (e / (u - 1.0));
+}
+
+// PyTorch softplus: linear above the threshold, log1p(exp(beta x)) / beta below.
+fn softplus_f32(x: f32, beta: f32, threshold: f32) -> f32 {
+    let z = x * beta;
+    if (z > threshold) {
+        return x;
+    }
+    return log1p_f32(exp(z)) / beta;
+}
+
+fn sigmoid_f32(x: f32) -> f32 {
+    return 1.0 / (1.0 + exp(-x));
+}
+
+fn activate(v: f32) -> f32 {
+    switch ACT {
+        case 1u: { return max(v, 0.0); }
+        case 2u: { return sigmoid_f32(v); }
+        case 3u: { return softplus_f32(v, cp.beta, cp.threshold); }
+        default: { return v; }
+    }
+}
+
+// Where an invocation works; `ok` is false past the last pixel tile (it computes a clamped
+// tile and stores nothing).
+struct Tile {
+    n: u32,
+    tl: u32,   // channel tile within the chunk
+    ct: u32,   // global channel tile
+    g: u32,    // group
+    oc0: u32,  // first output channel of the tile within the group
+    oy: u32,   // first of the RT output rows
+    ox0: u32,
+    ok: bool,
+}
+
+fn locate(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> Tile {
+    var t: Tile;
+    t.n = wid.z / cp.zsplit;
+    let pg = (wid.z % cp.zsplit) * nwg.x + wid.x;
+    let tile = pg * WG + lid;
+    t.ok = tile < cp.ntiles;
+    let tl = min(tile, cp.ntiles - 1u);
+    t.oy = (tl / cp.xtiles) * RT;
+    t.ox0 = (tl % cp.xtiles) * PT;
+    t.tl = wid.y;
+    t.ct = cp.ct0 + wid.y;
+    t.g = t.ct / cp.tpg;
+    t.oc0 = (t.ct % cp.tpg) * (4u * OV);
+    return t;
+}
+
+alias Acc = array<vec4<f32>, ACC_MAX>;
+alias Span = array<vec4<f32>, 8>;
+
+// Element j of the span.
+fn xs_at(xs: ptr<function, Span>, j: u32) -> vec4<f32> {
+    return vec4<f32>((*xs)[j / 4u][j % 4u]);
+}
+
+// acc[i][p][v] += span[o + p * s] * w for the PT pixels of output row i (all indices constant
+// after inlining).
+fn tap(acc: ptr<function, Acc>, xs: ptr<function, Span>, i: u32, o: u32, s: u32, w: vec4<f32>, v: u32) {
+    let a = i * PT * OV + v;
+    (*acc)[a] = fma(xs_at(xs, o), w, (*acc)[a]);
+    if (PT > 1u) { (*acc)[a + OV] = fma(xs_at(xs, o + s), w, (*acc)[a + OV]); }
+    if (PT > 2u) { (*acc)[a + 2u * OV] = fma(xs_at(xs, o + 2u * s), w, (*acc)[a + 2u * OV]); }
+    if (PT > 3u) { (*acc)[a + 3u * OV] = fma(xs_at(xs, o + 3u * s), w, (*acc)[a + 3u * OV]); }
+    if (PT > 4u) { (*acc)[a + 4u * OV] = fma(xs_at(xs, o + 4u * s), w, (*acc)[a + 4u * OV]); }
+    if (PT > 5u) { (*acc)[a + 5u * OV] = fma(xs_at(xs, o + 5u * s), w, (*acc)[a + 5u * OV]); }
+    if (PT > 6u) { (*acc)[a + 6u * OV] = fma(xs_at(xs, o + 6u * s), w, (*acc)[a + 6u * OV]); }
+    if (PT > 7u) { (*acc)[a + 7u * OV] = fma(xs_at(xs, o + 7u * s), w, (*acc)[a + 7u * OV]); }
+}
+
+// The OV weight vec4s at b .. b + OV against span elements o + p * s, output row i.
+fn tap_all(acc: ptr<function, Acc>, xs: ptr<function, Span>, i: u32, o: u32, s: u32, b: u32) {
+    tap(acc, xs, i, o, s, cw[b], 0u);
+    if (OV > 1u) { tap(acc, xs, i, o, s, cw[b + 1u], 1u); }
+}
+
+// One input row against the KW (<= 7) taps of one (ci, ky) for output row i; weights from wb;
+// the span's column 0 is element o0.
+fn row_taps(acc: ptr<function, Acc>, xs: ptr<function, Span>, i: u32, o0: u32, wb: u32) {
+    tap_all(acc, xs, i, o0, SW, wb);
+    if (KW > 1u) { tap_all(acc, xs, i, o0 + DW, SW, wb + OV); }
+    if (KW > 2u) { tap_all(acc, xs, i, o0 + 2u * DW, SW, wb + 2u * OV); }
+    if (KW > 3u) { tap_all(acc, xs, i, o0 + 3u * DW, SW, wb + 3u * OV); }
+    if (KW > 4u) { tap_all(acc, xs, i, o0 + 4u * DW, SW, wb + 4u * OV); }
+    if (KW > 5u) { tap_all(acc, xs, i, o0 + 5u * DW, SW, wb + 5u * OV); }
+    if (KW > 6u) { tap_all(acc, xs, i, o0 + 6u * DW, SW, wb + 6u * OV); }
+}
+
+// Input row r (of NR) of the tile against output row i, as kernel row ky = (r - i * SH) / DH
+// when that is one; wci is the weight offset of the input channel.
+fn tile_row_out(acc: ptr<function, Acc>, xs: ptr<function, Span>, r: u32, i: u32, o0: u32, wci: u32) {
+    if (i < RT && r >= i * SH) {
+        let d = r - i * SH;
+        if (d % DH == 0u && d / DH < KH) {
+            row_taps(acc, xs, i, o0, wci + (d / DH) * KW * OV);
+        }
+    }
+}
+
+// Input row r of the tile against both output rows (r constant after inlining).
+fn tile_row(acc: ptr<function, Acc>, xs: ptr<function, Span>, r: u32, o0: u32, wci: u32) {
+    tile_row_out(acc, xs, r, 0u, o0, wci);
+    tile_row_out(acc, xs, r, 1u, o0, wci);
+}
+
+// Input column `col` of the row at `rowbase` (flat index of its column 0); 0 outside.
+fn xload(rowbase: i32, col: i32, rv: bool) -> f32 {
+    let ok = rv && col >= 0 && col < i32(cp.w);
+    return select(0.0, cx[select(0, rowbase + col, ok)], ok);
+}
+
+// Four consecutive span elements 4k .. 4k + 3 starting at column s0, scalar loads, the ones
+// past `n` left 0.
+fn xload_4(rowbase: i32, s0: i32, k: u32, n: u32, rv: bool) -> vec4<f32> {
+    let c = s0 + 4 * i32(k);
+    var q = vec4<f32>(0.0);
+    q.x = xload(rowbase, c, rv);
+    if (n > 4u * k + 1u) { q.y = xload(rowbase, c + 1, rv); }
+    if (n > 4u * k + 2u) { q.z = xload(rowbase, c + 2, rv); }
+    if (n > 4u * k + 3u) { q.w = xload(rowbase, c + 3, rv); }
+    return q;
+}
+
+// The span of one row with scalar loads (any W): element j = column s0 + j.
+fn load_span(xs: ptr<function, Span>, rowbase: i32, s0: i32, rv: bool) {
+    (*xs)[0] = xload_4(rowbase, s0, 0u, SPAN, rv);
+    if (SPAN > 4u) { (*xs)[1] = xload_4(rowbase, s0, 1u, SPAN, rv); }
+    if (SPAN > 8u) { (*xs)[2] = xload_4(rowbase, s0, 2u, SPAN, rv); }
+    if (SPAN > 12u) { (*xs)[3] = xload_4(rowbase, s0, 3u, SPAN, rv); }
+    if (SPAN > 16u) { (*xs)[4] = xload_4(rowbase, s0, 4u, SPAN, rv); }
+    if (SPAN > 20u) { (*xs)[5] = xload_4(rowbase, s0, 5u, SPAN, rv); }
+    if (SPAN > 24u) { (*xs)[6] = xload_4(rowbase, s0, 6u, SPAN, rv); }
+    if (SPAN > 28u) { (*xs)[7] = xload_4(rowbase, s0, 7u, SPAN, rv); }
+}
+
+// Aligned vec4 of columns c .. c + 3 (c a multiple of 4); with W a multiple of 4 it lies wholly
+// inside or wholly outside the row.
+fn xload4(rowbase: i32, c: i32, rv: bool) -> vec4<f32> {
+    let ok = rv && c >= 0 && c < i32(cp.w);
+    return select(vec4<f32>(0.0), cx4[select(0, (rowbase + c) / 4, ok)], ok);
+}
+
+// The first aligned vec4 of the span: only its components XM .. 3 are used, loaded alone
+// when there are at most two of them (a load costs per component and per lane on lavapipe).
+fn xload4_head(rowbase: i32, c: i32, rv: bool) -> vec4<f32> {
+    let ok = rv && c >= 0 && c < i32(cp.w);
+    let k = select(0, (rowbase + c) / 4, ok);
+    if (XM == 3u) {
+        return vec4<f32>(0.0, 0.0, 0.0, select(0.0, cx4[k].w, ok));
+    }
+    if (XM == 2u) {
+        return vec4<f32>(0.0, 0.0, select(0.0, cx4[k].z, ok), select(0.0, cx4[k].w, ok));
+    }
+    return select(vec4<f32>(0.0), cx4[k], ok);
+}
+
+// The span of one row from aligned vec4 loads: element j = column a + j, a = s0 - XM.
+fn load_span4(xs: ptr<function, Span>, rowbase: i32, a: i32, rv: bool) {
+    (*xs)[0] = xload4_head(rowbase, a, rv);
+    if (NX4 > 1u) { (*xs)[1] = xload4(rowbase, a + 4, rv); }
+    if (NX4 > 2u) { (*xs)[2] = xload4(rowbase, a + 8, rv); }
+    if (NX4 > 3u) { (*xs)[3] = xload4(rowbase, a + 12, rv); }
+    if (NX4 > 4u) { (*xs)[4] = xload4(rowbase, a + 16, rv); }
+    if (NX4 > 5u) { (*xs)[5] = xload4(rowbase, a + 20, rv); }
+    if (NX4 > 6u) { (*xs)[6] = xload4(rowbase, a + 24, rv); }
+    if (NX4 > 7u) { (*xs)[7] = xload4(rowbase, a + 28, rv); }
+}
+
+// Stores channels 4v .. 4v + 3 of pixel 0 of tile row i at output column ox: bias (last
+// chunk), plus the partial sum of earlier chunks (unless first), activation (last chunk).
+fn store_px0(t: Tile, acc: ptr<function, Acc>, ox: u32, i: u32, v: u32) {
+    if (i >= RT || v >= OV) {
+        return;
+    }
+    let oy = t.oy + i;
+    if (oy >= cp.hout) {
+        return;
+    }
+    let first = (cp.flags & 1u) != 0u;
+    let last = (cp.flags & 2u) != 0u;
+    let val = (*acc)[i * PT * OV + v] + select(vec4<f32>(0.0), cb[t.ct * OV + v], last);
+    let oc = t.oc0 + 4u * v;
+    let plane = cp.hout * cp.wout;
+    let k = ((t.n * cp.o + t.g * cp.og + oc) * cp.hout + oy) * cp.wout + ox;
+    for (var j = 0u; j < 4u; j++) {
+        if (oc + j < cp.og) {
+            let kj = k + j * plane;
+            var s = val[j];
+            if (!first) {
+                s += cy[kj];
+            }
+            if (last) {
+                s = activate(s);
+            }
+            cy[kj] = s;
+        }
+    }
+}
+
+// Moves every row of the tile one pixel to the left (constant indices only).
+fn shift_px(acc: ptr<function, Acc>) {
+    for (var i = 0u; i < RT; i++) {
+        for (var p = 0u; p + 1u < PT; p++) {
+            for (var v = 0u; v < OV; v++) {
+                let k = (i * PT + p) * OV + v;
+                (*acc)[k] = (*acc)[k + OV];
+            }
+        }
+    }
+}
+
+// Guarded stores of the tile, one output column at a time: the loop's trip count is dynamic so
+// that it stays a loop (small code), and the accumulators are indexed by constants only (a
+// dynamically indexed accumulator array would leave registers and compile slowly).
+fn store_tile(t: Tile, acc: ptr<function, Acc>) {
+    if (!t.ok) {
+        return;
+    }
+    let np = min(PT, cp.wout - t.ox0);
+    for (var p = 0u; p < np; p++) {
+        let ox = t.ox0 + p;
+        store_px0(t, acc, ox, 0u, 0u);
+        store_px0(t, acc, ox, 0u, 1u);
+        store_px0(t, acc, ox, 1u, 0u);
+        store_px0(t, acc, ox, 1u, 1u);
+        shift_px(acc);
+    }
+}
+
+// RT = 2, vec4 loads: for each input channel, the NR (<= 4) input rows of the two output rows,
+// each loaded once and applied to every (output row, kernel row) pair it belongs to.
+@compute @workgroup_size(WG)
+fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let t = locate(wid, nwg, lid);
+    var acc: Acc;
+    let a = i32(t.ox0 * SW) - i32(PW) - i32(XM);
+    let iy0 = i32(t.oy * SH) - cp.pad_h;
+    let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
+    let h = i32(cp.h);
+    let w = i32(cp.w);
+    for (var ci = 0u; ci < cp.cic; ci++) {
+        let plane = i32((cin0 + ci) * cp.h);
+        let wci = (t.tl * cp.cic + ci) * KH * KW * OV;
+        var xs: Span;
+        load_span4(&xs, (plane + iy0) * w, a, iy0 >= 0 && iy0 < h);
+        tile_row(&acc, &xs, 0u, XM, wci);
+        if (NR > 1u) { load_span4(&xs, (plane + iy0 + 1) * w, a, iy0 + 1 >= 0 && iy0 + 1 < h); tile_row(&acc, &xs, 1u, XM, wci); }
+        if (NR > 2u) { load_span4(&xs, (plane + iy0 + 2) * w, a, iy0 + 2 >= 0 && iy0 + 2 < h); tile_row(&acc, &xs, 2u, XM, wci); }
+        if (NR > 3u) { load_span4(&xs, (plane + iy0 + 3) * w, a, iy0 + 3 >= 0 && iy0 + 3 < h); tile_row(&acc, &xs, 3u, XM, wci); }
+    }
+    store_tile(t, &acc);
+}
+
+// RT = 1, vec4 loads, a loop over the kernel rows.
+@compute @workgroup_size(WG)
+fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let t = locate(wid, nwg, lid);
+    var acc: Acc;
+    let a = i32(t.ox0 * SW) - i32(PW) - i32(XM);
+    let iy0 = i32(t.oy * SH) - cp.pad_h;
+    let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
+    for (var ci = 0u; ci < cp.cic; ci++) {
+        let plane = i32((cin0 + ci) * cp.h);
+        for (var ky = 0u; ky < KH; ky++) {
+            let iy = iy0 + i32(ky * DH);
+            var xs: Span;
+            load_span4(&xs, (plane + iy) * i32(cp.w), a, iy >= 0 && iy < i32(cp.h));
+            row_taps(&acc, &xs, 0u, XM, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
+        }
+    }
+    store_tile(t, &acc);
+}
+
+// RT = 1, scalar loads (any W), a loop over the kernel rows.
+@compute @workgroup_size(WG)
+fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let t = locate(wid, nwg, lid);
+    var acc: Acc;
+    let s0 = i32(t.ox0 * SW) - cp.pad_w;
+    let iy0 = i32(t.oy * SH) - cp.pad_h;
+    let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
+    for (var ci = 0u; ci < cp.cic; ci++) {
+        let plane = i32((cin0 + ci) * cp.h);
+        for (var ky = 0u; ky < KH; ky++) {
+            let iy = iy0 + i32(ky * DH);
+            var xs: Span;
+            load_span(&xs, (plane + iy) * i32(cp.w), s0, iy >= 0 && iy < i32(cp.h));
+            row_taps(&acc, &xs, 0u, 0u, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
+        }
+    }
+    store_tile(t, &acc);
+}
+
+// Any window (RT = 1): dynamic loops over kernel rows and columns, each tap loading its PT
+// input columns directly (tall or wide kernels, wide dilations).
+@compute @workgroup_size(WG)
+fn conv2d_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let t = locate(wid, nwg, lid);
+    var acc: Acc;
+    let s0 = i32(t.ox0 * SW) - cp.pad_w;
+    let iy0 = i32(t.oy * SH) - cp.pad_h;
+    let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
+    for (var ci = 0u; ci < cp.cic; ci++) {
+        let xplane = i32((cin0 + ci) * cp.h);
+        for (var ky = 0u; ky < KH; ky++) {
+            let iy = iy0 + i32(ky * DH);
+            let rv = iy >= 0 && iy < i32(cp.h);
+            let rowbase = (xplane + iy) * i32(cp.w);
+            let wrow = ((t.tl * cp.cic + ci) * KH + ky) * KW * OV;
+            for (var kx = 0u; kx < KW; kx++) {
+                let c = s0 + i32(kx * DW);
+                var xs: Span;
+                xs[0].x = xload(rowbase, c, rv);
+                if (PT > 1u) { xs[0].y = xload(rowbase, c + i32(SW), rv); }
+                if (PT > 2u) { xs[0].z = xload(rowbase, c + 2 * i32(SW), rv); }
+                if (PT > 3u) { xs[0].w = xload(rowbase, c + 3 * i32(SW), rv); }
+                if (PT > 4u) { xs[1].x = xload(rowbase, c + 4 * i32(SW), rv); }
+                if (PT > 5u) { xs[1].y = xload(rowbase, c + 5 * i32(SW), rv); }
+                if (PT > 6u) { xs[1].z = xload(rowbase, c + 6 * i32(SW), rv); }
+                if (PT > 7u) { xs[1].w = xload(rowbase, c + 7 * i32(SW), rv); }
+                tap_all(&acc, &xs, 0u, 0u, 1u, wrow + kx * OV);
+            }
+        }
+    }
+    store_tile(t, &acc);
+}
