@@ -1,12 +1,11 @@
 use super::parse_size;
-use depthc::{Context, Model, Result, Session, Tensor};
-use std::path::PathBuf;
+use depthc::{Context, Result, Session, Tensor};
 use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Model file.
-    model: PathBuf,
+    /// Model file or built-in model name.
+    model: String,
     /// Input size HxW.
     #[arg(long, default_value = "352x1216")]
     size: String,
@@ -36,7 +35,7 @@ pub fn main(args: BenchArgs) -> Result<()> {
     let (h, w) = parse_size(&args.size)?;
     let ctx = Context::new()?;
     println!("device: {}", ctx.describe());
-    let model = Model::load(&ctx, &args.model)?;
+    let model = depthc::models::resolve(&ctx, &args.model)?;
     let shapes = model.input_shapes_for(1, h, w)?;
     let inputs: Vec<(String, Tensor)> = shapes.iter().map(|(n, s)| (n.clone(), synthetic(s, n))).collect();
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
@@ -53,7 +52,7 @@ pub fn main(args: BenchArgs) -> Result<()> {
     let median = times[times.len() / 2];
     println!(
         "{}: {h}x{w}, {:.2} GFLOP, median {:.1} ms over {} runs (min {:.1}), {:.2} GFLOP/s",
-        args.model.display(),
+        args.model,
         flops as f64 / 1e9,
         median * 1e3,
         times.len(),

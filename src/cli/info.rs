@@ -1,11 +1,10 @@
 use super::{human_bytes, parse_size};
-use depthc::{Context, Model, Result, Session};
-use std::path::PathBuf;
+use depthc::{Context, Result, Session};
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
-    /// Model file (.safetensors with a depthc graph).
-    model: PathBuf,
+    /// Model file (.safetensors with a depthc graph) or a built-in model name.
+    model: String,
     /// Input size HxW for FLOPs and planned memory.
     #[arg(long, default_value = "352x1216")]
     size: String,
@@ -17,8 +16,8 @@ pub struct InfoArgs {
 pub fn main(args: InfoArgs) -> Result<()> {
     let (h, w) = parse_size(&args.size)?;
     let ctx = Context::new()?;
-    let model = Model::load(&ctx, &args.model)?;
-    println!("model: {}", args.model.display());
+    let model = depthc::models::resolve(&ctx, &args.model)?;
+    println!("model: {}", args.model);
     if let Some(p) = model.provenance.as_object() {
         for (k, v) in p {
             match v {

@@ -1,12 +1,12 @@
 use depthc::io::{images, tensors};
-use depthc::{Context, Error, Model, Result, Session, Tensor};
+use depthc::{Context, Error, Result, Session, Tensor};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// Model file (.safetensors with a depthc graph).
-    model: PathBuf,
+    /// Model file (.safetensors with a depthc graph) or a built-in model name.
+    model: String,
     /// NAME=FILE, once per model input. FILE: .safetensors (the tensor NAME, or its only
     /// tensor), a KITTI uint16 depth PNG (metres = value/256), an 8-bit RGB PNG (0–1), or .exr.
     #[arg(long = "input", short = 'i', value_name = "NAME=FILE", required = true)]
@@ -31,7 +31,7 @@ fn load_input(name: &str, file: &Path) -> Result<Tensor> {
 pub fn main(args: RunArgs) -> Result<()> {
     let ctx = Context::new()?;
     eprintln!("device: {}", ctx.describe());
-    let model = Model::load(&ctx, &args.model)?;
+    let model = depthc::models::resolve(&ctx, &args.model)?;
     let mut inputs: Vec<(String, Tensor)> = Vec::new();
     for spec in &args.inputs {
         let (name, file) = spec.split_once('=').ok_or_else(|| Error::input(spec, "expected NAME=FILE"))?;

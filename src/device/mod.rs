@@ -119,6 +119,9 @@ impl Context {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Gpu(format!("adapter '{}' refused a device: {e}", adapter_info.name)))?;
+        // wgpu panics on errors outside an error scope by default; everything depthc does runs in
+        // a scope (`Context::scoped`), so anything reaching here is reported, not fatal.
+        device.on_uncaptured_error(Arc::new(|e| eprintln!("depthc: uncaptured GPU error: {e}")));
         Ok(Arc::new(Context {
             device,
             queue,

@@ -266,17 +266,19 @@ impl<'m> Session<'m> {
     /// benchmarks only: the per-node waits make the total slower than [`Session::run`].
     pub fn profile(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Vec<(usize, Duration)>> {
         let ctx = self.model.ctx.clone();
-        self.upload_inputs(inputs)?;
-        ctx.submit_and_wait(ctx.device.create_command_encoder(&Default::default()).finish(), &[])?;
-        let mut times = Vec::new();
-        for (node, range) in self.node_ranges.clone() {
-            let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("depthc/profile") });
-            self.record(&mut encoder, range);
-            let t0 = Instant::now();
-            ctx.submit_and_wait(encoder.finish(), &[])?;
-            times.push((node, t0.elapsed()));
-        }
-        Ok(times)
+        ctx.scoped("profiling the model", || {
+            self.upload_inputs(inputs)?;
+            ctx.submit_and_wait(ctx.device.create_command_encoder(&Default::default()).finish(), &[])?;
+            let mut times = Vec::new();
+            for (node, range) in self.node_ranges.clone() {
+                let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("depthc/profile") });
+                self.record(&mut encoder, range);
+                let t0 = Instant::now();
+                ctx.submit_and_wait(encoder.finish(), &[])?;
+                times.push((node, t0.elapsed()));
+            }
+            Ok(times)
+        })
     }
 
     /// The dispatch count of one run.
