@@ -9,6 +9,7 @@
 //! # Ok::<(), depthc::Error>(())
 //! ```
 
+pub mod batch;
 pub mod device;
 pub mod error;
 pub mod exec;

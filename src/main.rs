@@ -28,6 +28,8 @@ enum Command {
     Project(cli::project::ProjectArgs),
     /// Generate seeded synthetic frames (sparse LiDAR, dense ground truth, image) with exact ground truth.
     Synth(cli::synth::SynthArgs),
+    /// Complete a whole dataset: every sparse depth file into an output folder (resumable, shardable).
+    Complete(cli::complete::CompleteArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => cli::eval::main(a),
         Command::Project(a) => cli::project::main(a),
         Command::Synth(a) => cli::synth::main(a),
+        Command::Complete(a) => cli::complete::main(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,4 +1,5 @@
 pub mod bench;
+pub mod complete;
 pub mod devices;
 pub mod eval;
 pub mod info;

@@ -4,4 +4,5 @@ pub mod calib;
 pub mod images;
 pub mod lidar;
 pub mod model;
+pub mod preview;
 pub mod tensors;
