@@ -165,10 +165,17 @@ fn eval_rejects_different_file_counts_and_bad_crop() {
     write_png(&gd.join("a.png"), &[&[2.0]]);
     write_png(&gd.join("b.png"), &[&[2.0]]);
     write_png(&pd.join("a.png"), &[&[2.0]]);
+    // Paired by name: b has no prediction and is listed, not scored.
+    let out = eval(&["--pred", pd.to_str().unwrap(), "--gt", gd.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("have no prediction and are not scored: b"));
+    // A prediction without ground truth of its name, and counts that differ: an error naming it.
+    write_png(&pd.join("c.png"), &[&[2.0]]);
+    write_png(&pd.join("d.png"), &[&[2.0]]);
     let out = eval(&["--pred", pd.to_str().unwrap(), "--gt", gd.to_str().unwrap()]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("1 prediction files but 2 ground-truth files"), "{stderr}");
+    assert!(stderr.contains("3 prediction files but 2 ground-truth files") && stderr.contains("no ground truth named like c, d"), "{stderr}");
     let out = eval(&["--pred", pd.to_str().unwrap(), "--gt", pd.to_str().unwrap(), "--crop", "nyu"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown crop 'nyu'"));

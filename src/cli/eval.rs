@@ -12,7 +12,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pred: PathBuf,
     /// Ground truth: a folder of KITTI uint16 depth PNGs, or one file. Files are paired with the
-    /// predictions by sorted name.
+    /// predictions by name (or by sorted position when no names match and the counts agree).
     #[arg(long)]
     gt: PathBuf,
     /// Score the predictions as they are, without the devkit's background fill of missing pixels.
@@ -41,19 +41,37 @@ fn list(dir: &Path, allow_exr: bool) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// The (prediction, ground truth) pairs.
+/// The (prediction, ground truth) pairs: by file stem when every prediction has a ground truth
+/// of the same stem (ground truth without a prediction is listed and skipped); otherwise, when
+/// the counts agree, by sorted position as the devkit does.
 fn pairs(pred: &Path, gt: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
     match (pred.is_dir(), gt.is_dir()) {
         (true, true) => {
             let (p, g) = (list(pred, true)?, list(gt, false)?);
-            if p.len() != g.len() {
-                return Err(Error::io(
-                    pred,
-                    format!("{} prediction files but {} ground-truth files in {} (files are paired by sorted name)", p.len(), g.len(), gt.display()),
-                ));
-            }
             if g.is_empty() {
                 return Err(Error::io(gt, "no .png ground-truth files"));
+            }
+            let stem = |x: &PathBuf| x.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+            let by_stem: Vec<Option<&PathBuf>> = p.iter().map(|x| g.iter().find(|y| stem(y) == stem(x))).collect();
+            if !p.is_empty() && by_stem.iter().all(Option::is_some) {
+                let unused: Vec<String> = g.iter().filter(|y| !p.iter().any(|x| stem(x) == stem(y))).map(stem).collect();
+                if !unused.is_empty() {
+                    eprintln!("note: {} ground-truth files have no prediction and are not scored: {}", unused.len(), unused.join(", "));
+                }
+                return Ok(p.iter().cloned().zip(by_stem.into_iter().flatten().cloned()).collect());
+            }
+            if p.len() != g.len() {
+                let missing: Vec<String> = p.iter().zip(&by_stem).filter(|(_, m)| m.is_none()).map(|(x, _)| stem(x)).take(5).collect();
+                return Err(Error::io(
+                    pred,
+                    format!(
+                        "{} prediction files but {} ground-truth files in {}, and no ground truth named like {} (files are paired by name, or by sorted position when the counts agree)",
+                        p.len(),
+                        g.len(),
+                        gt.display(),
+                        missing.join(", ")
+                    ),
+                ));
             }
             Ok(p.into_iter().zip(g).collect())
         }
