@@ -12,7 +12,17 @@ use std::sync::Arc;
 pub const DEFAULT_MODEL: &str = "ipbasic-gaussian-extrapolate";
 
 /// Built-in name → graph JSON (weights-free graphs; see `weights-format/SPEC.md`).
-pub const BUILTINS: &[(&str, &str)] = &[];
+///
+/// IP-Basic (Ku et al., CRV 2018), written from the paper as graphs of the image-processing ops;
+/// `weights-format/reference/ipbasic.py` is the step-by-step reference they are checked against.
+pub const BUILTINS: &[(&str, &str)] = &[
+    // fill_in_fast(max_depth=100, extrapolate=False, blur_type='bilateral')
+    ("ipbasic-fast", include_str!("ipbasic_fast.json")),
+    // fill_in_fast(max_depth=100, extrapolate=True, blur_type='gaussian'): the paper's KITTI setup
+    ("ipbasic-gaussian-extrapolate", include_str!("ipbasic_gaussian_extrapolate.json")),
+    // fill_in_multiscale(max_depth=100, extrapolate=False, blur_type='bilateral')
+    ("ipbasic-multiscale", include_str!("ipbasic_multiscale.json")),
+];
 
 /// The graph of a built-in model.
 pub fn builtin_graph(name: &str) -> Option<Result<Graph>> {

@@ -7,7 +7,10 @@
 pub mod attrs;
 pub mod concat;
 pub mod conv;
+pub mod depthmap;
 pub mod elementwise;
+pub mod filters;
+pub mod morphology;
 pub mod nconv;
 pub mod pad;
 pub mod pool;
@@ -169,6 +172,14 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("softplus", elementwise::build_unary),
     ("greater", elementwise::build_unary),
     ("scale", elementwise::build_unary),
+    ("dilate", morphology::build_morphology),
+    ("erode", morphology::build_morphology),
+    ("median_blur", filters::build_median_blur),
+    ("gaussian_blur", filters::build_gaussian_blur),
+    ("bilateral_filter", filters::build_bilateral_filter),
+    ("invert_valid", depthmap::build_invert_valid),
+    ("select", depthmap::build_select),
+    ("column_fill_up", depthmap::build_column_fill_up),
 ];
 
 /// Builds the op for `node`, or says the op is unknown.

@@ -1,0 +1,106 @@
+// Small depth-map ops: `invert_valid`, `select` and `column_fill_up` (see ops::depthmap).
+// Per-element kernels: linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid
+// (see ops::grid_1d). The column kernel runs one invocation per column (64 lanes per group),
+// index = plane * w + x.
+
+// ---- invert_valid: x > threshold -> max - x, else x -------------------------------------------
+struct InvertParams {
+    n: u32,
+    threshold: f32,
+    max_value: f32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> iv: InvertParams;
+@group(0) @binding(1) var<storage, read> iv_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> iv_y: array<f32>;
+
+@compute @workgroup_size(256)
+fn invert_valid_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                    @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    if (i >= iv.n) {
+        return;
+    }
+    let x = iv_x[i];
+    iv_y[i] = select(x, iv.max_value - x, x > iv.threshold);
+}
+
+// ---- select: y where the test on cond holds (and mask != 0), else x ----------------------------
+struct SelectParams {
+    n: u32,
+    mode: u32,      // 0 fill_empty: cond < threshold; 1 replace_valid: cond > threshold
+    threshold: f32,
+    use_mask: u32,  // 0: the mask binding is a placeholder
+}
+
+@group(0) @binding(0) var<uniform> sp: SelectParams;
+@group(0) @binding(1) var<storage, read> sp_x: array<f32>;
+@group(0) @binding(2) var<storage, read> sp_y: array<f32>;
+@group(0) @binding(3) var<storage, read> sp_cond: array<f32>;
+@group(0) @binding(4) var<storage, read> sp_mask: array<f32>;
+@group(0) @binding(5) var<storage, read_write> sp_out: array<f32>;
+
+@compute @workgroup_size(256)
+fn select_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    if (i >= sp.n) {
+        return;
+    }
+    let c = sp_cond[i];
+    var take = select((c < sp.threshold), (c > sp.threshold), sp.mode == 1u);
+    if (sp.use_mask != 0u) {
+        take = take && sp_mask[i] != 0.0;
+    }
+    sp_out[i] = select(sp_x[i], sp_y[i], take);
+}
+
+// ---- column_fill_up: per column, find the top-most x > threshold -------------------------------
+struct ColumnParams {
+    columns: u32, // N * C * W
+    h: u32,
+    w: u32,
+    mode: u32,    // 0: copy the top-most valid value upwards; 1: mask (0 above it, 1 elsewhere)
+    threshold: f32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+}
+
+@group(0) @binding(0) var<uniform> cf: ColumnParams;
+@group(0) @binding(1) var<storage, read> cf_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> cf_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn column_fill_up_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                      @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * 64u + lid;
+    if (i >= cf.columns) {
+        return;
+    }
+    let w = cf.w;
+    let col = (i / w) * cf.h * w + i % w;
+    // Top-most valid row; h when the column has none (then nothing lies above it).
+    var top = cf.h;
+    var value = 0.0;
+    for (var y = 0u; y < cf.h; y++) {
+        let v = cf_x[col + y * w];
+        if (v > cf.threshold) {
+            top = y;
+            value = v;
+            break;
+        }
+    }
+    if (top == cf.h) {
+        top = 0u;
+    }
+    for (var y = 0u; y < cf.h; y++) {
+        let above = y < top;
+        if (cf.mode == 1u) {
+            cf_y[col + y * w] = select(1.0, 0.0, above);
+        } else {
+            cf_y[col + y * w] = select(cf_x[col + y * w], value, above);
+        }
+    }
+}

@@ -1,0 +1,223 @@
+// Grey-scale dilation (maximum) and erosion (minimum) over a footprint, OpenCV semantics:
+// anchor at the centre, pixels outside the image ignored (a pixel whose footprint lies wholly
+// outside gets -inf for dilation, +inf for erosion).
+// Per-pixel kernels run on a row grid (ops::morphology::grid_rows): 64 pixels of one row per
+// workgroup, x = wid.x * 64 + lid, y = wid.y, plane = wid.z. The column kernel runs one invocation
+// per column: index = (wid.y * num_workgroups.x + wid.x) * 64 + lid (ops::grid_1d) = plane * w + x.
+
+// true: dilate (max), false: erode (min).
+override MORPH_MAX: bool = true;
+
+struct MorphParams {
+    total: u32, // pixels (direct) or columns (cols)
+    h: u32,
+    w: u32,
+    arg: u32,   // direct: number of offsets; cols: radius along H
+    rh: u32,    // direct: footprint radius along H
+    rw: u32,    // along W
+    _p0: u32,
+    _p1: u32,
+}
+
+fn morph_identity() -> f32 {
+    if (MORPH_MAX) {
+        return bitcast<f32>(0xff800000u); // -inf
+    }
+    return bitcast<f32>(0x7f800000u);     // +inf
+}
+
+fn morph_op(a: f32, b: f32) -> f32 {
+    if (MORPH_MAX) {
+        return max(a, b);
+    }
+    return min(a, b);
+}
+
+// ---- direct: any footprint, as a list of (dy, dx) offsets --------------------------------------
+@group(0) @binding(0) var<uniform> md: MorphParams;
+@group(0) @binding(1) var<storage, read> md_x: array<f32>;
+@group(0) @binding(2) var<storage, read> md_offsets: array<vec2<i32>>;
+@group(0) @binding(3) var<storage, read_write> md_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn morph_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    if (wid.x * 64u + lid >= md.w) {
+        return;
+    }
+    let x = i32(wid.x * 64u + lid);
+    let y = i32(wid.y);
+    let base = wid.z * md.h * md.w;
+    let i = base + u32(y) * md.w + u32(x);
+    let h = i32(md.h);
+    let w = i32(md.w);
+    var m = morph_identity();
+    let rh = i32(md.rh);
+    let rw = i32(md.rw);
+    if (y >= rh && y + rh < h && x >= rw && x + rw < w) {
+        // Interior: the whole footprint lies in the image.
+        for (var k = 0u; k < md.arg; k++) {
+            let o = md_offsets[k];
+            m = morph_op(m, md_x[u32(i32(i) + o.x * w + o.y)]);
+        }
+    } else {
+        for (var k = 0u; k < md.arg; k++) {
+            let o = md_offsets[k];
+            let yy = y + o.x;
+            let xx = x + o.y;
+            if (yy >= 0 && yy < h && xx >= 0 && xx < w) {
+                m = morph_op(m, md_x[base + u32(yy * w + xx)]);
+            }
+        }
+    }
+    md_y[i] = m;
+}
+
+// ---- direct, row spans: footprints whose rows are each one contiguous run (diamond, cross, and
+// the row pass of a full rectangle, one run [-r, r]) -------------------------------------------
+const MAX_SPANS: u32 = 64u;
+
+struct SpanParams {
+    total: u32,
+    h: u32,
+    w: u32,
+    rows: u32,                           // spans in use
+    _rh: u32,
+    rw: u32,                             // along W
+    _p0: u32,
+    _p1: u32,
+    spans: array<vec4<i32>, MAX_SPANS>,  // (dy, dx0, dx1, 0): the row dy covers dx0..=dx1
+}
+
+@group(0) @binding(0) var<uniform> ms: SpanParams;
+@group(0) @binding(1) var<storage, read> ms_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ms_y: array<f32>;
+
+// Each invocation computes 4 consecutive pixels of a row (x0 .. x0 + 3), so a run of length L is
+// read once as L + 3 values shared by the 4 outputs instead of 4 L reads. Workgroups of 64
+// invocations cover 256 pixels: x0 = (wid.x * 64 + lid) * 4, y = wid.y, plane = wid.z.
+@compute @workgroup_size(64)
+fn morph_spans_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let x0 = i32((wid.x * 64u + lid) * 4u);
+    let w = i32(ms.w);
+    let h = i32(ms.h);
+    if (x0 >= w) {
+        return;
+    }
+    let y = i32(wid.y);
+    let base = i32(wid.z * ms.h * ms.w);
+    let id = morph_identity();
+    var m0 = id;
+    var m1 = id;
+    var m2 = id;
+    var m3 = id;
+    let inside = x0 >= i32(ms.rw) && x0 + 3 + i32(ms.rw) < w;
+    for (var k = 0u; k < ms.rows; k++) {
+        let s = ms.spans[k];
+        let yy = y + s.x;
+        if (yy < 0 || yy >= h) {
+            continue;
+        }
+        let row = base + yy * w + x0 + s.y; // position of j = 0
+        let len = s.z - s.y;                // output p reads j in [p, p + len]
+        for (var j = 0; j <= len + 3; j++) {
+            var v: f32;
+            if (inside) {
+                v = ms_x[u32(row + j)];
+            } else {
+                let xx = x0 + s.y + j;
+                v = select(id, ms_x[u32(row + j - xx + clamp(xx, 0, w - 1))], xx >= 0 && xx < w);
+            }
+            if (j <= len) {
+                m0 = morph_op(m0, v);
+            }
+            if (j >= 1 && j <= len + 1) {
+                m1 = morph_op(m1, v);
+            }
+            if (j >= 2 && j <= len + 2) {
+                m2 = morph_op(m2, v);
+            }
+            if (j >= 3) {
+                m3 = morph_op(m3, v);
+            }
+        }
+    }
+    let o = u32(base + y * w + x0);
+    ms_y[o] = m0;
+    if (x0 + 1 < w) {
+        ms_y[o + 1u] = m1;
+    }
+    if (x0 + 2 < w) {
+        ms_y[o + 2u] = m2;
+    }
+    if (x0 + 3 < w) {
+        ms_y[o + 3u] = m3;
+    }
+}
+
+// ---- separable full rectangle, column pass in place. [-r, r] is done as the window [0, r] and
+// then [-r, 0] (clipped windows compose, so this is exact). A window [0, L) is grown 4-fold per
+// walk: with v covering [y, y + p), one top-to-bottom walk v[y] = op(v[y], v[y + o1], v[y + o2],
+// v[y + o3]) (offsets at most p apart, the last at most L - p) makes it cover [y, y + p + o3);
+// each row reads itself and rows below, not yet overwritten in this walk. [-r, 0] likewise with
+// bottom-to-top walks. One invocation per column. ----------------------------------------------
+@group(0) @binding(0) var<uniform> mc: MorphParams;
+@group(0) @binding(1) var<storage, read_write> mc_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn morph_cols_inplace_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                          @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * 64u + lid;
+    if (i >= mc.total) {
+        return;
+    }
+    let x = i % mc.w;
+    let col = (i / mc.w) * mc.h * mc.w + x;
+    let w = mc.w;
+    let h = mc.h;
+    let len = mc.arg + 1u; // window length r + 1 each way
+    // Downwards: v[y] covers [y, y + p) (max over what lies in the image).
+    for (var p = 1u; p < len;) {
+        let o1 = min(p, len - p);
+        let o2 = min(2u * p, len - p);
+        let o3 = min(3u * p, len - p);
+        for (var y = 0u; y < h; y++) {
+            let idx = col + y * w;
+            var m = mc_y[idx];
+            if (y + o3 < h) {
+                m = morph_op(morph_op(m, mc_y[idx + o1 * w]), morph_op(mc_y[idx + o2 * w], mc_y[idx + o3 * w]));
+            } else {
+                if (y + o1 < h) {
+                    m = morph_op(m, mc_y[idx + o1 * w]);
+                }
+                if (y + o2 < h) {
+                    m = morph_op(m, mc_y[idx + o2 * w]);
+                }
+            }
+            mc_y[idx] = m;
+        }
+        p += o3;
+    }
+    // Upwards: v[y] covers (y - p, y].
+    for (var p = 1u; p < len;) {
+        let o1 = min(p, len - p);
+        let o2 = min(2u * p, len - p);
+        let o3 = min(3u * p, len - p);
+        for (var y = h; y > 0u; y--) {
+            let yy = y - 1u;
+            let idx = col + yy * w;
+            var m = mc_y[idx];
+            if (yy >= o3) {
+                m = morph_op(morph_op(m, mc_y[idx - o1 * w]), morph_op(mc_y[idx - o2 * w], mc_y[idx - o3 * w]));
+            } else {
+                if (yy >= o1) {
+                    m = morph_op(m, mc_y[idx - o1 * w]);
+                }
+                if (yy >= o2) {
+                    m = morph_op(m, mc_y[idx - o2 * w]);
+                }
+            }
+            mc_y[idx] = m;
+        }
+        p += o3;
+    }
+}

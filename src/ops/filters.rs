@@ -1,0 +1,403 @@
+//! Smoothing filters (`shaders/filters.wgsl`) with OpenCV semantics, each channel plane on its
+//! own except where noted: `median_blur` (`cv2.medianBlur`, border replicate), `gaussian_blur`
+//! (`cv2.GaussianBlur`, border reflect-101) and `bilateral_filter` (`cv2.bilateralFilter`,
+//! border reflect-101; the range distance is taken over all channels of a pixel).
+
+use super::morphology::{check_rows_grid, grid_rows};
+use super::{fbits, numel, Bind, BuildCtx, Op, Shape, Step};
+use crate::device::Kernel;
+use crate::error::Result;
+use std::sync::Arc;
+
+const FAMILY: &str = "filters";
+const WGSL: &str = include_str!("../../shaders/filters.wgsl");
+
+fn image_shape(inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+    check_rows_grid(&inputs[0])?;
+    Ok(vec![inputs[0].clone()])
+}
+
+// ---- median_blur -------------------------------------------------------------------------------
+
+struct Median {
+    kernel: Arc<Kernel>,
+    ksize: usize,
+}
+
+/// `median_blur`: x `[N, C, H, W]` → y; attr `ksize` 5 (3 or 5, as OpenCV for float images).
+pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let ksize = attrs.usize("ksize", 5)?;
+    attrs.finish("median_blur")?;
+    let entry = match ksize {
+        3 => "median_blur3_f32",
+        5 => "median_blur5_f32",
+        _ => return Err(ctx.err(format!("ksize must be 3 or 5 (the sizes OpenCV supports for float images), got {ksize}"))),
+    };
+    Ok(Box::new(Median { kernel: ctx.kernel(FAMILY, WGSL, entry, &[])?, ksize }))
+}
+
+impl Op for Median {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        image_shape(inputs)
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        (numel(&inputs[0]) * if self.ksize == 3 { 48 } else { 226 }) as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let total = numel(&inputs[0]);
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
+            binds: vec![Bind::Input(0), Bind::Output(0)],
+            workgroups: grid_rows(&inputs[0]),
+        }]
+    }
+}
+
+// ---- gaussian_blur -----------------------------------------------------------------------------
+
+/// OpenCV's `getGaussianKernel(n, sigma, CV_32F)`: its fixed tables for n = 1, 3, 5, 7, 9 when
+/// `sigma <= 0`, else samples of a Gaussian (sigma `0.15 n + 0.35` when `sigma <= 0`),
+/// normalised to sum 1.
+pub fn gaussian_kernel(n: usize, sigma: f64) -> Vec<f32> {
+    const SMALL: [&[f64]; 5] = [
+        &[1.0],
+        &[0.25, 0.5, 0.25],
+        &[0.0625, 0.25, 0.375, 0.25, 0.0625],
+        &[0.03125, 0.109375, 0.21875, 0.28125, 0.21875, 0.109375, 0.03125],
+        &[4.0 / 256.0, 13.0 / 256.0, 30.0 / 256.0, 51.0 / 256.0, 60.0 / 256.0, 51.0 / 256.0, 30.0 / 256.0, 13.0 / 256.0, 4.0 / 256.0],
+    ];
+    let fixed = (n % 2 == 1 && n <= 9 && sigma <= 0.0).then(|| SMALL[n / 2]);
+    let sigma = if sigma > 0.0 { sigma } else { ((n as f64 - 1.0) * 0.5 - 1.0) * 0.3 + 0.8 };
+    let scale2 = -0.5 / (sigma * sigma);
+    let raw: Vec<f32> = (0..n)
+        .map(|i| {
+            let x = i as f64 - (n as f64 - 1.0) * 0.5;
+            fixed.map_or_else(|| (scale2 * x * x).exp(), |t| t[i]) as f32
+        })
+        .collect();
+    let sum: f64 = raw.iter().map(|&v| v as f64).sum();
+    raw.iter().map(|&v| (v as f64 / sum) as f32).collect()
+}
+
+struct Gaussian {
+    kernel: Arc<Kernel>,
+    weights: Arc<wgpu::Buffer>,
+    ksize: [usize; 2],
+}
+
+/// `gaussian_blur`: x `[N, C, H, W]` → y; attrs `ksize` [5,5] (odd, per axis), `sigma` 0.0
+/// (both axes; 0 derives each axis' sigma from its ksize as OpenCV).
+pub fn build_gaussian_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let ksize = attrs.pair("ksize", 5, 1)?;
+    let sigma = attrs.f32("sigma", 0.0)?;
+    attrs.finish("gaussian_blur")?;
+    if ksize[0] % 2 == 0 || ksize[1] % 2 == 0 || ksize[0] > 255 || ksize[1] > 255 {
+        return Err(ctx.err(format!("ksize must be odd and at most 255 along each axis, got {ksize:?}")));
+    }
+    if !(sigma >= 0.0 && sigma.is_finite()) {
+        return Err(ctx.err(format!("sigma must be a finite number >= 0 (0: from ksize), got {sigma}")));
+    }
+    let mut w = gaussian_kernel(ksize[0], sigma as f64);
+    w.extend(gaussian_kernel(ksize[1], sigma as f64));
+    let radii = [("GB_RH", (ksize[0] / 2) as f64), ("GB_RW", (ksize[1] / 2) as f64)];
+    Ok(Box::new(Gaussian { kernel: ctx.kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?, weights: ctx.upload("weights", &w)?, ksize }))
+}
+
+impl Op for Gaussian {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        image_shape(inputs)
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        (numel(&inputs[0]) * 2 * (self.ksize[0] * self.ksize[1] + self.ksize[0])) as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let total = numel(&inputs[0]);
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
+            binds: vec![Bind::Input(0), Bind::Param(self.weights.clone()), Bind::Output(0)],
+            workgroups: grid_rows(&inputs[0]),
+        }]
+    }
+}
+
+// ---- bilateral_filter --------------------------------------------------------------------------
+
+/// The taps of OpenCV's bilateral window of radius `r`: `(dy, dx, spatial weight)` for every
+/// offset with `dy² + dx² ≤ r²`, row-major, weight `exp(−(dy² + dx²) / (2 sigma_space²))`.
+pub fn bilateral_taps(r: i32, sigma_space: f64) -> Vec<(i32, i32, f32)> {
+    let coeff = -0.5 / (sigma_space * sigma_space);
+    let mut taps = Vec::new();
+    for dy in -r..=r {
+        for dx in -r..=r {
+            let d2 = (dy * dy + dx * dx) as f64;
+            if d2.sqrt() <= r as f64 {
+                taps.push((dy, dx, (d2 * coeff).exp() as f32));
+            }
+        }
+    }
+    taps
+}
+
+struct Bilateral {
+    /// One channel, and several (the range distance sums over channels).
+    kernel: Arc<Kernel>,
+    kernel_multi: Arc<Kernel>,
+    space: Arc<wgpu::Buffer>,
+    count: usize,
+    color_coeff: f32,
+}
+
+/// `bilateral_filter`: x `[N, C, H, W]` → y; attrs `diameter` 5 (odd, ≥ 3; radius d/2),
+/// `sigma_color` 1.0, `sigma_space` 1.0 (both > 0).
+pub fn build_bilateral_filter(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let d = attrs.usize("diameter", 5)?;
+    let sigma_color = attrs.f32("sigma_color", 1.0)?;
+    let sigma_space = attrs.f32("sigma_space", 1.0)?;
+    attrs.finish("bilateral_filter")?;
+    if d < 3 || d % 2 == 0 || d > 63 {
+        return Err(ctx.err(format!("diameter must be odd, from 3 to 63, got {d}")));
+    }
+    for (name, s) in [("sigma_color", sigma_color), ("sigma_space", sigma_space)] {
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(ctx.err(format!("{name} must be a finite number > 0, got {s}")));
+        }
+    }
+    let r = (d / 2) as i32;
+    let taps = bilateral_taps(r, sigma_space as f64);
+    // Spatial weights as a (2r + 1)² table (0 outside the disc, where the shader never reads).
+    let side = (2 * r + 1) as usize;
+    let mut table = vec![0f32; side * side];
+    for &(dy, dx, w) in &taps {
+        table[(dy + r) as usize * side + (dx + r) as usize] = w;
+    }
+    let color_coeff = (-0.5 / (sigma_color as f64 * sigma_color as f64)) as f32;
+    let kernel = |multi: bool| ctx.kernel(FAMILY, WGSL, "bilateral_filter_f32", &[("BF_R", r as f64), ("BF_MULTI", multi as u8 as f64)]);
+    Ok(Box::new(Bilateral {
+        kernel: kernel(false)?,
+        kernel_multi: kernel(true)?,
+        space: ctx.upload("space_weights", &table)?,
+        count: taps.len(),
+        color_coeff,
+    }))
+}
+
+impl Op for Bilateral {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        image_shape(inputs)
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        (numel(&inputs[0]) * self.count * (6 + 2 * inputs[0][1])) as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let x = &inputs[0];
+        let total = numel(x);
+        vec![Step::Dispatch {
+            kernel: if x[1] > 1 { self.kernel_multi.clone() } else { self.kernel.clone() },
+            uniform: vec![total as u32, x[1] as u32, x[2] as u32, x[3] as u32, fbits(self.color_coeff), 0, 0, 0],
+            binds: vec![Bind::Input(0), Bind::Param(self.space.clone()), Bind::Output(0)],
+            workgroups: grid_rows(x),
+        }]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{bilateral_taps, gaussian_kernel};
+    use crate::exec::Tensor;
+    use crate::testing::{assert_close, run_op, Rng};
+    use serde_json::json;
+
+    const SHAPES: [[usize; 4]; 5] = [[2, 1, 9, 13], [1, 3, 7, 5], [2, 3, 1, 11], [1, 1, 11, 1], [1, 1, 2, 3]];
+
+    /// OpenCV's borderInterpolate for BORDER_REFLECT_101.
+    fn reflect101(mut p: i64, n: i64) -> usize {
+        if n == 1 {
+            return 0;
+        }
+        while p < 0 || p >= n {
+            p = if p < 0 { -p } else { 2 * n - 2 - p };
+        }
+        p as usize
+    }
+
+    fn at(x: &Tensor, n: usize, c: usize, y: usize, xx: usize) -> f64 {
+        let [_, cs, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
+        x.data[((n * cs + c) * h + y) * w + xx] as f64
+    }
+
+    fn map_pixels(x: &Tensor, f: impl Fn(usize, usize, usize, usize) -> f64) -> Tensor {
+        let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
+        let mut y = Tensor::zeros(x.shape.clone());
+        for a in 0..n {
+            for b in 0..c {
+                for i in 0..h {
+                    for j in 0..w {
+                        y.data[((a * c + b) * h + i) * w + j] = f(a, b, i, j) as f32;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    fn median_ref(x: &Tensor, k: usize) -> Tensor {
+        let (h, w) = (x.shape[2] as i64, x.shape[3] as i64);
+        let r = (k / 2) as i64;
+        map_pixels(x, |n, c, i, j| {
+            let mut v = Vec::new();
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let yy = (i as i64 + dy).clamp(0, h - 1) as usize;
+                    let xx = (j as i64 + dx).clamp(0, w - 1) as usize;
+                    v.push(at(x, n, c, yy, xx));
+                }
+            }
+            v.sort_by(|a, b| a.total_cmp(b));
+            v[v.len() / 2]
+        })
+    }
+
+    fn gaussian_ref(x: &Tensor, ky: &[f32], kx: &[f32]) -> Tensor {
+        let (h, w) = (x.shape[2] as i64, x.shape[3] as i64);
+        let (rh, rw) = ((ky.len() / 2) as i64, (kx.len() / 2) as i64);
+        map_pixels(x, |n, c, i, j| {
+            let mut acc = 0f64;
+            for dy in -rh..=rh {
+                for dx in -rw..=rw {
+                    let v = at(x, n, c, reflect101(i as i64 + dy, h), reflect101(j as i64 + dx, w));
+                    acc += ky[(dy + rh) as usize] as f64 * kx[(dx + rw) as usize] as f64 * v;
+                }
+            }
+            acc
+        })
+    }
+
+    fn bilateral_ref(x: &Tensor, d: usize, sc: f64, ss: f64) -> Tensor {
+        let (cs, h, w) = (x.shape[1], x.shape[2] as i64, x.shape[3] as i64);
+        let r = (d / 2) as i64;
+        map_pixels(x, |n, c, i, j| {
+            let (mut sum, mut wsum) = (0f64, 0f64);
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if dy * dy + dx * dx > r * r {
+                        continue;
+                    }
+                    let (yy, xx) = (reflect101(i as i64 + dy, h), reflect101(j as i64 + dx, w));
+                    let dist: f64 = (0..cs).map(|cc| (at(x, n, cc, yy, xx) - at(x, n, cc, i, j)).abs()).sum();
+                    let wt = (-((dy * dy + dx * dx) as f64) / (2.0 * ss * ss)).exp() * (-dist * dist / (2.0 * sc * sc)).exp();
+                    sum += wt * at(x, n, c, yy, xx);
+                    wsum += wt;
+                }
+            }
+            sum / wsum
+        })
+    }
+
+    fn input(rng: &mut Rng, shape: &[usize]) -> Tensor {
+        let n: usize = shape.iter().product();
+        // Depth-like: sparse, so the median sees many ties at 0.
+        Tensor::new(shape.to_vec(), rng.sparse(n, 0.6, 1.0, 4.0)).unwrap()
+    }
+
+    #[test]
+    fn median_blur_matches_reference() {
+        let mut rng = Rng::fresh("median_blur_matches_reference");
+        for shape in SHAPES {
+            let x = input(&mut rng, &shape);
+            for k in [3, 5] {
+                let got = run_op("median_blur", json!({"ksize": k}), &[], std::slice::from_ref(&x), 1).unwrap();
+                let want = median_ref(&x, k);
+                // A median is one of the inputs: exact.
+                assert_eq!(got[0].data, want.data, "median_blur {k} on {shape:?}");
+            }
+        }
+        // Dense values with no ties as well.
+        let x = Tensor::new(vec![2, 1, 6, 7], rng.vec(84, -1.0, 1.0)).unwrap();
+        let got = run_op("median_blur", json!({}), &[], std::slice::from_ref(&x), 1).unwrap();
+        assert_eq!(got[0].data, median_ref(&x, 5).data, "median_blur 5 dense");
+    }
+
+    #[test]
+    fn gaussian_kernel_matches_opencv() {
+        assert_eq!(gaussian_kernel(5, 0.0), vec![0.0625, 0.25, 0.375, 0.25, 0.0625]);
+        assert_eq!(gaussian_kernel(1, 0.0), vec![1.0]);
+        // cv2.getGaussianKernel(9, 0): OpenCV's table [4, 13, 30, 51, 60, ...] / 256.
+        assert_eq!(gaussian_kernel(9, 0.0)[..5], [0.015625, 0.05078125, 0.1171875, 0.19921875, 0.234375]);
+        // cv2.getGaussianKernel(5, 2.0) and (11, 0) (sigma 0.15 * 11 + 0.35 = 2.0).
+        let k = gaussian_kernel(5, 2.0);
+        assert!((k[0] - 0.152_469_14).abs() < 1e-7 && (k[2] - 0.251_379_13).abs() < 1e-7, "{k:?}");
+        let k = gaussian_kernel(11, 0.0);
+        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6 && (k[5] - gaussian_kernel(11, 2.0)[5]).abs() < 1e-7, "{k:?}");
+    }
+
+    #[test]
+    fn gaussian_blur_matches_reference() {
+        let mut rng = Rng::fresh("gaussian_blur_matches_reference");
+        for shape in SHAPES {
+            let x = input(&mut rng, &shape);
+            for (attrs, ky, kx) in [
+                (json!({}), gaussian_kernel(5, 0.0), gaussian_kernel(5, 0.0)),
+                (json!({"ksize": [3, 7], "sigma": 1.3}), gaussian_kernel(3, 1.3), gaussian_kernel(7, 1.3)),
+                (json!({"ksize": [9, 1]}), gaussian_kernel(9, 0.0), gaussian_kernel(1, 0.0)),
+            ] {
+                let got = run_op("gaussian_blur", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+                assert_close(&format!("gaussian_blur {attrs} on {shape:?}"), &got[0], &gaussian_ref(&x, &ky, &kx), 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn bilateral_filter_matches_reference() {
+        assert_eq!(bilateral_taps(2, 2.0).len(), 13, "OpenCV's d=5 window has 13 taps");
+        let mut rng = Rng::fresh("bilateral_filter_matches_reference");
+        for shape in SHAPES {
+            let x = input(&mut rng, &shape);
+            for (d, sc, ss) in [(5, 1.5, 2.0), (3, 0.5, 1.0), (7, 4.0, 3.0)] {
+                let attrs = json!({"diameter": d, "sigma_color": sc, "sigma_space": ss});
+                let got = run_op("bilateral_filter", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+                assert_close(&format!("bilateral_filter {attrs} on {shape:?}"), &got[0], &bilateral_ref(&x, d, sc, ss), 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn filters_reject_bad_attributes_and_shapes() {
+        let x = Tensor::zeros(vec![1, 1, 4, 4]);
+        let bad = [
+            ("median_blur", json!({"ksize": 7}), "3 or 5"),
+            ("median_blur", json!({"ksize": 4}), "3 or 5"),
+            ("median_blur", json!({"size": 5}), "unknown attribute"),
+            ("gaussian_blur", json!({"ksize": [4, 5]}), "odd"),
+            ("gaussian_blur", json!({"ksize": 0}), "at least 1"),
+            ("gaussian_blur", json!({"sigma": -1.0}), "sigma"),
+            ("gaussian_blur", json!({"sigma": "wide"}), "sigma"),
+            ("bilateral_filter", json!({"diameter": 4}), "odd"),
+            ("bilateral_filter", json!({"diameter": 1}), "odd"),
+            ("bilateral_filter", json!({"sigma_color": 0.0}), "sigma_color"),
+            ("bilateral_filter", json!({"sigma_space": -2.0}), "sigma_space"),
+            ("bilateral_filter", json!({"sigma": 1.0}), "unknown attribute"),
+        ];
+        for (op, attrs, want) in bad {
+            let e = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).err().unwrap_or_else(|| panic!("{op} {attrs} accepted"));
+            assert!(e.to_string().contains(want), "{op} {attrs}: '{e}' does not mention '{want}'");
+        }
+        let tall = Tensor::zeros(vec![1, 1, 65536, 1]);
+        for op in ["median_blur", "gaussian_blur", "bilateral_filter", "dilate"] {
+            let e = run_op(op, json!({}), &[], &[x.clone(), x.clone()], 1).err().unwrap_or_else(|| panic!("{op}: two inputs accepted"));
+            assert!(e.to_string().contains("inputs"), "{op}: {e}");
+            let e = run_op(op, json!({}), &[], std::slice::from_ref(&tall), 1).err().unwrap_or_else(|| panic!("{op}: 65536 rows accepted"));
+            assert!(e.to_string().contains("65535 rows"), "{op}: {e}");
+        }
+    }
+}
