@@ -14,6 +14,7 @@ pub mod morphology;
 pub mod nconv;
 pub mod pad;
 pub mod pool;
+pub mod propagation;
 pub mod upsample;
 
 pub use attrs::Attrs;
@@ -180,6 +181,10 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("invert_valid", depthmap::build_invert_valid),
     ("select", depthmap::build_select),
     ("column_fill_up", depthmap::build_column_fill_up),
+    ("affinity_normalize", propagation::build_affinity_normalize),
+    ("kernel_trans", propagation::build_kernel_trans),
+    ("cspn", propagation::build_cspn),
+    ("nlspn", propagation::build_nlspn),
 ];
 
 /// Builds the op for `node`, or says the op is unknown.

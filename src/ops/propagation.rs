@@ -1,0 +1,644 @@
+//! Spatial propagation (`shaders/propagation.wgsl`): `affinity_normalize`, `kernel_trans`, `cspn`
+//! (gather-form CSPN / CSPN++ with up to three kernels, fused sparse reset and softmax blend) and
+//! `nlspn` (deformable 3×3 propagation). All iterations of a propagation are one node: `encode`
+//! records one dispatch per iteration, ping-ponging between the node's outputs (the second output,
+//! `scratch`, is the op's working storage; nothing needs to read it).
+//!
+//! Kernels: one pixel per invocation (any W), and four pixels of a row per invocation with vec4
+//! loads of the guidance / affinity / offset channels where W % 4 == 0 (3–4× faster for `cspn` on
+//! lavapipe). `cspn` also has a variant that runs several iterations per dispatch in workgroup memory
+//! (tile + iteration-deep halo); on lavapipe it is 2–4× slower than one dispatch per iteration, so it
+//! is only selected by the benchmarking knob `DEPTHC_PROPAGATION_KERNEL=fused`
+//! (`DEPTHC_PROPAGATION_FUSE` = iterations per dispatch, default 2); `=scalar` forces the
+//! one-pixel kernels (read when the model is loaded). All variants do the same operations in the
+//! same order: the fixtures give identical errors for each.
+
+use super::{fbits, grid_1d, nchw, Bind, BuildCtx, Op, Shape, Step};
+use crate::device::Kernel;
+use crate::error::Result;
+use std::sync::Arc;
+
+const FAMILY: &str = "propagation";
+const WGSL: &str = include_str!("../../shaders/propagation.wgsl");
+const WG: u32 = 256;
+
+/// Benchmarking knob `DEPTHC_PROPAGATION_KERNEL`: `scalar` (one pixel per invocation everywhere),
+/// `fused` (several `cspn` iterations per dispatch), anything else / unset: the default kernels.
+fn kernel_choice() -> String {
+    std::env::var("DEPTHC_PROPAGATION_KERNEL").unwrap_or_default()
+}
+
+fn odd_kernel(ctx: &BuildCtx, what: &str, k: usize) -> Result<()> {
+    if k % 2 == 0 || !(1..=15).contains(&k) {
+        return Err(ctx.err(format!("{what} must be odd, 1 to 15, got {k}")));
+    }
+    Ok(())
+}
+
+fn same_plane(x: [usize; 4], y: [usize; 4], cy: usize, what: &str) -> std::result::Result<(), String> {
+    if y != [x[0], cy, x[2], x[3]] {
+        return Err(format!("{what} must be [{}, {cy}, {}, {}], got {y:?}", x[0], x[2], x[3]));
+    }
+    Ok(())
+}
+
+// ---- affinity_normalize ------------------------------------------------------------------------
+
+struct AffinityNormalize {
+    kernel: Arc<Kernel>,
+    /// Four pixels per invocation (no confidence input, W % 4 == 0).
+    kernel4: Option<Arc<Kernel>>,
+    k: usize,
+    dil: usize,
+    gamma: f32,
+    cnst: f32,
+}
+
+/// `affinity_normalize`: a [N, k²−1, H, W] [, conf [N,1,H,W] [, offset [N, 2(k²−1), H, W]]] →
+/// w [N, k², H, W] with the centre weight `1 − Σw` at channel (k²−1)/2.
+pub fn build_affinity_normalize(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=3, 1)?;
+    ctx.expect_params(&[], &["gamma"])?;
+    let attrs = ctx.attrs();
+    let mode = attrs.choice("mode", &["abs_sum", "abs_sum_clamped", "tanh_const"], "abs_sum")?;
+    let k = attrs.usize("kernel", 3)?;
+    let dil = attrs.usize("dilation", 1)?;
+    let cnst = attrs.f32("constant", 1.0)?;
+    attrs.finish("affinity_normalize")?;
+    odd_kernel(ctx, "kernel", k)?;
+    if k < 3 {
+        return Err(ctx.err("kernel must be at least 3"));
+    }
+    if dil == 0 {
+        return Err(ctx.err("dilation must be at least 1"));
+    }
+    let mode_code = match mode {
+        "abs_sum" => 0,
+        "abs_sum_clamped" => 1,
+        _ => 2,
+    };
+    if mode_code == 2 && cnst == 0.0 {
+        return Err(ctx.err("tanh_const needs a non-zero 'constant'"));
+    }
+    let gamma = ctx.param_shaped("gamma", &[Some(1)])?;
+    if gamma.is_some() && mode_code != 1 {
+        return Err(ctx.err("parameter 'gamma' is only used by mode abs_sum_clamped"));
+    }
+    let conf_code = ctx.node.inputs.len() - 1;
+    let consts = [("AFF_MODE", mode_code as f64), ("AFF_TANH", gamma.is_some() as u32 as f64), ("AFF_CONF", conf_code as f64)];
+    let kernel = ctx.kernel(FAMILY, WGSL, "affinity_normalize_f32", &consts)?;
+    let kernel4 = if conf_code == 0 && kernel_choice() != "scalar" {
+        Some(ctx.kernel(FAMILY, WGSL, "affinity_normalize4_f32", &consts[..2])?)
+    } else {
+        None
+    };
+    Ok(Box::new(AffinityNormalize { kernel, kernel4, k, dil, gamma: gamma.map_or(1.0, |g| g.data[0]), cnst }))
+}
+
+impl Op for AffinityNormalize {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let a = nchw(&inputs[0], "affinity")?;
+        let kk = self.k * self.k;
+        if a[1] != kk - 1 {
+            return Err(format!("affinity {a:?} must have k²−1 = {} channels for kernel {}", kk - 1, self.k));
+        }
+        if let Some(c) = inputs.get(1) {
+            same_plane(a, nchw(c, "confidence")?, 1, "confidence")?;
+        }
+        if let Some(o) = inputs.get(2) {
+            same_plane(a, nchw(o, "offset")?, 2 * (kk - 1), "offset")?;
+        }
+        Ok(vec![vec![a[0], kk, a[2], a[3]]])
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        4 * super::numel(&inputs[0]) as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
+        let px = n * h * w;
+        let uniform = |threads: usize| vec![threads as u32, h as u32, w as u32, self.k as u32, self.dil as u32, fbits(self.gamma), fbits(self.cnst), 0];
+        if let Some(k4) = self.kernel4.as_ref().filter(|_| w % 4 == 0) {
+            return vec![Step::Dispatch { kernel: k4.clone(), uniform: uniform(px / 4), binds: vec![Bind::Input(0), Bind::Output(0)], workgroups: grid_1d(px / 4, WG) }];
+        }
+        let binds = vec![
+            Bind::Input(0),
+            Bind::Input(if inputs.len() > 1 { 1 } else { 0 }),
+            Bind::Input(if inputs.len() > 2 { 2 } else { 0 }),
+            Bind::Output(0),
+        ];
+        vec![Step::Dispatch { kernel: self.kernel.clone(), uniform: uniform(px), binds, workgroups: grid_1d(px, WG) }]
+    }
+}
+
+// ---- kernel_trans ------------------------------------------------------------------------------
+
+struct KernelTrans {
+    kernel: Arc<Kernel>,
+    /// Four pixels per invocation (W % 4 == 0).
+    kernel4: Option<Arc<Kernel>>,
+    k: usize,
+    dil: usize,
+}
+
+/// `kernel_trans`: g [N, k², H, W] → `out_t(p) = g_{k²−1−t}(p + δ·o_t)`, 0 outside.
+pub fn build_kernel_trans(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let k = attrs.usize("kernel", 3)?;
+    let dil = attrs.usize("dilation", 1)?;
+    attrs.finish("kernel_trans")?;
+    odd_kernel(ctx, "kernel", k)?;
+    if dil == 0 {
+        return Err(ctx.err("dilation must be at least 1"));
+    }
+    let kernel4 = if kernel_choice() == "scalar" { None } else { Some(ctx.kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?) };
+    Ok(Box::new(KernelTrans { kernel: ctx.kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?, kernel4, k, dil }))
+}
+
+impl Op for KernelTrans {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let g = nchw(&inputs[0], "guidance")?;
+        if g[1] != self.k * self.k {
+            return Err(format!("guidance {g:?} must have k² = {} channels for kernel {}", self.k * self.k, self.k));
+        }
+        Ok(vec![inputs[0].clone()])
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let [n, c, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
+        let total = n * c * h * w;
+        let (kernel, threads) = match self.kernel4.as_ref().filter(|_| w % 4 == 0) {
+            Some(k4) => (k4.clone(), total / 4),
+            None => (self.kernel.clone(), total),
+        };
+        vec![Step::Dispatch {
+            kernel,
+            uniform: vec![threads as u32, h as u32, w as u32, self.k as u32, self.dil as u32, 0, 0, 0],
+            binds: vec![Bind::Input(0), Bind::Output(0)],
+            workgroups: grid_1d(threads, WG),
+        }]
+    }
+}
+
+// ---- cspn --------------------------------------------------------------------------------------
+
+struct Cspn {
+    kernel: Arc<Kernel>,
+    /// Four pixels per invocation, used when W % 4 == 0 (and r·dilation ≤ 8 for every kernel).
+    kernel4: Option<Arc<Kernel>>,
+    /// Several iterations per dispatch (`DEPTHC_PROPAGATION_KERNEL=fused`): kernel, iterations
+    /// per dispatch, tile [TW, TH].
+    fused: Option<(Arc<Kernel>, usize, [usize; 2])>,
+    kernels: Vec<usize>,
+    dil: usize,
+    iterations: usize,
+    reset: bool,
+}
+
+/// `cspn`: x, g₁..g_m [, blend if m > 1] [, mask, sparse] → y, scratch [N, 2m, H, W].
+pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let m = match ctx.node.attrs.get("kernels") {
+        Some(serde_json::Value::Array(a)) => a.len(),
+        _ => 1,
+    };
+    if !(1..=3).contains(&m) {
+        return Err(ctx.err(format!("attribute 'kernels' must list 1 to 3 kernel sizes, got {m}")));
+    }
+    let kernels = attrs.usizes("kernels", m, &[3])?;
+    let dil = attrs.usize("dilation", 1)?;
+    let iterations = attrs.usize("iterations", 1)?;
+    let blend = attrs.choice("blend", &["softmax", "weights"], "softmax")?;
+    attrs.finish("cspn")?;
+    for &k in &kernels {
+        odd_kernel(ctx, "each of 'kernels'", k)?;
+    }
+    if dil == 0 {
+        return Err(ctx.err("dilation must be at least 1"));
+    }
+    if iterations == 0 {
+        return Err(ctx.err("iterations must be at least 1"));
+    }
+    let base = 1 + m + usize::from(m > 1);
+    let n_in = ctx.node.inputs.len();
+    if n_in != base && n_in != base + 2 {
+        return Err(ctx.err(format!(
+            "with {m} kernel(s) takes {base} inputs (x, {m} guidance map(s){}) or {} (plus mask, sparse), got {n_in}",
+            if m > 1 { ", blend" } else { "" },
+            base + 2
+        )));
+    }
+    ctx.expect_arity(n_in..=n_in, 2)?;
+    let reset = n_in == base + 2;
+    let k = |i: usize| kernels.get(i).copied().unwrap_or(3) as f64;
+    let consts = [
+        ("NK", m as f64),
+        ("K0", k(0)),
+        ("K1", k(1)),
+        ("K2", k(2)),
+        ("RESET", reset as u32 as f64),
+        ("SOFTMAX", (blend == "softmax") as u32 as f64),
+    ];
+    let kernel = ctx.kernel(FAMILY, WGSL, "cspn_f32", &consts)?;
+    let vec4_ok = kernels.iter().all(|k| k / 2 * dil <= 8) && kernel_choice() != "scalar";
+    let kernel4 = if vec4_ok {
+        let mut c = consts.to_vec();
+        c.push(("DIL", dil as f64));
+        Some(ctx.kernel(FAMILY, WGSL, "cspn4_f32", &c)?)
+    } else {
+        None
+    };
+    let fused = if kernel_choice() == "fused" {
+        let fuse: usize = std::env::var("DEPTHC_PROPAGATION_FUSE").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
+        let rm = kernels.iter().max().copied().unwrap_or(3) / 2;
+        let halo = fuse * rm * dil;
+        let tile = [[64, 16], [32, 16], [32, 8], [16, 8], [8, 8]].into_iter().find(|[tw, th]| m * (th + 2 * halo) * (tw + 2 * halo) <= 8192);
+        match tile {
+            Some([tw, th]) => {
+                let mut c = consts.to_vec();
+                c.extend([("DIL", dil as f64), ("FUSE", fuse as f64), ("TW", tw as f64), ("TH", th as f64), ("RM", rm as f64)]);
+                Some((ctx.kernel(FAMILY, WGSL, "cspnf_f32", &c)?, fuse, [tw, th]))
+            }
+            None => None,
+        }
+    } else {
+        None
+    };
+    Ok(Box::new(Cspn { kernel, kernel4, fused, kernels, dil, iterations, reset }))
+}
+
+impl Op for Cspn {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let x = nchw(&inputs[0], "depth")?;
+        same_plane(x, x, 1, "depth")?;
+        let m = self.kernels.len();
+        for (j, &k) in self.kernels.iter().enumerate() {
+            same_plane(x, nchw(&inputs[1 + j], "guidance")?, k * k, &format!("guidance {} (kernel {k})", j + 1))?;
+        }
+        let mut next = 1 + m;
+        if m > 1 {
+            same_plane(x, nchw(&inputs[next], "blend")?, m, "blend")?;
+            next += 1;
+        }
+        if self.reset {
+            same_plane(x, nchw(&inputs[next], "mask")?, 1, "mask")?;
+            same_plane(x, nchw(&inputs[next + 1], "sparse")?, 1, "sparse")?;
+        }
+        Ok(vec![inputs[0].clone(), vec![x[0], 2 * m, x[2], x[3]]])
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        let px = super::numel(&inputs[0]) as u64;
+        let per: u64 = self.kernels.iter().map(|k| 2 * (k * k) as u64 + 3).sum();
+        px * per * self.iterations as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
+        let px = n * h * w;
+        let m = self.kernels.len();
+        let g = |j: usize| Bind::Input(1 + j.min(m - 1));
+        let blend = if m > 1 { Bind::Input(1 + m) } else { Bind::Input(0) };
+        let base = 1 + m + usize::from(m > 1);
+        let (mask, sparse) = if self.reset { (Bind::Input(base), Bind::Input(base + 1)) } else { (Bind::Input(0), Bind::Input(0)) };
+        let t = self.iterations;
+        if let Some((kernel, fuse, [tw, th])) = &self.fused {
+            let dispatches = t.div_ceil(*fuse);
+            let (tiles_x, tiles_y) = (w.div_ceil(*tw), h.div_ceil(*th));
+            return (0..dispatches)
+                .map(|d| {
+                    let count = (*fuse).min(t - d * fuse);
+                    Step::Dispatch {
+                        kernel: kernel.clone(),
+                        uniform: vec![
+                            px as u32,
+                            h as u32,
+                            w as u32,
+                            count as u32,
+                            (d == 0) as u32,
+                            (d + 1 == dispatches) as u32,
+                            (((d + 1) % 2) * m) as u32,
+                            ((d % 2) * m) as u32,
+                            tiles_x as u32,
+                            tiles_y as u32,
+                            0,
+                            0,
+                        ],
+                        binds: vec![Bind::Input(0), g(0), g(1), g(2), blend.clone(), mask.clone(), sparse.clone(), Bind::Output(1), Bind::Output(0)],
+                        workgroups: [(tiles_x * tiles_y) as u32, n as u32, 1],
+                    }
+                })
+                .collect();
+        }
+        let vec4 = self.kernel4.as_ref().filter(|_| w % 4 == 0);
+        (0..t)
+            .map(|it| {
+                let dst_off = (it % 2) * m;
+                let src_off = ((it + 1) % 2) * m;
+                let (kernel, threads, dims) = match vec4 {
+                    Some(k4) => (k4.clone(), px / 4, [px as u32 / 4, h as u32, w as u32 / 4, 0]),
+                    None => (self.kernel.clone(), px, [px as u32, h as u32, w as u32, self.dil as u32]),
+                };
+                Step::Dispatch {
+                    kernel,
+                    uniform: vec![
+                        dims[0],
+                        dims[1],
+                        dims[2],
+                        dims[3],
+                        (it == 0) as u32,
+                        (it + 1 == t) as u32,
+                        src_off as u32,
+                        dst_off as u32,
+                    ],
+                    binds: vec![Bind::Input(0), g(0), g(1), g(2), blend.clone(), mask.clone(), sparse.clone(), Bind::Output(1), Bind::Output(0)],
+                    workgroups: grid_1d(threads, WG),
+                }
+            })
+            .collect()
+    }
+}
+
+// ---- nlspn -------------------------------------------------------------------------------------
+
+struct Nlspn {
+    kernel: Arc<Kernel>,
+    /// Four pixels per invocation, used when W % 4 == 0.
+    kernel4: Option<Arc<Kernel>>,
+    k: usize,
+    dil: usize,
+    iterations: usize,
+}
+
+/// `nlspn`: x, w [N, k², H, W], offset [N, 2(k²−1), H, W] [, sparse] → y, scratch [N,1,H,W].
+pub fn build_nlspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(3..=4, 2)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let iterations = attrs.usize("iterations", 18)?;
+    let k = attrs.usize("kernel", 3)?;
+    let dil = attrs.usize("dilation", 1)?;
+    attrs.finish("nlspn")?;
+    odd_kernel(ctx, "kernel", k)?;
+    if k < 3 {
+        return Err(ctx.err("kernel must be at least 3"));
+    }
+    if dil == 0 {
+        return Err(ctx.err("dilation must be at least 1"));
+    }
+    if iterations == 0 {
+        return Err(ctx.err("iterations must be at least 1"));
+    }
+    let reset = ctx.node.inputs.len() == 4;
+    let consts = [("NL_RESET", reset as u32 as f64)];
+    let kernel = ctx.kernel(FAMILY, WGSL, "nlspn_f32", &consts)?;
+    let kernel4 = if kernel_choice() == "scalar" { None } else { Some(ctx.kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?) };
+    Ok(Box::new(Nlspn { kernel, kernel4, k, dil, iterations }))
+}
+
+impl Op for Nlspn {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let x = nchw(&inputs[0], "depth")?;
+        same_plane(x, x, 1, "depth")?;
+        let kk = self.k * self.k;
+        same_plane(x, nchw(&inputs[1], "affinity")?, kk, "affinity")?;
+        same_plane(x, nchw(&inputs[2], "offset")?, 2 * (kk - 1), "offset")?;
+        if let Some(s) = inputs.get(3) {
+            same_plane(x, nchw(s, "sparse")?, 1, "sparse")?;
+        }
+        Ok(vec![inputs[0].clone(), inputs[0].clone()])
+    }
+    fn flops(&self, inputs: &[Shape], _: &[Shape]) -> u64 {
+        super::numel(&inputs[0]) as u64 * (self.k * self.k) as u64 * 12 * self.iterations as u64
+    }
+    fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
+        let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
+        let px = n * h * w;
+        let t = self.iterations;
+        let dst = |it: usize| if (t - 1 - it) % 2 == 0 { Bind::Output(0) } else { Bind::Output(1) };
+        let sparse = if inputs.len() > 3 { Bind::Input(3) } else { Bind::Input(0) };
+        let (kernel, threads) = match self.kernel4.as_ref().filter(|_| w % 4 == 0) {
+            Some(k4) => (k4.clone(), px / 4),
+            None => (self.kernel.clone(), px),
+        };
+        (0..t)
+            .map(|it| Step::Dispatch {
+                kernel: kernel.clone(),
+                uniform: vec![threads as u32, h as u32, w as u32, self.dil as u32, self.k as u32, (it == 0) as u32, (it + 1 == t) as u32, 0],
+                binds: vec![if it == 0 { Bind::Input(0) } else { dst(it - 1) }, Bind::Input(1), Bind::Input(2), sparse.clone(), dst(it)],
+                workgroups: grid_1d(threads, WG),
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::exec::Tensor;
+    use crate::graph::ParamTensor;
+    use crate::testing::{assert_close, run_op, Rng};
+    use serde_json::json;
+
+    /// f64 CPU reference of the ops, written from SPEC.md.
+    struct Img {
+        n: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        d: Vec<f64>,
+    }
+
+    impl Img {
+        fn of(t: &Tensor) -> Img {
+            Img { n: t.shape[0], c: t.shape[1], h: t.shape[2], w: t.shape[3], d: t.data.iter().map(|&v| v as f64).collect() }
+        }
+        fn at(&self, b: usize, c: usize, y: i64, x: i64) -> f64 {
+            if y < 0 || x < 0 || y >= self.h as i64 || x >= self.w as i64 {
+                return 0.0;
+            }
+            self.d[((b * self.c + c) * self.h + y as usize) * self.w + x as usize]
+        }
+        fn bilinear(&self, b: usize, y: f64, x: f64) -> f64 {
+            let (y0, x0) = (y.floor(), x.floor());
+            let (ly, lx) = (y - y0, x - x0);
+            let (y0, x0) = (y0 as i64, x0 as i64);
+            (1.0 - ly) * (1.0 - lx) * self.at(b, 0, y0, x0)
+                + (1.0 - ly) * lx * self.at(b, 0, y0, x0 + 1)
+                + ly * (1.0 - lx) * self.at(b, 0, y0 + 1, x0)
+                + ly * lx * self.at(b, 0, y0 + 1, x0 + 1)
+        }
+        fn tensor(&self) -> Tensor {
+            Tensor::new(vec![self.n, self.c, self.h, self.w], self.d.iter().map(|&v| v as f32).collect()).unwrap()
+        }
+    }
+
+    fn tap(t: usize, k: usize) -> (i64, i64) {
+        let r = (k / 2) as i64;
+        ((t / k) as i64 - r, (t % k) as i64 - r)
+    }
+
+    fn normalize_ref(a: &Img, k: usize, clamped: bool) -> Img {
+        let kk = k * k;
+        let mut out = Img { n: a.n, c: kk, h: a.h, w: a.w, d: vec![0.0; a.n * kk * a.h * a.w] };
+        for b in 0..a.n {
+            for y in 0..a.h {
+                for x in 0..a.w {
+                    let v: Vec<f64> = (0..kk - 1).map(|u| a.at(b, u, y as i64, x as i64)).collect();
+                    let s: f64 = v.iter().map(|e| e.abs()).sum();
+                    let den = if clamped { (s + 1e-4).max(1.0) } else { s };
+                    let mut sum = 0.0;
+                    for (u, e) in v.iter().enumerate() {
+                        let t = if u >= kk / 2 { u + 1 } else { u };
+                        out.d[((b * kk + t) * a.h + y) * a.w + x] = e / den;
+                        sum += e / den;
+                    }
+                    out.d[((b * kk + kk / 2) * a.h + y) * a.w + x] = 1.0 - sum;
+                }
+            }
+        }
+        out
+    }
+
+    fn cspn_ref(x: &Img, g: &Img, k: usize, dil: i64, iters: usize, reset: Option<(&Img, &Img)>) -> Img {
+        let mut d = Img { n: x.n, c: 1, h: x.h, w: x.w, d: x.d.clone() };
+        for _ in 0..iters {
+            let mut next = d.d.clone();
+            for b in 0..x.n {
+                for y in 0..x.h as i64 {
+                    for xx in 0..x.w as i64 {
+                        let mut acc = 0.0;
+                        for t in 0..k * k {
+                            let (dy, dx) = tap(t, k);
+                            let v = if t == k * k / 2 { x.at(b, 0, y, xx) } else { d.at(b, 0, y + dil * dy, xx + dil * dx) };
+                            acc += g.at(b, t, y, xx) * v;
+                        }
+                        if let Some((m, s)) = reset {
+                            let mv = m.at(b, 0, y, xx);
+                            acc = mv * s.at(b, 0, y, xx) + (1.0 - mv) * acc;
+                        }
+                        next[(b * x.h + y as usize) * x.w + xx as usize] = acc;
+                    }
+                }
+            }
+            d.d = next;
+        }
+        d
+    }
+
+    fn nlspn_ref(x: &Img, w: &Img, off: &Img, iters: usize, sparse: Option<&Img>) -> Img {
+        let mut d = Img { n: x.n, c: 1, h: x.h, w: x.w, d: x.d.clone() };
+        for _ in 0..iters {
+            if let Some(s) = sparse {
+                for (v, &sv) in d.d.iter_mut().zip(&s.d) {
+                    if sv > 0.0 {
+                        *v = sv;
+                    }
+                }
+            }
+            let mut next = d.d.clone();
+            for b in 0..x.n {
+                for y in 0..x.h as i64 {
+                    for xx in 0..x.w as i64 {
+                        let mut acc = 0.0;
+                        for t in 0..9 {
+                            let (dy, dx) = tap(t, 3);
+                            let (oy, ox) = if t == 4 {
+                                (0.0, 0.0)
+                            } else {
+                                let u = if t > 4 { t - 1 } else { t };
+                                (off.at(b, 2 * u, y, xx), off.at(b, 2 * u + 1, y, xx))
+                            };
+                            acc += w.at(b, t, y, xx) * d.bilinear(b, (y + dy) as f64 + oy, (xx + dx) as f64 + ox);
+                        }
+                        next[(b * x.h + y as usize) * x.w + xx as usize] = acc;
+                    }
+                }
+            }
+            d.d = next;
+        }
+        d
+    }
+
+    fn rand(rng: &mut Rng, shape: [usize; 4], lo: f32, hi: f32) -> Tensor {
+        Tensor::new(shape.to_vec(), rng.vec(shape.iter().product(), lo, hi)).unwrap()
+    }
+
+    #[test]
+    fn affinity_normalize_matches_reference() {
+        let mut rng = Rng::fresh("affinity_normalize_matches_reference");
+        for (k, clamped, n, h, w) in [(3, false, 2, 7, 13), (5, true, 1, 1, 9), (7, false, 1, 5, 3), (3, true, 2, 3, 1)] {
+            let a = rand(&mut rng, [n, k * k - 1, h, w], -1.0, 1.0);
+            let mode = if clamped { "abs_sum_clamped" } else { "abs_sum" };
+            let got = run_op("affinity_normalize", json!({"mode": mode, "kernel": k}), &[], std::slice::from_ref(&a), 1).unwrap();
+            assert_close(&format!("k{k} {mode}"), &got[0], &normalize_ref(&Img::of(&a), k, clamped).tensor(), 1e-6);
+        }
+    }
+
+    #[test]
+    fn cspn_matches_reference() {
+        let mut rng = Rng::fresh("cspn_matches_reference");
+        for (k, dil, iters, reset, n, h, w) in [(3, 1, 4, true, 2, 9, 13), (5, 2, 3, false, 1, 7, 5), (7, 2, 2, true, 1, 11, 1), (3, 1, 1, false, 1, 1, 1)] {
+            let x = rand(&mut rng, [n, 1, h, w], 1.0, 10.0);
+            let raw = rand(&mut rng, [n, k * k - 1, h, w], -1.0, 1.0);
+            let g = normalize_ref(&Img::of(&raw), k, false).tensor();
+            let m = Tensor::new(vec![n, 1, h, w], rng.sparse(n * h * w, 0.2, 0.0, 1.0)).unwrap();
+            let s = rand(&mut rng, [n, 1, h, w], 1.0, 10.0);
+            let mut inputs = vec![x.clone(), g.clone()];
+            if reset {
+                inputs.extend([m.clone(), s.clone()]);
+            }
+            let got = run_op("cspn", json!({"kernels": [k], "dilation": dil, "iterations": iters}), &[], &inputs, 2).unwrap();
+            let (mi, si) = (Img::of(&m), Img::of(&s));
+            let want = cspn_ref(&Img::of(&x), &Img::of(&g), k, dil, iters, reset.then_some((&mi, &si)));
+            assert_close(&format!("k{k} dil{dil} it{iters} reset {reset} {n}x{h}x{w}"), &got[0], &want.tensor(), 1e-5);
+        }
+    }
+
+    #[test]
+    fn nlspn_matches_reference() {
+        let mut rng = Rng::fresh("nlspn_matches_reference");
+        for (iters, preserve, n, h, w) in [(18, true, 2, 7, 9), (3, false, 1, 5, 1)] {
+            let x = rand(&mut rng, [n, 1, h, w], 1.0, 10.0);
+            let raw = rand(&mut rng, [n, 8, h, w], 0.0, 0.2);
+            let wts = normalize_ref(&Img::of(&raw), 3, true).tensor();
+            let off = rand(&mut rng, [n, 16, h, w], -6.0, 6.0);
+            let s = Tensor::new(vec![n, 1, h, w], rng.sparse(n * h * w, 0.1, 1.0, 10.0)).unwrap();
+            let mut inputs = vec![x.clone(), wts.clone(), off.clone()];
+            if preserve {
+                inputs.push(s.clone());
+            }
+            let got = run_op("nlspn", json!({"iterations": iters}), &[], &inputs, 2).unwrap();
+            let si = Img::of(&s);
+            let want = nlspn_ref(&Img::of(&x), &Img::of(&wts), &Img::of(&off), iters, preserve.then_some(&si));
+            assert_close(&format!("it{iters} preserve {preserve} {n}x{h}x{w}"), &got[0], &want.tensor(), 1e-5);
+        }
+    }
+
+    #[test]
+    fn propagation_rejects_bad_shapes_and_attributes() {
+        let z = |s: [usize; 4]| Tensor::zeros(s.to_vec());
+        let cases: Vec<(&str, serde_json::Value, Vec<Tensor>, usize, &str)> = vec![
+            ("affinity_normalize", json!({"kernel": 3}), vec![z([1, 9, 4, 4])], 1, "channels"),
+            ("affinity_normalize", json!({"kernel": 4}), vec![z([1, 15, 4, 4])], 1, "odd"),
+            ("affinity_normalize", json!({"mode": "softmax"}), vec![z([1, 8, 4, 4])], 1, "mode"),
+            ("affinity_normalize", json!({}), vec![z([1, 8, 4, 4]), z([1, 2, 4, 4])], 1, "confidence"),
+            ("affinity_normalize", json!({"bogus": 1}), vec![z([1, 8, 4, 4])], 1, "bogus"),
+            ("kernel_trans", json!({"kernel": 5}), vec![z([1, 9, 4, 4])], 1, "channels"),
+            ("cspn", json!({"kernels": [3]}), vec![z([1, 1, 4, 4]), z([1, 25, 4, 4])], 2, "guidance"),
+            ("cspn", json!({"kernels": [3, 5]}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 25, 4, 4])], 2, "inputs"),
+            ("cspn", json!({"kernels": [3], "iterations": 0}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4])], 2, "iterations"),
+            ("cspn", json!({"kernels": [3, 5, 7, 9]}), vec![z([1, 1, 4, 4])], 2, "kernels"),
+            ("cspn", json!({"kernels": [3]}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 5])], 2, "guidance"),
+            ("nlspn", json!({}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 8, 4, 4])], 2, "offset"),
+            ("nlspn", json!({}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 16, 4, 4])], 1, "outputs"),
+        ];
+        for (op, attrs, inputs, outs, word) in cases {
+            match run_op(op, attrs.clone(), &[], &inputs, outs) {
+                Ok(_) => panic!("{op} {attrs}: accepted"),
+                Err(e) => assert!(e.to_string().contains(word), "{op} {attrs}: error '{e}' does not mention '{word}'"),
+            }
+        }
+        let gamma = ParamTensor { shape: vec![1], data: vec![2.0] };
+        let e = run_op("affinity_normalize", json!({"mode": "abs_sum"}), &[("gamma", gamma)], &[z([1, 8, 4, 4])], 1).unwrap_err();
+        assert!(e.to_string().contains("gamma"), "{e}");
+    }
+}

@@ -1,0 +1,111 @@
+//! The spatial-propagation refinements (exported by `weights-format/export_propagation.py` from the
+//! PyTorch reference modules of `weights-format/reference/propagation.py`, random weights) at reduced
+//! sizes on the test device, plus what the fixture runner does not check: that each propagation is one
+//! node recording one dispatch per iteration inside the single submission of a run, that the CSPN++
+//! model refuses sizes its half-resolution stage cannot take, and both CSPN kernels (W % 4 == 0 or not).
+
+mod common;
+
+use depthc::testing::{gpu, rel_l2, with_timeout};
+use depthc::{Model, Session, Tensor};
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    common::repo().join("tests/fixtures").join(format!("{name}.safetensors"))
+}
+
+/// Runs a refinement fixture; returns (rel L2 of `depth`, dispatches per node op).
+fn run_refinement(name: &str) -> (f64, Vec<(String, usize)>) {
+    let ctx = gpu();
+    let path = fixture(name);
+    let model = Model::load(&ctx, &path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let model = &model;
+    let inputs = common::tensors_with_prefix(&path, "fixture.input.");
+    let expected = common::tensors_with_prefix(&path, "fixture.expected.");
+    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let mut session = Session::for_inputs(model, &named).unwrap();
+    let out = session.run(&named).unwrap();
+    let (_, got) = out.iter().find(|(n, _)| n == "depth").expect("depth output");
+    let (_, want) = expected.iter().find(|(n, _)| n == "depth").expect("expected depth");
+    assert_eq!(got.shape, want.shape);
+    assert!(got.data.iter().all(|v| v.is_finite()), "{name}: non-finite output");
+    let e = rel_l2(&got.data, &want.data);
+    let nodes = session.step_nodes();
+    let per_op: Vec<(String, usize)> = model
+        .nodes
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| n.op_name == "cspn" || n.op_name == "nlspn")
+        .map(|(i, n)| (n.op_name.clone(), nodes.iter().filter(|&&s| s == i).count()))
+        .collect();
+    (e, per_op)
+}
+
+fn cspn_dispatches(iterations: usize) -> usize {
+    if std::env::var("DEPTHC_PROPAGATION_KERNEL").is_ok_and(|v| v == "fused") {
+        let f: usize = std::env::var("DEPTHC_PROPAGATION_FUSE").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
+        iterations.div_ceil(f)
+    } else {
+        iterations
+    }
+}
+
+#[test]
+fn cspnpp_refinement_matches_pytorch() {
+    with_timeout(300, || {
+        for name in ["cspnpp_refine__b2_46x62", "cspnpp_refine__b2_30x64"] {
+            let (e, per_op) = run_refinement(name);
+            eprintln!("{name}: rel L2 {e:.2e}");
+            assert!(e <= 1e-5, "{name}: rel L2 {e:.3e} > 1e-5");
+            // two cspn nodes (half-resolution stage, full-resolution stage), 6 dispatches each
+            // (fewer with the benchmarking knob DEPTHC_PROPAGATION_KERNEL=fused)
+            let d = cspn_dispatches(6);
+            assert_eq!(per_op, vec![("cspn".to_string(), d), ("cspn".to_string(), d)], "{name}");
+        }
+    });
+}
+
+#[test]
+fn nlspn_refinement_matches_pytorch() {
+    with_timeout(300, || {
+        for name in ["nlspn_refine__b2_45x61", "nlspn_refine__b2_30x64"] {
+            let (e, per_op) = run_refinement(name);
+            eprintln!("{name}: rel L2 {e:.2e}");
+            assert!(e <= 1e-5, "{name}: rel L2 {e:.3e} > 1e-5");
+            assert_eq!(per_op, vec![("nlspn".to_string(), 18)], "{name}");
+        }
+    });
+}
+
+#[test]
+fn cspnpp_refinement_rejects_odd_sizes() {
+    let ctx = gpu();
+    let model = Model::load(&ctx, &fixture("cspnpp_refine__b2_46x62")).unwrap();
+    let shapes = model.input_shapes_for(1, 45, 61).unwrap();
+    match Session::new(&model, &shapes) {
+        Ok(_) => panic!("a 45x61 session of the CSPN++ model was accepted"),
+        Err(e) => eprintln!("45x61 refused: {e}"),
+    }
+}
+
+/// The refinements at the full KITTI size 352×1216 (files from
+/// `python3 weights-format/make_propagation_fixtures.py --full-size DIR`, too large for the repository):
+/// `DEPTHC_PROPAGATION_FULL=DIR cargo test --release --test propagation -- --ignored`.
+#[test]
+#[ignore]
+fn full_size_refinements_match_pytorch() {
+    let dir = std::path::PathBuf::from(std::env::var("DEPTHC_PROPAGATION_FULL").expect("set DEPTHC_PROPAGATION_FULL"));
+    with_timeout(600, move || {
+        let ctx = gpu();
+        for name in ["cspnpp_refine__352x1216", "nlspn_refine__352x1216"] {
+            let path = dir.join(format!("{name}.safetensors"));
+            let model = Model::load(&ctx, &path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let inputs = common::tensors_with_prefix(&path, "fixture.input.");
+            let expected = common::tensors_with_prefix(&path, "fixture.expected.");
+            let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+            let out = Session::for_inputs(&model, &named).unwrap().run(&named).unwrap();
+            let e = rel_l2(&out[0].1.data, &expected[0].1.data);
+            eprintln!("{name}: rel L2 {e:.2e}");
+            assert!(e <= 1e-5, "{name}: rel L2 {e:.3e} > 1e-5");
+        }
+    });
+}
