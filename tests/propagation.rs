@@ -91,7 +91,7 @@ fn cspnpp_refinement_rejects_odd_sizes() {
 /// `python3 weights-format/make_propagation_fixtures.py --full-size DIR`, too large for the repository):
 /// `DEPTHC_PROPAGATION_FULL=DIR cargo test --release --test propagation -- --ignored`.
 #[test]
-#[ignore]
+#[ignore = "needs 352x1216 files made outside the repository (DEPTHC_PROPAGATION_FULL=DIR), minutes on lavapipe"]
 fn full_size_refinements_match_pytorch() {
     let dir = std::path::PathBuf::from(std::env::var("DEPTHC_PROPAGATION_FULL").expect("set DEPTHC_PROPAGATION_FULL"));
     with_timeout(600, move || {
