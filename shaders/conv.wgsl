@@ -10,7 +10,8 @@
 // constants are applied: loops over taps, pixels and tile rows are unrolled by hand, guarded by
 // the overrides (dead branches fold away), and the epilogue stores one column at a time,
 // shifting the tile through registers, instead of indexing the accumulators dynamically (which
-// would put them in memory and compile very slowly).
+// would put them in memory and compile very slowly). Each input channel's taps are summed in a
+// second tile before they are added to the accumulators (see merge), for precision.
 //
 // Kernels (ops::conv picks one per node, and per session by W):
 //   conv2d_r2_f32     RT = 2, input rows unrolled (NR <= 4), vec4 loads: W % 4 == 0.
@@ -270,6 +271,21 @@ fn load_span4(xs: ptr<function, Span>, rowbase: i32, a: i32, rv: bool) {
     if (NX4 > 7u) { (*xs)[7] = xload4(rowbase, a + 28, rv); }
 }
 
+// Adds the partial sums of one input channel (`part`) to the tile's accumulators and clears
+// them. Each input channel's KH * KW taps are summed apart and the channel sums then added up,
+// instead of one running sum over all C * KH * KW taps, so that most products are rounded
+// against the sum of one channel rather than against the running total, which (BatchNorm folded
+// in) often grows far larger than the result it cancels down to. This matters more than its
+// size suggests: in the flat regions of a sparse-depth input every pixel makes the same rounding
+// errors, a per-channel offset that later layers amplify (about 2.5x less error than one
+// running sum, at no measurable cost on lavapipe).
+fn merge(acc: ptr<function, Acc>, part: ptr<function, Acc>) {
+    for (var k = 0u; k < RT * PT * OV; k++) {
+        (*acc)[k] += (*part)[k];
+        (*part)[k] = vec4<f32>(0.0);
+    }
+}
+
 // Stores channels 4v .. 4v + 3 of pixel 0 of tile row i at output column ox: bias (last
 // chunk), plus the partial sum of earlier chunks (unless first), activation (last chunk).
 fn store_px0(t: Tile, acc: ptr<function, Acc>, ox: u32, i: u32, v: u32) {
@@ -338,6 +354,7 @@ fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
                  @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
     var acc: Acc;
+    var part: Acc;
     let a = i32(t.ox0 * SW) - i32(PW) - i32(XM);
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
@@ -348,10 +365,11 @@ fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         let wci = (t.tl * cp.cic + ci) * KH * KW * OV;
         var xs: Span;
         load_span4(&xs, (plane + iy0) * w, a, iy0 >= 0 && iy0 < h);
-        tile_row(&acc, &xs, 0u, XM, wci);
-        if (NR > 1u) { load_span4(&xs, (plane + iy0 + 1) * w, a, iy0 + 1 >= 0 && iy0 + 1 < h); tile_row(&acc, &xs, 1u, XM, wci); }
-        if (NR > 2u) { load_span4(&xs, (plane + iy0 + 2) * w, a, iy0 + 2 >= 0 && iy0 + 2 < h); tile_row(&acc, &xs, 2u, XM, wci); }
-        if (NR > 3u) { load_span4(&xs, (plane + iy0 + 3) * w, a, iy0 + 3 >= 0 && iy0 + 3 < h); tile_row(&acc, &xs, 3u, XM, wci); }
+        tile_row(&part, &xs, 0u, XM, wci);
+        if (NR > 1u) { load_span4(&xs, (plane + iy0 + 1) * w, a, iy0 + 1 >= 0 && iy0 + 1 < h); tile_row(&part, &xs, 1u, XM, wci); }
+        if (NR > 2u) { load_span4(&xs, (plane + iy0 + 2) * w, a, iy0 + 2 >= 0 && iy0 + 2 < h); tile_row(&part, &xs, 2u, XM, wci); }
+        if (NR > 3u) { load_span4(&xs, (plane + iy0 + 3) * w, a, iy0 + 3 >= 0 && iy0 + 3 < h); tile_row(&part, &xs, 3u, XM, wci); }
+        merge(&acc, &part);
     }
     store_tile(t, &acc);
 }
@@ -362,6 +380,7 @@ fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
                  @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
     var acc: Acc;
+    var part: Acc;
     let a = i32(t.ox0 * SW) - i32(PW) - i32(XM);
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
@@ -371,8 +390,9 @@ fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
             let iy = iy0 + i32(ky * DH);
             var xs: Span;
             load_span4(&xs, (plane + iy) * i32(cp.w), a, iy >= 0 && iy < i32(cp.h));
-            row_taps(&acc, &xs, 0u, XM, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
+            row_taps(&part, &xs, 0u, XM, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
         }
+        merge(&acc, &part);
     }
     store_tile(t, &acc);
 }
@@ -383,6 +403,7 @@ fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
               @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
     var acc: Acc;
+    var part: Acc;
     let s0 = i32(t.ox0 * SW) - cp.pad_w;
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
@@ -392,8 +413,9 @@ fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
             let iy = iy0 + i32(ky * DH);
             var xs: Span;
             load_span(&xs, (plane + iy) * i32(cp.w), s0, iy >= 0 && iy < i32(cp.h));
-            row_taps(&acc, &xs, 0u, 0u, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
+            row_taps(&part, &xs, 0u, 0u, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
         }
+        merge(&acc, &part);
     }
     store_tile(t, &acc);
 }
@@ -405,6 +427,7 @@ fn conv2d_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
                      @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
     var acc: Acc;
+    var part: Acc;
     let s0 = i32(t.ox0 * SW) - cp.pad_w;
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
@@ -426,9 +449,10 @@ fn conv2d_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
                 if (PT > 5u) { xs[1].y = xload(rowbase, c + 5 * i32(SW), rv); }
                 if (PT > 6u) { xs[1].z = xload(rowbase, c + 6 * i32(SW), rv); }
                 if (PT > 7u) { xs[1].w = xload(rowbase, c + 7 * i32(SW), rv); }
-                tap_all(&acc, &xs, 0u, 0u, 1u, wrow + kx * OV);
+                tap_all(&part, &xs, 0u, 0u, 1u, wrow + kx * OV);
             }
         }
+        merge(&acc, &part);
     }
     store_tile(t, &acc);
 }

@@ -18,6 +18,12 @@
 //! `conv2d_x4_f32` (RT = 1, other windows with W a multiple of 4), `conv2d_f32` (any W) and
 //! `conv2d_direct_f32` (windows wider than 7 columns or than the register span).
 //!
+//! Precision: each invocation sums the taps of one input channel in a second register tile and
+//! then adds the channel sums up (instead of one running f32 sum over all `C·kh·kw` taps, whose
+//! rounding errors, the same at every pixel of a flat region, acted as per-channel offsets that
+//! the NCNN-conf UNet amplified past its golden bounds); on that network's layers the error is
+//! then below that of PyTorch's f32 CPU convolution.
+//!
 //! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
 //! 64->64 at 88x304 ~ 35 GFLOP/s (`conv2d_r2_f32`), against ~19 for the RT = 1 kernels.
 
@@ -640,6 +646,39 @@ mod tests {
             worst = worst.max(check(&cs, &mut rng, 1e-5));
         }
         eprintln!("conv2d_large_channels_match_reference: worst relative L2 error {worst:.2e}");
+    }
+
+    /// Long sums that cancel: 64 input channels whose contributions are large, positive for the
+    /// first half and negative for the second, ending near 0 (as with BatchNorm folded in). One
+    /// running f32 sum over all 576 taps rounds every product against a total that climbs to
+    /// hundreds; summing each channel's taps apart keeps the error about 3x lower.
+    #[test]
+    fn conv2d_cancelling_channel_sums_stay_precise() {
+        let mut rng = Rng::fresh("conv2d_cancelling_channel_sums_stay_precise");
+        let (c, o) = (64, 8);
+        for w in [32, 30] {
+            let mut cs = case(1, c, 12, w, o, 3);
+            cs.padding = [1, 1];
+            cs.bias = false;
+            let mut wt = ParamTensor { shape: vec![o, c, 3, 3], data: rng.vec(o * c * 9, 0.5, 1.0) };
+            for (i, v) in wt.data.iter_mut().enumerate() {
+                if (i / 9) % c >= c / 2 {
+                    *v = -*v;
+                }
+            }
+            let x = Tensor::new(vec![1, c, 12, w], rng.vec(c * 12 * w, 0.5, 1.5)).unwrap();
+            let got = run_op("conv2d", attrs_of(&cs), &[("weight", wt.clone())], std::slice::from_ref(&x), 1).unwrap();
+            let want = reference(&cs, &x, &wt, None);
+            // The rms error in units of f32::EPSILON x the mean sum of the products' magnitudes
+            // (x > 0): about 0.5 summing per channel, 1.4 with one running sum.
+            let wabs = ParamTensor { shape: wt.shape.clone(), data: wt.data.iter().map(|v| v.abs()).collect() };
+            let mags = reference(&cs, &x, &wabs, None);
+            let n = want.data.len() as f64;
+            let rms = (got[0].data.iter().zip(&want.data).map(|(&g, &r)| (g as f64 - r as f64).powi(2)).sum::<f64>() / n).sqrt();
+            let unit = mags.data.iter().map(|&v| v as f64).sum::<f64>() / n * f32::EPSILON as f64;
+            eprintln!("conv2d_cancelling_channel_sums_stay_precise W {w}: rms error {rms:.3e} = {:.2} units", rms / unit);
+            assert!(rms / unit < 0.8, "W {w}: rms error {rms:.3e} is {:.2} x eps x mean sum |w x| (want < 0.8)", rms / unit);
+        }
     }
 
     #[test]
