@@ -7,7 +7,14 @@ use depthc::{Model, Session, Tensor};
 use serde_json::json;
 use std::time::Instant;
 
-fn time_op(label: &str, op: &str, attrs: serde_json::Value, params: &[(&str, ParamTensor)], inputs: &[Tensor], n_out: usize) {
+fn time_op(
+    label: &str,
+    op: &str,
+    attrs: serde_json::Value,
+    params: &[(&str, ParamTensor)],
+    inputs: &[Tensor],
+    n_out: usize,
+) {
     let ctx = gpu();
     let graph = one_node_graph(op, inputs.len(), n_out, attrs, params);
     let names: Vec<String> = graph.inputs.iter().map(|v| v.name.clone()).collect();
@@ -16,7 +23,10 @@ fn time_op(label: &str, op: &str, attrs: serde_json::Value, params: &[(&str, Par
         Err(e) => return eprintln!("{label}: {e}"),
     };
     let named: Vec<(&str, &Tensor)> = names.iter().map(String::as_str).zip(inputs).collect();
-    let shapes: Vec<(String, Vec<usize>)> = named.iter().map(|(n, t)| (n.to_string(), t.shape.clone())).collect();
+    let shapes: Vec<(String, Vec<usize>)> = named
+        .iter()
+        .map(|(n, t)| (n.to_string(), t.shape.clone()))
+        .collect();
     let flops = model.flops(&shapes).unwrap_or(0);
     let mut s = match Session::new(&model, &shapes) {
         Ok(s) => s,
@@ -31,7 +41,11 @@ fn time_op(label: &str, op: &str, attrs: serde_json::Value, params: &[(&str, Par
         let _ = s.run(&named);
         best = best.min(t0.elapsed().as_secs_f64());
     }
-    println!("{label:<44} {:>9.2} ms {:>8.2} GFLOP/s", best * 1e3, flops as f64 / best / 1e9);
+    println!(
+        "{label:<44} {:>9.2} ms {:>8.2} GFLOP/s",
+        best * 1e3,
+        flops as f64 / best / 1e9
+    );
 }
 
 fn main() {
@@ -43,23 +57,76 @@ fn main() {
         Tensor::new(shape, rng.vec(n, 0.0, 1.0)).unwrap()
     };
     let (h, w) = (352, 1216);
-    for (cin, cout, s) in [(1, 32, 1), (32, 32, 2), (64, 64, 4), (64, 64, 8), (128, 64, 4), (96, 32, 2), (64, 32, 1), (32, 1, 1)] {
+    for (cin, cout, s) in [
+        (1, 32, 1),
+        (32, 32, 2),
+        (64, 64, 4),
+        (64, 64, 8),
+        (128, 64, 4),
+        (96, 32, 2),
+        (64, 32, 1),
+        (32, 1, 1),
+    ] {
         let x = t(vec![1, cin, h / s, w / s]);
-        let wt = ParamTensor { shape: vec![cout, cin, 3, 3], data: vec![0.01; cout * cin * 9] };
+        let wt = ParamTensor {
+            shape: vec![cout, cin, 3, 3],
+            data: vec![0.01; cout * cin * 9],
+        };
         let k = if cout == 1 { 1 } else { 3 };
-        let wt = if k == 1 { ParamTensor { shape: vec![cout, cin, 1, 1], data: vec![0.01; cout * cin] } } else { wt };
-        time_op(&format!("conv2d {cin}->{cout} {k}x{k} at {}x{}", h / s, w / s), "conv2d", json!({"padding": [k / 2, k / 2], "activation": "relu"}), &[("weight", wt)], &[x], 1);
+        let wt = if k == 1 {
+            ParamTensor {
+                shape: vec![cout, cin, 1, 1],
+                data: vec![0.01; cout * cin],
+            }
+        } else {
+            wt
+        };
+        time_op(
+            &format!("conv2d {cin}->{cout} {k}x{k} at {}x{}", h / s, w / s),
+            "conv2d",
+            json!({"padding": [k / 2, k / 2], "activation": "relu"}),
+            &[("weight", wt)],
+            &[x],
+            1,
+        );
     }
     for (cin, cout, k) in [(1, 2, 5), (2, 2, 5), (4, 2, 3), (2, 1, 1)] {
         let x = t(vec![1, cin, h, w]);
         let c = t(vec![1, cin, h, w]);
-        let wt = ParamTensor { shape: vec![cout, cin, k, k], data: vec![0.1; cout * cin * k * k] };
-        let b = ParamTensor { shape: vec![cout], data: vec![0.0; cout] };
-        time_op(&format!("nconv2d {cin}->{cout} {k}x{k} at {h}x{w}"), "nconv2d", json!({"padding": [k / 2, k / 2]}), &[("weight", wt), ("bias", b)], &[x, c], 2);
+        let wt = ParamTensor {
+            shape: vec![cout, cin, k, k],
+            data: vec![0.1; cout * cin * k * k],
+        };
+        let b = ParamTensor {
+            shape: vec![cout],
+            data: vec![0.0; cout],
+        };
+        time_op(
+            &format!("nconv2d {cin}->{cout} {k}x{k} at {h}x{w}"),
+            "nconv2d",
+            json!({"padding": [k / 2, k / 2]}),
+            &[("weight", wt), ("bias", b)],
+            &[x, c],
+            2,
+        );
     }
     let x = t(vec![1, 2, h, w]);
     let c = t(vec![1, 2, h, w]);
-    time_op(&format!("conf_max_pool2d 2ch at {h}x{w}"), "conf_max_pool2d", json!({"conf_scale": 0.25}), &[], &[x, c], 2);
+    time_op(
+        &format!("conf_max_pool2d 2ch at {h}x{w}"),
+        "conf_max_pool2d",
+        json!({"conf_scale": 0.25}),
+        &[],
+        &[x, c],
+        2,
+    );
     let x = t(vec![1, 64, h / 2, w / 2]);
-    time_op(&format!("upsample_bilinear 64ch {}x{} x2", h / 2, w / 2), "upsample_bilinear", json!({"align_corners": true}), &[], &[x], 1);
+    time_op(
+        &format!("upsample_bilinear 64ch {}x{} x2", h / 2, w / 2),
+        "upsample_bilinear",
+        json!({"align_corners": true}),
+        &[],
+        &[x],
+        1,
+    );
 }

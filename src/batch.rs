@@ -43,7 +43,9 @@ pub const DEPTH_OUTPUT: &str = "depth";
 pub const INPUT_EXTENSIONS: &[&str] = &["png", "exr", "safetensors"];
 
 fn extension_lower(p: &Path) -> Option<String> {
-    p.extension().and_then(OsStr::to_str).map(str::to_ascii_lowercase)
+    p.extension()
+        .and_then(OsStr::to_str)
+        .map(str::to_ascii_lowercase)
 }
 
 /// Whether `p` has one of the [`INPUT_EXTENSIONS`].
@@ -103,12 +105,24 @@ pub fn list_inputs<S: AsRef<str>>(specs: &[S]) -> Result<Vec<PathBuf>> {
         let found = if path.is_dir() {
             let f = list_dir(path, is_depth_input)?;
             if f.is_empty() {
-                return Err(Error::io(path, format!("no depth files (.{}) in this folder (sub-folders are not searched)", INPUT_EXTENSIONS.join(", ."))));
+                return Err(Error::io(
+                    path,
+                    format!(
+                        "no depth files (.{}) in this folder (sub-folders are not searched)",
+                        INPUT_EXTENSIONS.join(", .")
+                    ),
+                ));
             }
             f
         } else if path.is_file() {
             if !is_depth_input(path) {
-                return Err(Error::io(path, format!("not a depth input (expected .{})", INPUT_EXTENSIONS.join(", ."))));
+                return Err(Error::io(
+                    path,
+                    format!(
+                        "not a depth input (expected .{})",
+                        INPUT_EXTENSIONS.join(", .")
+                    ),
+                ));
             }
             vec![path.to_path_buf()]
         } else {
@@ -116,14 +130,28 @@ pub fn list_inputs<S: AsRef<str>>(specs: &[S]) -> Result<Vec<PathBuf>> {
             if !has_glob(name) {
                 return Err(Error::io(path, "no such file or folder"));
             }
-            let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let parent = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
             if has_glob(&parent.to_string_lossy()) {
-                return Err(Error::io(path, "only the file-name part of a pattern may hold * or ?"));
+                return Err(Error::io(
+                    path,
+                    "only the file-name part of a pattern may hold * or ?",
+                ));
             }
             if !parent.is_dir() {
-                return Err(Error::io(parent, "no such folder (in the pattern's folder part)"));
+                return Err(Error::io(
+                    parent,
+                    "no such folder (in the pattern's folder part)",
+                ));
             }
-            let f = list_dir(parent, |p| is_depth_input(p) && p.file_name().and_then(OsStr::to_str).is_some_and(|n| glob_match(name, n)))?;
+            let f = list_dir(parent, |p| {
+                is_depth_input(p)
+                    && p.file_name()
+                        .and_then(OsStr::to_str)
+                        .is_some_and(|n| glob_match(name, n))
+            })?;
             if f.is_empty() {
                 return Err(Error::io(path, "the pattern matches no depth file"));
             }
@@ -138,7 +166,9 @@ pub fn list_inputs<S: AsRef<str>>(specs: &[S]) -> Result<Vec<PathBuf>> {
 
 /// The file stem outputs are named after.
 pub fn stem(p: &Path) -> String {
-    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 /// Refuses two inputs with the same stem: their outputs would overwrite each other.
@@ -146,7 +176,13 @@ pub fn check_unique_stems(inputs: &[PathBuf]) -> Result<()> {
     let mut seen: BTreeMap<String, &PathBuf> = BTreeMap::new();
     for p in inputs {
         if let Some(first) = seen.insert(stem(p), p) {
-            return Err(Error::io(p, format!("has the same file stem as {}: both would write the same outputs", first.display())));
+            return Err(Error::io(
+                p,
+                format!(
+                    "has the same file stem as {}: both would write the same outputs",
+                    first.display()
+                ),
+            ));
         }
     }
     Ok(())
@@ -177,23 +213,45 @@ pub struct Shard {
 
 impl Shard {
     /// Everything in one shard.
-    pub const ALL: Shard = Shard { index: 0, count: 1, source: ShardSource::None };
+    pub const ALL: Shard = Shard {
+        index: 0,
+        count: 1,
+        source: ShardSource::None,
+    };
 
     pub fn new(index: usize, count: usize, source: ShardSource) -> Result<Shard> {
         if count == 0 {
             return Err(Error::input("shard", "the shard count must be at least 1"));
         }
         if index >= count {
-            return Err(Error::input("shard", format!("index {index} is out of range for {count} shards (indices are 0-based: 0..{})", count - 1)));
+            return Err(Error::input(
+                "shard",
+                format!(
+                    "index {index} is out of range for {count} shards (indices are 0-based: 0..{})",
+                    count - 1
+                ),
+            ));
         }
-        Ok(Shard { index, count, source })
+        Ok(Shard {
+            index,
+            count,
+            source,
+        })
     }
 
     /// Parses `K/N` (0-based `K < N`).
     pub fn parse(s: &str) -> Result<Shard> {
-        let bad = || Error::input("--shard", format!("'{s}' is not K/N (0-based shard K of N, e.g. 0/4)"));
+        let bad = || {
+            Error::input(
+                "--shard",
+                format!("'{s}' is not K/N (0-based shard K of N, e.g. 0/4)"),
+            )
+        };
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
-        let (k, n) = (k.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        let (k, n) = (
+            k.trim().parse::<usize>().map_err(|_| bad())?,
+            n.trim().parse::<usize>().map_err(|_| bad())?,
+        );
         Shard::new(k, n, ShardSource::Explicit).map_err(|e| Error::input("--shard", e.to_string()))
     }
 
@@ -204,7 +262,11 @@ impl Shard {
     /// Slurm: index = (`SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN`) / `SLURM_ARRAY_TASK_STEP`
     /// (MIN defaults to 0, STEP to 1), count = `SLURM_ARRAY_TASK_COUNT`. An array whose ids are not
     /// such a regular range (e.g. `--array=1,4,9`) is refused: pass `--shard` then.
-    pub fn resolve(explicit: Option<&str>, count: Option<usize>, env: impl Fn(&str) -> Option<String>) -> Result<Shard> {
+    pub fn resolve(
+        explicit: Option<&str>,
+        count: Option<usize>,
+        env: impl Fn(&str) -> Option<String>,
+    ) -> Result<Shard> {
         if let Some(s) = explicit {
             if count.is_some() {
                 return Err(Error::input("--shard-count", "give either --shard K/N or --shard-count N (with JOB_COMPLETION_INDEX), not both"));
@@ -215,12 +277,20 @@ impl Shard {
             match env(var) {
                 None => Ok(None),
                 Some(v) if v.trim().is_empty() => Ok(None),
-                Some(v) => v.trim().parse::<i64>().map(Some).map_err(|_| Error::input(var, format!("'{v}' is not an integer"))),
+                Some(v) => v
+                    .trim()
+                    .parse::<i64>()
+                    .map(Some)
+                    .map_err(|_| Error::input(var, format!("'{v}' is not an integer"))),
             }
         };
         if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-            let total = num("SLURM_ARRAY_TASK_COUNT")?
-                .ok_or_else(|| Error::input("SLURM_ARRAY_TASK_COUNT", "not set, but SLURM_ARRAY_TASK_ID is; pass --shard K/N"))?;
+            let total = num("SLURM_ARRAY_TASK_COUNT")?.ok_or_else(|| {
+                Error::input(
+                    "SLURM_ARRAY_TASK_COUNT",
+                    "not set, but SLURM_ARRAY_TASK_ID is; pass --shard K/N",
+                )
+            })?;
             let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
             let step = num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1).max(1);
             let off = id - min;
@@ -232,7 +302,10 @@ impl Shard {
             }
             if let Some(c) = count {
                 if c as i64 != total {
-                    return Err(Error::input("--shard-count", format!("{c} disagrees with SLURM_ARRAY_TASK_COUNT={total}")));
+                    return Err(Error::input(
+                        "--shard-count",
+                        format!("{c} disagrees with SLURM_ARRAY_TASK_COUNT={total}"),
+                    ));
                 }
             }
             return Shard::new((off / step) as usize, total as usize, ShardSource::Slurm);
@@ -240,9 +313,13 @@ impl Shard {
         if let Some(i) = num("JOB_COMPLETION_INDEX")? {
             let n = count.ok_or_else(|| Error::input("JOB_COMPLETION_INDEX", format!("is {i} (a Kubernetes Indexed Job): give the Job's completions as --shard-count N")))?;
             if i < 0 {
-                return Err(Error::input("JOB_COMPLETION_INDEX", format!("{i} is negative")));
+                return Err(Error::input(
+                    "JOB_COMPLETION_INDEX",
+                    format!("{i} is negative"),
+                ));
             }
-            return Shard::new(i as usize, n, ShardSource::Kubernetes).map_err(|e| Error::input("JOB_COMPLETION_INDEX", e.to_string()));
+            return Shard::new(i as usize, n, ShardSource::Kubernetes)
+                .map_err(|e| Error::input("JOB_COMPLETION_INDEX", e.to_string()));
         }
         match count {
             Some(_) => Err(Error::input("--shard-count", "needs JOB_COMPLETION_INDEX in the environment (a Kubernetes Indexed Job); otherwise use --shard K/N")),
@@ -257,7 +334,11 @@ impl Shard {
 
     /// The `(index in the full list, item)` pairs of this shard.
     pub fn select<T>(&self, items: Vec<T>) -> Vec<(usize, T)> {
-        items.into_iter().enumerate().filter(|(i, _)| self.contains(*i)).collect()
+        items
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| self.contains(*i))
+            .collect()
     }
 }
 
@@ -275,7 +356,12 @@ pub enum OutputFormat {
 }
 
 impl OutputFormat {
-    pub const ALL: [OutputFormat; 4] = [OutputFormat::Kitti, OutputFormat::Exr, OutputFormat::Ros16, OutputFormat::Ros32];
+    pub const ALL: [OutputFormat; 4] = [
+        OutputFormat::Kitti,
+        OutputFormat::Exr,
+        OutputFormat::Ros16,
+        OutputFormat::Ros32,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -288,17 +374,28 @@ impl OutputFormat {
 
     pub fn parse(s: &str) -> Result<OutputFormat> {
         let s = s.trim().to_ascii_lowercase();
-        OutputFormat::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
-            let names: Vec<&str> = OutputFormat::ALL.iter().map(|f| f.name()).collect();
-            Error::input("--format", format!("unknown format '{s}' (known: {})", names.join(", ")))
-        })
+        OutputFormat::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = OutputFormat::ALL.iter().map(|f| f.name()).collect();
+                Error::input(
+                    "--format",
+                    format!("unknown format '{s}' (known: {})", names.join(", ")),
+                )
+            })
     }
 
     /// Parses a list (each item may itself be comma-separated); duplicates are dropped, the
     /// first-given order kept. Empty → `[Kitti]`.
     pub fn parse_list<S: AsRef<str>>(items: &[S]) -> Result<Vec<OutputFormat>> {
         let mut out = Vec::new();
-        for part in items.iter().flat_map(|s| s.as_ref().split(',').map(str::to_string).collect::<Vec<_>>()) {
+        for part in items.iter().flat_map(|s| {
+            s.as_ref()
+                .split(',')
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        }) {
             if part.trim().is_empty() {
                 continue;
             }
@@ -329,7 +426,17 @@ impl OutputFormat {
         let valid = |m: f32| m > 0.0 && m.is_finite();
         match self {
             OutputFormat::Kitti => {
-                let raw = depth.data.iter().map(|&m| if valid(m) { (m * KITTI_DEPTH_SCALE).round().clamp(0.0, 65535.0) as u16 } else { 0 }).collect();
+                let raw = depth
+                    .data
+                    .iter()
+                    .map(|&m| {
+                        if valid(m) {
+                            (m * KITTI_DEPTH_SCALE).round().clamp(0.0, 65535.0) as u16
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
                 png_u16(w, h, raw)
             }
             OutputFormat::Ros16 => {
@@ -338,13 +445,25 @@ impl OutputFormat {
                     .iter()
                     .map(|&m| {
                         let mm = (m as f64 * 1000.0).round();
-                        if valid(m) && mm <= 65535.0 { mm as u16 } else { 0 }
+                        if valid(m) && mm <= 65535.0 {
+                            mm as u16
+                        } else {
+                            0
+                        }
                     })
                     .collect();
                 png_u16(w, h, raw)
             }
             OutputFormat::Exr => exr_f32(w, h, depth.data.clone()),
-            OutputFormat::Ros32 => exr_f32(w, h, depth.data.iter().map(|&m| if valid(m) { m } else { f32::NAN }).collect()),
+            OutputFormat::Ros32 => exr_f32(
+                w,
+                h,
+                depth
+                    .data
+                    .iter()
+                    .map(|&m| if valid(m) { m } else { f32::NAN })
+                    .collect(),
+            ),
         }
     }
 }
@@ -352,23 +471,39 @@ impl OutputFormat {
 fn single_map(t: &Tensor, what: &str) -> Result<(usize, usize)> {
     match t.shape.as_slice() {
         [1, 1, h, w] => Ok((*h, *w)),
-        s => Err(Error::input(what, format!("can only encode one depth map [1, 1, H, W], got {s:?}"))),
+        s => Err(Error::input(
+            what,
+            format!("can only encode one depth map [1, 1, H, W], got {s:?}"),
+        )),
     }
 }
 
 fn png_u16(w: usize, h: usize, raw: Vec<u16>) -> Result<Vec<u8>> {
-    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw).ok_or_else(|| Error::input("png", "image buffer size mismatch"))?;
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw)
+        .ok_or_else(|| Error::input("png", "image buffer size mismatch"))?;
     let mut bytes = Cursor::new(Vec::new());
-    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| Error::input("png", format!("cannot encode PNG: {e}")))?;
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::input("png", format!("cannot encode PNG: {e}")))?;
     Ok(bytes.into_inner())
 }
 
 fn exr_f32(w: usize, h: usize, data: Vec<f32>) -> Result<Vec<u8>> {
-    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, WritableImage};
+    use exr::prelude::{
+        AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+        WritableImage,
+    };
     let channel = AnyChannel::new("Z", FlatSamples::F32(data));
-    let layer = Layer::new((w, h), LayerAttributes::named("depth"), Encoding::FAST_LOSSLESS, AnyChannels::sort(std::iter::once(channel).collect()));
+    let layer = Layer::new(
+        (w, h),
+        LayerAttributes::named("depth"),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(std::iter::once(channel).collect()),
+    );
     let mut bytes = Cursor::new(Vec::new());
-    Image::from_layer(layer).write().to_buffered(&mut bytes).map_err(|e| Error::input("exr", format!("cannot encode EXR: {e}")))?;
+    Image::from_layer(layer)
+        .write()
+        .to_buffered(&mut bytes)
+        .map_err(|e| Error::input("exr", format!("cannot encode EXR: {e}")))?;
     Ok(bytes.into_inner())
 }
 
@@ -378,7 +513,12 @@ pub fn preview_path(out_dir: &Path, stem: &str) -> PathBuf {
 }
 
 /// Every file written for frame `stem`: one per format, then the preview if asked for.
-pub fn output_paths(out_dir: &Path, stem: &str, formats: &[OutputFormat], preview: bool) -> Vec<PathBuf> {
+pub fn output_paths(
+    out_dir: &Path,
+    stem: &str,
+    formats: &[OutputFormat],
+    preview: bool,
+) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = formats.iter().map(|f| f.path(out_dir, stem)).collect();
     if preview {
         v.push(preview_path(out_dir, stem));
@@ -388,7 +528,10 @@ pub fn output_paths(out_dir: &Path, stem: &str, formats: &[OutputFormat], previe
 
 /// The temporary name [`tensors::write_atomic`] writes `path` under before the rename.
 pub fn partial_path(path: &Path) -> PathBuf {
-    path.with_extension(format!("{}.partial", path.extension().and_then(OsStr::to_str).unwrap_or("tmp")))
+    path.with_extension(format!(
+        "{}.partial",
+        path.extension().and_then(OsStr::to_str).unwrap_or("tmp")
+    ))
 }
 
 /// Whether every one of `paths` exists as a file (outputs are renamed into place complete, so
@@ -399,7 +542,11 @@ pub fn all_exist(paths: &[PathBuf]) -> bool {
 
 /// Removes the `.partial` leftovers of `paths` (from an interrupted run); returns how many.
 pub fn remove_partials(paths: &[PathBuf]) -> usize {
-    paths.iter().map(|p| partial_path(p)).filter(|p| p.is_file() && std::fs::remove_file(p).is_ok()).count()
+    paths
+        .iter()
+        .map(|p| partial_path(p))
+        .filter(|p| p.is_file() && std::fs::remove_file(p).is_ok())
+        .count()
 }
 
 /// Writes `bytes` to `path` atomically ([`tensors::write_atomic`]).
@@ -409,10 +556,16 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Reshapes `[H, W]`, `[1, H, W]` or `[1, 1, H, W]` to `[1, 1, H, W]`.
 pub fn as_depth_map(t: Tensor, what: &str) -> Result<Tensor> {
-    let (h, w) = match t.shape.as_slice() {
-        [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
-        s => return Err(Error::input(what, format!("expected one depth map ([1, 1, H, W], [1, H, W] or [H, W]), got shape {s:?}"))),
-    };
+    let (h, w) =
+        match t.shape.as_slice() {
+            [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
+            s => return Err(Error::input(
+                what,
+                format!(
+                    "expected one depth map ([1, 1, H, W], [1, H, W] or [H, W]), got shape {s:?}"
+                ),
+            )),
+        };
     Tensor::new(vec![1, 1, h, w], t.data)
 }
 
@@ -420,11 +573,23 @@ pub fn as_depth_map(t: Tensor, what: &str) -> Result<Tensor> {
 pub fn validate_depth(t: &Tensor) -> std::result::Result<(), String> {
     let w = t.shape.last().copied().unwrap_or(1).max(1);
     let at = |i: usize| format!("row {}, column {}", i / w, i % w);
-    let bad: Vec<usize> = t.data.iter().enumerate().filter(|(_, v)| !v.is_finite()).map(|(i, _)| i).collect();
+    let bad: Vec<usize> = t
+        .data
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| !v.is_finite())
+        .map(|(i, _)| i)
+        .collect();
     if let Some(&first) = bad.first() {
         return Err(format!("{} NaN or infinite depth value(s) (first at {}); depths are finite metres, 0 = no measurement", bad.len(), at(first)));
     }
-    let neg: Vec<usize> = t.data.iter().enumerate().filter(|(_, &v)| v < 0.0).map(|(i, _)| i).collect();
+    let neg: Vec<usize> = t
+        .data
+        .iter()
+        .enumerate()
+        .filter(|(_, &v)| v < 0.0)
+        .map(|(i, _)| i)
+        .collect();
     if let Some(&first) = neg.first() {
         return Err(format!("{} negative depth value(s) (first {} m at {}); depths are metres ≥ 0, 0 = no measurement", neg.len(), t.data[first], at(first)));
     }
@@ -439,7 +604,15 @@ pub fn read_sparse_depth(path: &Path) -> Result<Tensor> {
         Some("png") => images::read_depth_png(path, KITTI_DEPTH_SCALE)?,
         Some("exr") => images::read_exr(path)?,
         Some("safetensors") => tensors::read_tensor(path, SPARSE_INPUT)?,
-        _ => return Err(Error::io(path, format!("unsupported input type (use .{})", INPUT_EXTENSIONS.join(", .")))),
+        _ => {
+            return Err(Error::io(
+                path,
+                format!(
+                    "unsupported input type (use .{})",
+                    INPUT_EXTENSIONS.join(", .")
+                ),
+            ))
+        }
     };
     let t = as_depth_map(t, SPARSE_INPUT).map_err(|e| Error::io(path, e))?;
     validate_depth(&t).map_err(|m| Error::io(path, m))?;
@@ -456,7 +629,9 @@ pub fn find_companion(dir: &Path, input: &Path, exts: &[&str]) -> Option<PathBuf
         }
     }
     let s = stem(input);
-    exts.iter().map(|e| dir.join(format!("{s}.{e}"))).find(|p| p.is_file())
+    exts.iter()
+        .map(|e| dir.join(format!("{s}.{e}")))
+        .find(|p| p.is_file())
 }
 
 /// A crop applied to every image of a frame (depth, colour, ground truth).
@@ -473,7 +648,10 @@ impl Crop {
         match s {
             None => Ok(Crop::None),
             Some("kitti") => Ok(Crop::Kitti),
-            Some(other) => Err(Error::input("--crop", format!("unknown crop '{other}' (known: kitti)"))),
+            Some(other) => Err(Error::input(
+                "--crop",
+                format!("unknown crop '{other}' (known: kitti)"),
+            )),
         }
     }
 
@@ -485,13 +663,19 @@ impl Crop {
     }
 
     /// The `(top, left, height, width)` window of an `h × w` image.
-    pub fn window(self, h: usize, w: usize) -> std::result::Result<(usize, usize, usize, usize), String> {
+    pub fn window(
+        self,
+        h: usize,
+        w: usize,
+    ) -> std::result::Result<(usize, usize, usize, usize), String> {
         match self {
             Crop::None => Ok((0, 0, h, w)),
             Crop::Kitti => {
                 let (ch, cw) = (352, 1216);
                 if h < ch || w < cw {
-                    return Err(format!("{h}x{w} (HxW) is smaller than the KITTI crop 352x1216"));
+                    return Err(format!(
+                        "{h}x{w} (HxW) is smaller than the KITTI crop 352x1216"
+                    ));
                 }
                 Ok((h - ch, (w - cw) / 2, ch, cw))
             }
@@ -526,10 +710,24 @@ pub struct Intrinsics {
 impl Intrinsics {
     /// Parses `fx,fy,cx,cy`.
     pub fn parse(s: &str) -> Result<Intrinsics> {
-        let v: Vec<f64> = s.split(',').map(|p| p.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| Error::input("--intrinsics", format!("'{s}' is not fx,fy,cx,cy (four numbers)")))?;
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| {
+                Error::input(
+                    "--intrinsics",
+                    format!("'{s}' is not fx,fy,cx,cy (four numbers)"),
+                )
+            })?;
         match v.as_slice() {
-            &[fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => Ok(Intrinsics { fx, fy, cx, cy }),
-            _ => Err(Error::input("--intrinsics", format!("'{s}' is not fx,fy,cx,cy (four finite numbers, fx and fy > 0)"))),
+            &[fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => {
+                Ok(Intrinsics { fx, fy, cx, cy })
+            }
+            _ => Err(Error::input(
+                "--intrinsics",
+                format!("'{s}' is not fx,fy,cx,cy (four finite numbers, fx and fy > 0)"),
+            )),
         }
     }
 
@@ -538,11 +736,23 @@ impl Intrinsics {
     /// `cx = P[0][2]`, `cy = P[1][2]`.
     pub fn from_kitti_calib(path: &Path) -> Result<Intrinsics> {
         let f = CalibFile::read(path)?;
-        let key = if f.has("P_rect_02") { "P_rect_02" } else { "P2" };
+        let key = if f.has("P_rect_02") {
+            "P_rect_02"
+        } else {
+            "P2"
+        };
         let p = f.mat34(&[key]).map_err(|_| Error::io(path, "no camera-2 projection: neither P_rect_02 (calib_cam_to_cam.txt) nor P2 (object calib) is usable"))?;
-        let k = Intrinsics { fx: p[0][0], fy: p[1][1], cx: p[0][2], cy: p[1][2] };
+        let k = Intrinsics {
+            fx: p[0][0],
+            fy: p[1][1],
+            cx: p[0][2],
+            cy: p[1][2],
+        };
         if !(k.fx > 0.0 && k.fy > 0.0) {
-            return Err(Error::io(path, format!("{key} has a non-positive focal length")));
+            return Err(Error::io(
+                path,
+                format!("{key} has a non-positive focal length"),
+            ));
         }
         Ok(k)
     }
@@ -550,12 +760,24 @@ impl Intrinsics {
     /// The intrinsics of a crop whose top-left corner is `(top, left)`: cx − left, cy − top.
     /// (Padding at the bottom and right changes nothing.)
     pub fn cropped(self, top: usize, left: usize) -> Intrinsics {
-        Intrinsics { cx: self.cx - left as f64, cy: self.cy - top as f64, ..self }
+        Intrinsics {
+            cx: self.cx - left as f64,
+            cy: self.cy - top as f64,
+            ..self
+        }
     }
 
     /// The `[1, 4]` model input.
     pub fn tensor(self) -> Tensor {
-        Tensor { shape: vec![1, 4], data: vec![self.fx as f32, self.fy as f32, self.cx as f32, self.cy as f32] }
+        Tensor {
+            shape: vec![1, 4],
+            data: vec![
+                self.fx as f32,
+                self.fy as f32,
+                self.cx as f32,
+                self.cy as f32,
+            ],
+        }
     }
 }
 
@@ -571,7 +793,10 @@ pub fn pad_bottom_right(t: &Tensor, h: usize, w: usize) -> Result<Tensor> {
         s => return Err(Error::input("image", format!("cannot pad shape {s:?}"))),
     };
     if ih > h || iw > w {
-        return Err(Error::input("image", format!("cannot pad {ih}x{iw} to the smaller {h}x{w}")));
+        return Err(Error::input(
+            "image",
+            format!("cannot pad {ih}x{iw} to the smaller {h}x{w}"),
+        ));
     }
     let mut data = vec![0f32; n * c * h * w];
     for plane in 0..n * c {
@@ -589,10 +814,18 @@ pub fn pad_bottom_right(t: &Tensor, h: usize, w: usize) -> Result<Tensor> {
 pub fn crop_top_left(t: Tensor, h: usize, w: usize) -> Result<Tensor> {
     let [n, c, ih, iw] = match t.shape.as_slice() {
         [n, c, ih, iw] => [*n, *c, *ih, *iw],
-        s => return Err(Error::input("output", format!("expected [N, C, H, W], got {s:?}"))),
+        s => {
+            return Err(Error::input(
+                "output",
+                format!("expected [N, C, H, W], got {s:?}"),
+            ))
+        }
     };
     if ih < h || iw < w {
-        return Err(Error::input("output", format!("{ih}x{iw} is smaller than the input {h}x{w}")));
+        return Err(Error::input(
+            "output",
+            format!("{ih}x{iw} is smaller than the input {h}x{w}"),
+        ));
     }
     if (ih, iw) == (h, w) {
         return Ok(t);
@@ -648,7 +881,8 @@ pub fn pipeline<J, A, B, O>(
     let (out_tx, out_rx) = mpsc::channel::<O>();
     std::thread::scope(|s| {
         for _ in 0..cfg.readers.max(1).min(n.max(1)) {
-            let (read_tx, jobs, next, wanted, read) = (read_tx.clone(), &jobs, &next, &wanted, &read);
+            let (read_tx, jobs, next, wanted, read) =
+                (read_tx.clone(), &jobs, &next, &wanted, &read);
             s.spawn(move || loop {
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 if i >= n {
@@ -660,7 +894,9 @@ pub fn pipeline<J, A, B, O>(
                         w = wanted.1.wait(w).unwrap_or_else(|p| p.into_inner());
                     }
                 }
-                let Some(job) = jobs[i].lock().unwrap_or_else(|p| p.into_inner()).take() else { break };
+                let Some(job) = jobs[i].lock().unwrap_or_else(|p| p.into_inner()).take() else {
+                    break;
+                };
                 if read_tx.send((i, read(job))).is_err() {
                     break;
                 }
@@ -743,32 +979,90 @@ mod tests {
     }
 
     fn env(vars: &[(&str, &str)]) -> impl Fn(&str) -> Option<String> {
-        let m: HashMap<String, String> = vars.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let m: HashMap<String, String> = vars
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
         move |k| m.get(k).cloned()
     }
 
     #[test]
     fn shard_resolution_from_flags_and_environment() {
-        assert_eq!(Shard::resolve(Some("1/3"), None, env(&[])).unwrap(), Shard { index: 1, count: 3, source: ShardSource::Explicit });
+        assert_eq!(
+            Shard::resolve(Some("1/3"), None, env(&[])).unwrap(),
+            Shard {
+                index: 1,
+                count: 3,
+                source: ShardSource::Explicit
+            }
+        );
         assert!(Shard::resolve(Some("3/3"), None, env(&[])).is_err());
         assert!(Shard::resolve(Some("x"), None, env(&[])).is_err());
         assert!(Shard::resolve(Some("0/0"), None, env(&[])).is_err());
         assert_eq!(Shard::resolve(None, None, env(&[])).unwrap(), Shard::ALL);
         // Slurm, ids 1..=3 (min 1).
-        let s = Shard::resolve(None, None, env(&[("SLURM_ARRAY_TASK_ID", "3"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "1")])).unwrap();
+        let s = Shard::resolve(
+            None,
+            None,
+            env(&[
+                ("SLURM_ARRAY_TASK_ID", "3"),
+                ("SLURM_ARRAY_TASK_COUNT", "3"),
+                ("SLURM_ARRAY_TASK_MIN", "1"),
+            ]),
+        )
+        .unwrap();
         assert_eq!((s.index, s.count, s.source), (2, 3, ShardSource::Slurm));
         // Slurm with a step: --array=0-8:4 → ids 0, 4, 8.
-        let s = Shard::resolve(None, None, env(&[("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_STEP", "4")])).unwrap();
+        let s = Shard::resolve(
+            None,
+            None,
+            env(&[
+                ("SLURM_ARRAY_TASK_ID", "4"),
+                ("SLURM_ARRAY_TASK_COUNT", "3"),
+                ("SLURM_ARRAY_TASK_MIN", "0"),
+                ("SLURM_ARRAY_TASK_STEP", "4"),
+            ]),
+        )
+        .unwrap();
         assert_eq!((s.index, s.count), (1, 3));
         // Irregular list --array=1,4,9.
-        assert!(Shard::resolve(None, None, env(&[("SLURM_ARRAY_TASK_ID", "9"), ("SLURM_ARRAY_TASK_COUNT", "3"), ("SLURM_ARRAY_TASK_MIN", "1")])).is_err());
+        assert!(Shard::resolve(
+            None,
+            None,
+            env(&[
+                ("SLURM_ARRAY_TASK_ID", "9"),
+                ("SLURM_ARRAY_TASK_COUNT", "3"),
+                ("SLURM_ARRAY_TASK_MIN", "1")
+            ])
+        )
+        .is_err());
         assert!(Shard::resolve(None, None, env(&[("SLURM_ARRAY_TASK_ID", "0")])).is_err());
         // The explicit flag wins over the environment.
-        assert_eq!(Shard::resolve(Some("0/2"), None, env(&[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap().index, 0);
+        assert_eq!(
+            Shard::resolve(
+                Some("0/2"),
+                None,
+                env(&[
+                    ("SLURM_ARRAY_TASK_ID", "1"),
+                    ("SLURM_ARRAY_TASK_COUNT", "2")
+                ])
+            )
+            .unwrap()
+            .index,
+            0
+        );
         // Kubernetes needs the count.
         let k = Shard::resolve(None, Some(4), env(&[("JOB_COMPLETION_INDEX", "3")])).unwrap();
-        assert_eq!((k.index, k.count, k.source), (3, 4, ShardSource::Kubernetes));
-        assert!(Shard::resolve(None, None, env(&[("JOB_COMPLETION_INDEX", "3")])).unwrap_err().to_string().contains("--shard-count"));
+        assert_eq!(
+            (k.index, k.count, k.source),
+            (3, 4, ShardSource::Kubernetes)
+        );
+        assert!(
+            Shard::resolve(None, None, env(&[("JOB_COMPLETION_INDEX", "3")]))
+                .unwrap_err()
+                .to_string()
+                .contains("--shard-count")
+        );
         assert!(Shard::resolve(None, Some(4), env(&[("JOB_COMPLETION_INDEX", "4")])).is_err());
         assert!(Shard::resolve(None, Some(4), env(&[])).is_err());
         assert!(Shard::resolve(Some("0/2"), Some(2), env(&[])).is_err());
@@ -779,7 +1073,10 @@ mod tests {
         let items: Vec<usize> = (0..10).collect();
         let mut seen = [0; 10];
         for k in 0..3 {
-            for (i, v) in Shard::new(k, 3, ShardSource::Explicit).unwrap().select(items.clone()) {
+            for (i, v) in Shard::new(k, 3, ShardSource::Explicit)
+                .unwrap()
+                .select(items.clone())
+            {
                 assert_eq!(i, v);
                 assert_eq!(i % 3, k);
                 seen[i] += 1;
@@ -790,14 +1087,32 @@ mod tests {
 
     #[test]
     fn formats_parse_and_name_their_files() {
-        assert_eq!(OutputFormat::parse_list(&["kitti,ros16", "exr", "kitti"]).unwrap(), vec![OutputFormat::Kitti, OutputFormat::Ros16, OutputFormat::Exr]);
-        assert_eq!(OutputFormat::parse_list::<&str>(&[]).unwrap(), vec![OutputFormat::Kitti]);
-        assert!(OutputFormat::parse_list(&["png"]).unwrap_err().to_string().contains("known: kitti, exr, ros16, ros32"));
+        assert_eq!(
+            OutputFormat::parse_list(&["kitti,ros16", "exr", "kitti"]).unwrap(),
+            vec![OutputFormat::Kitti, OutputFormat::Ros16, OutputFormat::Exr]
+        );
+        assert_eq!(
+            OutputFormat::parse_list::<&str>(&[]).unwrap(),
+            vec![OutputFormat::Kitti]
+        );
+        assert!(OutputFormat::parse_list(&["png"])
+            .unwrap_err()
+            .to_string()
+            .contains("known: kitti, exr, ros16, ros32"));
         let o = Path::new("out");
         let paths = output_paths(o, "K1", &OutputFormat::ALL, true);
-        let want = ["out/K1.png", "out/exr/K1.exr", "out/ros16/K1.png", "out/ros32/K1.exr", "out/preview/K1.png"];
+        let want = [
+            "out/K1.png",
+            "out/exr/K1.exr",
+            "out/ros16/K1.png",
+            "out/ros32/K1.exr",
+            "out/preview/K1.png",
+        ];
         assert_eq!(paths, want.iter().map(PathBuf::from).collect::<Vec<_>>());
-        assert_eq!(partial_path(Path::new("out/K1.png")), PathBuf::from("out/K1.png.partial"));
+        assert_eq!(
+            partial_path(Path::new("out/K1.png")),
+            PathBuf::from("out/K1.png.partial")
+        );
     }
 
     #[test]
@@ -825,9 +1140,15 @@ mod tests {
         let t = |d: Vec<f32>| Tensor::new(vec![1, 1, 2, 2], d).unwrap();
         assert!(validate_depth(&t(vec![0., 1., 2., 3.])).is_ok());
         let e = validate_depth(&t(vec![0., f32::NAN, 2., f32::INFINITY])).unwrap_err();
-        assert!(e.contains("2 NaN or infinite") && e.contains("row 0, column 1"), "{e}");
+        assert!(
+            e.contains("2 NaN or infinite") && e.contains("row 0, column 1"),
+            "{e}"
+        );
         let e = validate_depth(&t(vec![0., 1., -2., 3.])).unwrap_err();
-        assert!(e.contains("negative") && e.contains("row 1, column 0"), "{e}");
+        assert!(
+            e.contains("negative") && e.contains("row 1, column 0"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -848,9 +1169,15 @@ mod tests {
         let mut outcomes = Vec::new();
         pipeline(
             jobs,
-            PipelineConfig { readers: 3, ahead: 2, writers: 2 },
+            PipelineConfig {
+                readers: 3,
+                ahead: 2,
+                writers: 2,
+            },
             |j| {
-                std::thread::sleep(std::time::Duration::from_micros(((j * 7919) % 13) as u64 * 100));
+                std::thread::sleep(std::time::Duration::from_micros(
+                    ((j * 7919) % 13) as u64 * 100,
+                ));
                 j
             },
             |a| {

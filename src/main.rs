@@ -6,7 +6,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "depthc", version, about = "LiDAR depth completion on the GPU (WGSL through wgpu/Vulkan)")]
+#[command(
+    name = "depthc",
+    version,
+    about = "LiDAR depth completion on the GPU (WGSL through wgpu/Vulkan)"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,

@@ -57,7 +57,9 @@ pub fn is_valid(d: f32) -> bool {
 pub fn fill_background(depth: &mut [f32], h: usize, w: usize) {
     assert_eq!(depth.len(), h * w, "fill_background: buffer is not {h}x{w}");
     for row in depth.chunks_mut(w.max(1)).take(h) {
-        let Some(first) = row.iter().position(|&d| is_valid(d)) else { continue };
+        let Some(first) = row.iter().position(|&d| is_valid(d)) else {
+            continue;
+        };
         let mut last = first;
         for u in first + 1..w {
             if is_valid(row[u]) {
@@ -74,8 +76,12 @@ pub fn fill_background(depth: &mut [f32], h: usize, w: usize) {
     }
     for u in 0..w {
         let col = |v: usize| v * w + u;
-        let Some(top) = (0..h).find(|&v| is_valid(depth[col(v)])) else { continue };
-        let Some(bottom) = (0..h).rev().find(|&v| is_valid(depth[col(v)])) else { continue };
+        let Some(top) = (0..h).find(|&v| is_valid(depth[col(v)])) else {
+            continue;
+        };
+        let Some(bottom) = (0..h).rev().find(|&v| is_valid(depth[col(v)])) else {
+            continue;
+        };
         let (t, b) = (depth[col(top)], depth[col(bottom)]);
         for v in 0..top {
             depth[col(v)] = t;
@@ -90,7 +96,10 @@ pub fn fill_background(depth: &mut [f32], h: usize, w: usize) {
 pub fn depth_hw(t: &Tensor, what: &str) -> Result<(usize, usize)> {
     match t.shape.as_slice() {
         [lead @ .., h, w] if lead.iter().all(|&d| d == 1) && t.data.len() == h * w => Ok((*h, *w)),
-        s => Err(Error::input(what, format!("expected one depth map [1, 1, H, W], got shape {s:?}"))),
+        s => Err(Error::input(
+            what,
+            format!("expected one depth map [1, 1, H, W], got shape {s:?}"),
+        )),
     }
 }
 
@@ -101,9 +110,17 @@ pub fn frame_metrics(pred: &Tensor, gt: &Tensor, fill: bool) -> Result<FrameMetr
     let (ph, pw) = depth_hw(pred, "prediction")?;
     let (gh, gw) = depth_hw(gt, "ground truth")?;
     if (ph, pw) != (gh, gw) {
-        return Err(Error::input("prediction", format!("size {pw}x{ph} (WxH) does not match the ground truth {gw}x{gh}")));
+        return Err(Error::input(
+            "prediction",
+            format!("size {pw}x{ph} (WxH) does not match the ground truth {gw}x{gh}"),
+        ));
     }
-    let raw_valid = pred.data.iter().zip(&gt.data).filter(|&(&p, &g)| is_valid(g) && is_valid(p)).count();
+    let raw_valid = pred
+        .data
+        .iter()
+        .zip(&gt.data)
+        .filter(|&(&p, &g)| is_valid(g) && is_valid(p))
+        .count();
     if fill {
         let mut filled = pred.data.clone();
         fill_background(&mut filled, ph, pw);
@@ -149,7 +166,10 @@ fn score(pred: &[f32], gt: &[f32], raw_valid: usize) -> Result<FrameMetrics> {
         }
     }
     if n == 0 {
-        return Err(Error::input("ground truth", "no valid pixel (nothing to score)"));
+        return Err(Error::input(
+            "ground truth",
+            "no valid pixel (nothing to score)",
+        ));
     }
     let nf = n as f64;
     Ok(FrameMetrics {
@@ -202,9 +222,14 @@ mod tests {
     fn fill_background_follows_devkit_rules() {
         // Row 0: gap between 4 and 2 -> 2 (the nearer); left edge -> 4; right edge -> 2.
         // Row 1 is empty and the last row: the column pass extends row 0 down into it.
-        let mut d = vec![0.0, 4.0, 0.0, 0.0, 2.0, 0.0, /* row 1 */ 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut d = vec![
+            0.0, 4.0, 0.0, 0.0, 2.0, 0.0, /* row 1 */ 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
         fill_background(&mut d, 2, 6);
-        assert_eq!(d, vec![4.0, 4.0, 2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 2.0, 2.0, 2.0, 2.0]);
+        assert_eq!(
+            d,
+            vec![4.0, 4.0, 2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 2.0, 2.0, 2.0, 2.0]
+        );
         // An empty middle row stays empty.
         let mut d = vec![1.0, 0.0, 0.0, 0.0, 0.0, 3.0];
         fill_background(&mut d, 3, 2);
@@ -218,7 +243,12 @@ mod tests {
     #[test]
     fn frame_metrics_hand_checked() {
         // gt 2, 4 (and an unmeasured pixel); pred 2.5, 4 -> errors 0.5, 0.
-        let m = frame_metrics(&t(1, 3, &[2.5, 4.0, 7.0]), &t(1, 3, &[2.0, 4.0, 0.0]), false).unwrap();
+        let m = frame_metrics(
+            &t(1, 3, &[2.5, 4.0, 7.0]),
+            &t(1, 3, &[2.0, 4.0, 0.0]),
+            false,
+        )
+        .unwrap();
         assert_eq!(m.pixels, 2);
         assert!((m.mae_mm - 250.0).abs() < 1e-9);
         assert!((m.rmse_mm - (0.125f64).sqrt() * 1e3).abs() < 1e-9);

@@ -64,7 +64,9 @@ pub fn mix64(mut z: u64) -> u64 {
 
 /// A hash of several words, uniform in [0, 1).
 fn hash_unit(words: &[u64]) -> f64 {
-    let h = words.iter().fold(0x51_7CC1_B727_220Au64, |h, &w| mix64(h ^ w.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+    let h = words.iter().fold(0x51_7CC1_B727_220Au64, |h, &w| {
+        mix64(h ^ w.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+    });
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
@@ -82,19 +84,40 @@ pub struct Camera {
 impl Camera {
     /// KITTI image_02 (2011_09_26).
     pub fn kitti() -> Camera {
-        Camera { width: 1242, height: 375, fx: 721.5377, fy: 721.5377, cx: 609.5593, cy: 172.854 }
+        Camera {
+            width: 1242,
+            height: 375,
+            fx: 721.5377,
+            fy: 721.5377,
+            cx: 609.5593,
+            cy: 172.854,
+        }
     }
 
     /// The KITTI camera resampled to `width × height` (same field of view).
     pub fn kitti_scaled(width: usize, height: usize) -> Camera {
         let k = Camera::kitti();
-        let (sx, sy) = (width as f64 / k.width as f64, height as f64 / k.height as f64);
-        Camera { width, height, fx: k.fx * sx, fy: k.fy * sy, cx: (k.cx + 0.5) * sx - 0.5, cy: (k.cy + 0.5) * sy - 0.5 }
+        let (sx, sy) = (
+            width as f64 / k.width as f64,
+            height as f64 / k.height as f64,
+        );
+        Camera {
+            width,
+            height,
+            fx: k.fx * sx,
+            fy: k.fy * sy,
+            cx: (k.cx + 0.5) * sx - 0.5,
+            cy: (k.cy + 0.5) * sy - 0.5,
+        }
     }
 
     /// `[K | 0]`.
     pub fn p2(&self) -> Mat34 {
-        [[self.fx, 0.0, self.cx, 0.0], [0.0, self.fy, self.cy, 0.0], [0.0, 0.0, 1.0, 0.0]]
+        [
+            [self.fx, 0.0, self.cx, 0.0],
+            [0.0, self.fy, self.cy, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ]
     }
 
     /// This camera with the synthetic LiDAR mounting (LiDAR frame: x forward, y left, z up).
@@ -102,7 +125,11 @@ impl Camera {
         Calibration {
             p2: self.p2(),
             r0_rect: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            tr_velo_to_cam: [[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -LIDAR_ABOVE], [1.0, 0.0, 0.0, -LIDAR_BEHIND]],
+            tr_velo_to_cam: [
+                [0.0, -1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0, -LIDAR_ABOVE],
+                [1.0, 0.0, 0.0, -LIDAR_BEHIND],
+            ],
             image_size: Some((self.width, self.height)),
         }
     }
@@ -111,8 +138,20 @@ impl Camera {
     /// `R0_rect`, `Tr_velo_to_cam`, plus `S_rect_02` = W H), readable by `depthc project`.
     pub fn calib_txt(&self, lidar: &Lidar) -> String {
         let c = self.calibration();
-        let m34 = |m: &Mat34| m.iter().flatten().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(" ");
-        let m33 = |m: &[[f64; 3]; 3]| m.iter().flatten().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(" ");
+        let m34 = |m: &Mat34| {
+            m.iter()
+                .flatten()
+                .map(|v| format!("{v:?}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let m33 = |m: &[[f64; 3]; 3]| {
+            m.iter()
+                .flatten()
+                .map(|v| format!("{v:?}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
         format!(
             "# depthc synth: rectified pinhole camera (pixel centres at integers) and LiDAR (x forward, y left, z up); metres\n\
              # LiDAR: {} beams {:+.2} to {:+.2} deg, azimuth step {} deg, range noise sigma {} m, dropout {}\n\
@@ -154,7 +193,13 @@ impl Lidar {
     pub fn hdl64e() -> Lidar {
         let upper = (0..32).map(|i| 2.0 - i as f64 * (10.33 / 31.0));
         let lower = (0..32).map(|i| -8.83 - i as f64 * ((24.9 - 8.83) / 31.0));
-        Lidar { elevations_deg: upper.chain(lower).collect(), azimuth_step_deg: 0.15, range_noise_m: 0.02, dropout: 0.1, max_range_m: 120.0 }
+        Lidar {
+            elevations_deg: upper.chain(lower).collect(),
+            azimuth_step_deg: 0.15,
+            range_noise_m: 0.02,
+            dropout: 0.1,
+            max_range_m: 120.0,
+        }
     }
 }
 
@@ -175,10 +220,22 @@ enum Material {
 #[derive(Clone, Copy, Debug)]
 enum Shape {
     /// Centre, half extents (local x, y, z), yaw about Y (cos, sin).
-    Box { c: [f64; 3], half: [f64; 3], cs: f64, sn: f64 },
+    Box {
+        c: [f64; 3],
+        half: [f64; 3],
+        cs: f64,
+        sn: f64,
+    },
     /// Vertical: base centre, radius, height.
-    Cylinder { c: [f64; 3], r: f64, h: f64 },
-    Sphere { c: [f64; 3], r: f64 },
+    Cylinder {
+        c: [f64; 3],
+        r: f64,
+        h: f64,
+    },
+    Sphere {
+        c: [f64; 3],
+        r: f64,
+    },
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -229,12 +286,25 @@ impl Object {
             Shape::Box { c, half, cs, sn } => {
                 let ex = half[0] * cs.abs() + half[2] * sn.abs();
                 let ez = half[0] * sn.abs() + half[2] * cs.abs();
-                ([c[0] - ex, c[1] - half[1], c[2] - ez], [c[0] + ex, c[1] + half[1], c[2] + ez])
+                (
+                    [c[0] - ex, c[1] - half[1], c[2] - ez],
+                    [c[0] + ex, c[1] + half[1], c[2] + ez],
+                )
             }
-            Shape::Cylinder { c, r, h } => ([c[0] - r, c[1], c[2] - r], [c[0] + r, c[1] + h, c[2] + r]),
-            Shape::Sphere { c, r } => ([c[0] - r, c[1] - r, c[2] - r], [c[0] + r, c[1] + r, c[2] + r]),
+            Shape::Cylinder { c, r, h } => {
+                ([c[0] - r, c[1], c[2] - r], [c[0] + r, c[1] + h, c[2] + r])
+            }
+            Shape::Sphere { c, r } => (
+                [c[0] - r, c[1] - r, c[2] - r],
+                [c[0] + r, c[1] + r, c[2] + r],
+            ),
         };
-        Object { shape, material, lo, hi }
+        Object {
+            shape,
+            material,
+            lo,
+            hi,
+        }
     }
 
     /// Entry distance into the bounding box, if it is hit before `t_max`.
@@ -258,13 +328,19 @@ impl Object {
     }
 
     fn intersect(&self, o: [f64; 3], d: [f64; 3], t_max: f64) -> Option<Hit> {
-        let hit = |t: f64, n: [f64; 3], s: f64| Hit { t, n, s, material: self.material };
+        let hit = |t: f64, n: [f64; 3], s: f64| Hit {
+            t,
+            n,
+            s,
+            material: self.material,
+        };
         match self.shape {
             Shape::Box { c, half, cs, sn } => {
                 let (rx, rz) = (o[0] - c[0], o[2] - c[2]);
                 let lo = [cs * rx - sn * rz, o[1] - c[1], sn * rx + cs * rz];
                 let ld = [cs * d[0] - sn * d[2], d[1], sn * d[0] + cs * d[2]];
-                let (mut t0, mut t1, mut axis, mut sign) = (f64::NEG_INFINITY, f64::INFINITY, 0usize, 0.0);
+                let (mut t0, mut t1, mut axis, mut sign) =
+                    (f64::NEG_INFINITY, f64::INFINITY, 0usize, 0.0);
                 for a in 0..3 {
                     if ld[a].abs() < 1e-15 {
                         if lo[a].abs() > half[a] {
@@ -302,7 +378,8 @@ impl Object {
                         let t = (-b - disc.sqrt()) / (2.0 * a);
                         let y = o[1] + t * d[1];
                         if t > EPS && t < t_max && y >= c[1] && y <= c[1] + h {
-                            best = Some(hit(t, [(fx + t * d[0]) / r, 0.0, (fz + t * d[2]) / r], 0.0));
+                            best =
+                                Some(hit(t, [(fx + t * d[0]) / r, 0.0, (fz + t * d[2]) / r], 0.0));
                         }
                     }
                 }
@@ -310,7 +387,11 @@ impl Object {
                     for (y, ny) in [(c[1] + h, 1.0), (c[1], -1.0)] {
                         let t = (y - o[1]) / d[1];
                         let (px, pz) = (fx + t * d[0], fz + t * d[2]);
-                        if t > EPS && t < t_max && px * px + pz * pz <= r * r && best.is_none_or(|b| t < b.t) {
+                        if t > EPS
+                            && t < t_max
+                            && px * px + pz * pz <= r * r
+                            && best.is_none_or(|b| t < b.t)
+                        {
                             best = Some(hit(t, [0.0, ny, 0.0], 0.0));
                         }
                     }
@@ -337,7 +418,11 @@ impl Object {
 fn jitter(rng: &mut SplitMix64, c: [f64; 3], k: f64) -> [f64; 3] {
     let mut j = || rng.range(1.0 - k, 1.0 + k);
     let (a, b, d) = (j(), j(), j());
-    [(c[0] * a).clamp(0.0, 1.0), (c[1] * b).clamp(0.0, 1.0), (c[2] * d).clamp(0.0, 1.0)]
+    [
+        (c[0] * a).clamp(0.0, 1.0),
+        (c[1] * b).clamp(0.0, 1.0),
+        (c[2] * d).clamp(0.0, 1.0),
+    ]
 }
 
 impl Scene {
@@ -358,8 +443,23 @@ impl Scene {
         let (z_min, z_max) = (-20.0, 160.0);
         let kerb = rng.range(0.1, 0.18);
         let mut sidewalk_out = (0.0, 0.0);
-        let palette = [[0.72, 0.66, 0.55], [0.62, 0.32, 0.24], [0.55, 0.55, 0.56], [0.82, 0.8, 0.74], [0.45, 0.5, 0.58], [0.7, 0.58, 0.42]];
-        let car_colors = [[0.7, 0.08, 0.06], [0.1, 0.2, 0.55], [0.85, 0.85, 0.87], [0.08, 0.08, 0.09], [0.5, 0.52, 0.55], [0.1, 0.4, 0.2], [0.8, 0.65, 0.1]];
+        let palette = [
+            [0.72, 0.66, 0.55],
+            [0.62, 0.32, 0.24],
+            [0.55, 0.55, 0.56],
+            [0.82, 0.8, 0.74],
+            [0.45, 0.5, 0.58],
+            [0.7, 0.58, 0.42],
+        ];
+        let car_colors = [
+            [0.7, 0.08, 0.06],
+            [0.1, 0.2, 0.55],
+            [0.85, 0.85, 0.87],
+            [0.08, 0.08, 0.09],
+            [0.5, 0.52, 0.55],
+            [0.1, 0.4, 0.2],
+            [0.8, 0.65, 0.1],
+        ];
         for side in [-1.0f64, 1.0] {
             let edge = if side > 0.0 { right } else { left };
             let parks = parking[(side > 0.0) as usize];
@@ -372,7 +472,12 @@ impl Scene {
             }
             let cx = side * (edge + walk / 2.0);
             objects.push(Object::new(
-                Shape::Box { c: [cx, kerb / 2.0, (z_min + z_max) / 2.0], half: [walk / 2.0, kerb / 2.0, (z_max - z_min) / 2.0], cs: 1.0, sn: 0.0 },
+                Shape::Box {
+                    c: [cx, kerb / 2.0, (z_min + z_max) / 2.0],
+                    half: [walk / 2.0, kerb / 2.0, (z_max - z_min) / 2.0],
+                    cs: 1.0,
+                    sn: 0.0,
+                },
                 Material::Paving,
             ));
             // Buildings and walls.
@@ -389,13 +494,29 @@ impl Scene {
                     let base = palette[(rng.uniform() * palette.len() as f64) as usize];
                     let color = jitter(&mut rng, base, 0.1);
                     let x = side * (out + setback + thick / 2.0);
-                    objects.push(Object::new(Shape::Box { c: [x, hgt / 2.0, z + len / 2.0], half: [thick / 2.0, hgt / 2.0, len / 2.0], cs: 1.0, sn: 0.0 }, Material::Plain(color)));
+                    objects.push(Object::new(
+                        Shape::Box {
+                            c: [x, hgt / 2.0, z + len / 2.0],
+                            half: [thick / 2.0, hgt / 2.0, len / 2.0],
+                            cs: 1.0,
+                            sn: 0.0,
+                        },
+                        Material::Plain(color),
+                    ));
                 } else {
                     let (depth, hgt) = (rng.range(8.0, 20.0), rng.range(4.0, 22.0));
                     let base = palette[(rng.uniform() * palette.len() as f64) as usize];
                     let color = jitter(&mut rng, base, 0.12);
                     let x = side * (out + setback + depth / 2.0);
-                    objects.push(Object::new(Shape::Box { c: [x, hgt / 2.0, z + len / 2.0], half: [depth / 2.0, hgt / 2.0, len / 2.0], cs: 1.0, sn: 0.0 }, Material::Building(color)));
+                    objects.push(Object::new(
+                        Shape::Box {
+                            c: [x, hgt / 2.0, z + len / 2.0],
+                            half: [depth / 2.0, hgt / 2.0, len / 2.0],
+                            cs: 1.0,
+                            sn: 0.0,
+                        },
+                        Material::Building(color),
+                    ));
                 }
                 z += len + rng.range(0.0, 1.0);
             }
@@ -404,7 +525,14 @@ impl Scene {
             while z < 110.0 {
                 let x = side * (edge + rng.range(0.4, 0.8));
                 let (r, h) = (rng.range(0.07, 0.14), rng.range(4.0, 8.0));
-                objects.push(Object::new(Shape::Cylinder { c: [x, kerb, z], r, h }, Material::Plain([0.45, 0.46, 0.48])));
+                objects.push(Object::new(
+                    Shape::Cylinder {
+                        c: [x, kerb, z],
+                        r,
+                        h,
+                    },
+                    Material::Plain([0.45, 0.46, 0.48]),
+                ));
                 z += rng.range(12.0, 30.0);
             }
             let mut z = rng.range(3.0, 12.0);
@@ -413,9 +541,22 @@ impl Scene {
                     let x = side * (edge + walk * rng.range(0.45, 0.75));
                     let (r, h) = (rng.range(0.12, 0.25), rng.range(2.2, 3.5));
                     let crown = rng.range(1.0, 2.2);
-                    objects.push(Object::new(Shape::Cylinder { c: [x, kerb, z], r, h }, Material::Plain([0.33, 0.24, 0.16])));
+                    objects.push(Object::new(
+                        Shape::Cylinder {
+                            c: [x, kerb, z],
+                            r,
+                            h,
+                        },
+                        Material::Plain([0.33, 0.24, 0.16]),
+                    ));
                     let green = jitter(&mut rng, [0.2, 0.42, 0.15], 0.2);
-                    objects.push(Object::new(Shape::Sphere { c: [x, kerb + h + crown * 0.8, z], r: crown }, Material::Foliage(green)));
+                    objects.push(Object::new(
+                        Shape::Sphere {
+                            c: [x, kerb + h + crown * 0.8, z],
+                            r: crown,
+                        },
+                        Material::Foliage(green),
+                    ));
                 }
                 z += rng.range(7.0, 16.0);
             }
@@ -427,7 +568,14 @@ impl Scene {
                     let x = side * (edge - rng.range(0.95, 1.25));
                     let yaw = rng.range(-0.06, 0.06);
                     let color = car_colors[(rng.uniform() * car_colors.len() as f64) as usize];
-                    push_car(&mut objects, &mut rng, [x, 0.0, z + len / 2.0], len, yaw, color);
+                    push_car(
+                        &mut objects,
+                        &mut rng,
+                        [x, 0.0, z + len / 2.0],
+                        len,
+                        yaw,
+                        color,
+                    );
                 }
                 z += len + rng.range(0.6, 8.0);
             }
@@ -441,10 +589,28 @@ impl Scene {
             let len = rng.range(3.8, 4.8);
             let color = car_colors[(rng.uniform() * car_colors.len() as f64) as usize];
             let yaw = rng.range(-0.08, 0.08);
-            push_car(&mut objects, &mut rng, [x, 0.0, rear + len / 2.0], len, yaw, color);
+            push_car(
+                &mut objects,
+                &mut rng,
+                [x, 0.0, rear + len / 2.0],
+                len,
+                yaw,
+                color,
+            );
         }
-        let sun = normalize([rng.range(-0.7, 0.7), rng.range(0.45, 0.9), rng.range(-0.6, 0.6)]);
-        Scene { objects, sun, road: (-left, right), lane_marks, sidewalk_out, seed: scene_seed }
+        let sun = normalize([
+            rng.range(-0.7, 0.7),
+            rng.range(0.45, 0.9),
+            rng.range(-0.6, 0.6),
+        ]);
+        Scene {
+            objects,
+            sun,
+            road: (-left, right),
+            lane_marks,
+            sidewalk_out,
+            seed: scene_seed,
+        }
     }
 
     /// Nearest hit of the ray `o + t·d`, `t < t_max` (d need not be unit: t is in units of |d|).
@@ -455,7 +621,12 @@ impl Scene {
             let t = -o[1] / d[1];
             if t > EPS && t < limit {
                 limit = t;
-                best = Some(Hit { t, n: [0.0, 1.0, 0.0], s: 0.0, material: Material::Ground });
+                best = Some(Hit {
+                    t,
+                    n: [0.0, 1.0, 0.0],
+                    s: 0.0,
+                    material: Material::Ground,
+                });
             }
         }
         let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
@@ -473,13 +644,20 @@ impl Scene {
 
     /// Surface colour (linear RGB) of a hit at world point `p`.
     fn albedo(&self, h: &Hit, p: [f64; 3]) -> [f64; 3] {
-        let cell = |a: f64, b: f64, k: f64| hash_unit(&[self.seed, (a / k).floor() as i64 as u64, (b / k).floor() as i64 as u64]);
+        let cell = |a: f64, b: f64, k: f64| {
+            hash_unit(&[
+                self.seed,
+                (a / k).floor() as i64 as u64,
+                (b / k).floor() as i64 as u64,
+            ])
+        };
         match h.material {
             Material::Ground => {
                 let x = p[0];
                 if x > self.road.0 && x < self.road.1 {
                     let dashed = ((p[2] / 3.0).rem_euclid(3.0)) < 1.0;
-                    let edge_line = (x - self.road.0 - 0.35).abs() < 0.06 || (self.road.1 - 0.35 - x).abs() < 0.06;
+                    let edge_line = (x - self.road.0 - 0.35).abs() < 0.06
+                        || (self.road.1 - 0.35 - x).abs() < 0.06;
                     let lane_line = dashed && self.lane_marks.iter().any(|m| (x - m).abs() < 0.07);
                     if edge_line || lane_line {
                         [0.85, 0.85, 0.82]
@@ -506,7 +684,8 @@ impl Scene {
             Material::Building(c) => {
                 let vertical = h.n[1].abs() < 0.5;
                 let (fy, fs) = ((p[1] / 3.2).rem_euclid(1.0), (h.s / 2.6).rem_euclid(1.0));
-                if vertical && p[1] > 0.8 && (0.3..0.75).contains(&fy) && (0.2..0.75).contains(&fs) {
+                if vertical && p[1] > 0.8 && (0.3..0.75).contains(&fy) && (0.2..0.75).contains(&fs)
+                {
                     [0.12, 0.16, 0.22]
                 } else {
                     c
@@ -538,31 +717,64 @@ impl Scene {
     fn sky(d: [f64; 3]) -> [f64; 3] {
         let up = (d[1] / dot(d, d).sqrt()).clamp(0.0, 1.0);
         let t = up.powf(0.6);
-        [0.78 * (1.0 - t) + 0.3 * t, 0.84 * (1.0 - t) + 0.5 * t, 0.9 * (1.0 - t) + 0.85 * t]
+        [
+            0.78 * (1.0 - t) + 0.3 * t,
+            0.84 * (1.0 - t) + 0.5 * t,
+            0.9 * (1.0 - t) + 0.85 * t,
+        ]
     }
 }
 
-fn push_car(objects: &mut Vec<Object>, rng: &mut SplitMix64, base: [f64; 3], len: f64, yaw: f64, color: [f64; 3]) {
+fn push_car(
+    objects: &mut Vec<Object>,
+    rng: &mut SplitMix64,
+    base: [f64; 3],
+    len: f64,
+    yaw: f64,
+    color: [f64; 3],
+) {
     let (cs, sn) = (yaw.cos(), yaw.sin());
     let width = rng.range(1.65, 1.9);
     let body_lo = 0.3;
     let body_hi = rng.range(0.95, 1.1);
     let cabin_hi = body_hi + rng.range(0.42, 0.6);
     // Local (across, along) offsets → world, with yaw: world = R · local.
-    let place = |lx: f64, lz: f64, y: f64| [base[0] + cs * lx + sn * lz, y, base[2] - sn * lx + cs * lz];
+    let place =
+        |lx: f64, lz: f64, y: f64| [base[0] + cs * lx + sn * lz, y, base[2] - sn * lx + cs * lz];
     let mat = Material::Car(color);
     let body = (body_hi - body_lo) / 2.0;
-    objects.push(Object::new(Shape::Box { c: place(0.0, 0.0, body_lo + body), half: [width / 2.0, body, len / 2.0], cs, sn }, mat));
+    objects.push(Object::new(
+        Shape::Box {
+            c: place(0.0, 0.0, body_lo + body),
+            half: [width / 2.0, body, len / 2.0],
+            cs,
+            sn,
+        },
+        mat,
+    ));
     let cabin = (cabin_hi - body_hi) / 2.0;
     let cabin_len = len * rng.range(0.45, 0.6);
     objects.push(Object::new(
-        Shape::Box { c: place(0.0, -len * 0.06, body_hi + cabin), half: [width * 0.44, cabin, cabin_len / 2.0], cs, sn },
+        Shape::Box {
+            c: place(0.0, -len * 0.06, body_hi + cabin),
+            half: [width * 0.44, cabin, cabin_len / 2.0],
+            cs,
+            sn,
+        },
         mat,
     ));
     let tyre = Material::Plain([0.04, 0.04, 0.045]);
     for (sx, sz) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
         let c = place(sx * (width / 2.0 - 0.14), sz * (len / 2.0 - 0.75), 0.31);
-        objects.push(Object::new(Shape::Box { c, half: [0.12, 0.31, 0.31], cs, sn }, tyre));
+        objects.push(Object::new(
+            Shape::Box {
+                c,
+                half: [0.12, 0.31, 0.31],
+                cs,
+                sn,
+            },
+            tyre,
+        ));
     }
 }
 
@@ -586,7 +798,13 @@ fn to_srgb8(c: f64) -> u8 {
 
 /// Renders frame `index` of sequence `seed` with `threads` worker threads (the result does not
 /// depend on it).
-pub fn render_frame(seed: u64, index: u64, camera: &Camera, lidar: &Lidar, threads: usize) -> Frame {
+pub fn render_frame(
+    seed: u64,
+    index: u64,
+    camera: &Camera,
+    lidar: &Lidar,
+    threads: usize,
+) -> Frame {
     let scene = Scene::generate(seed, index);
     let (w, h) = (camera.width, camera.height);
     let threads = threads.clamp(1, 64);
@@ -595,10 +813,18 @@ pub fn render_frame(seed: u64, index: u64, camera: &Camera, lidar: &Lidar, threa
     let mut rgb = vec![0u8; 3 * w * h];
     let rows_per = h.div_ceil(threads).max(1);
     std::thread::scope(|s| {
-        for (chunk, (dchunk, cchunk)) in depth.chunks_mut(rows_per * w).zip(rgb.chunks_mut(rows_per * w * 3)).enumerate() {
+        for (chunk, (dchunk, cchunk)) in depth
+            .chunks_mut(rows_per * w)
+            .zip(rgb.chunks_mut(rows_per * w * 3))
+            .enumerate()
+        {
             let scene = &scene;
             s.spawn(move || {
-                for (i, (drow, crow)) in dchunk.chunks_mut(w).zip(cchunk.chunks_mut(3 * w)).enumerate() {
+                for (i, (drow, crow)) in dchunk
+                    .chunks_mut(w)
+                    .zip(cchunk.chunks_mut(3 * w))
+                    .enumerate()
+                {
                     let v = chunk * rows_per + i;
                     render_row(scene, camera, seed, index, v, drow, crow);
                 }
@@ -607,14 +833,35 @@ pub fn render_frame(seed: u64, index: u64, camera: &Camera, lidar: &Lidar, threa
     });
     let points = cast_lidar(&scene, camera, lidar, seed, index, threads);
     let (sparse, stats) = project_scan(&points, &camera.calibration().projection(), w, h);
-    Frame { sparse, groundtruth: Tensor { shape: vec![1, 1, h, w], data: depth }, image: rgb, points, stats }
+    Frame {
+        sparse,
+        groundtruth: Tensor {
+            shape: vec![1, 1, h, w],
+            data: depth,
+        },
+        image: rgb,
+        points,
+        stats,
+    }
 }
 
-fn render_row(scene: &Scene, cam: &Camera, seed: u64, index: u64, v: usize, depth: &mut [f32], rgb: &mut [u8]) {
+fn render_row(
+    scene: &Scene,
+    cam: &Camera,
+    seed: u64,
+    index: u64,
+    v: usize,
+    depth: &mut [f32],
+    rgb: &mut [u8],
+) {
     let origin = [0.0, CAMERA_HEIGHT, 0.0];
     for u in 0..cam.width {
         // Camera ray (x right, y down, z = 1) in world axes: t is the camera z of the hit.
-        let d = [(u as f64 - cam.cx) / cam.fx, -(v as f64 - cam.cy) / cam.fy, 1.0];
+        let d = [
+            (u as f64 - cam.cx) / cam.fx,
+            -(v as f64 - cam.cy) / cam.fy,
+            1.0,
+        ];
         let color = match scene.cast(origin, d, 1e4) {
             Some(hit) => {
                 if hit.t <= GT_MAX_DEPTH {
@@ -625,7 +872,11 @@ fn render_row(scene: &Scene, cam: &Camera, seed: u64, index: u64, v: usize, dept
                 // A little haze with distance.
                 let haze = 1.0 - (-hit.t / 400.0).exp();
                 let sky = Scene::sky([0.0, 0.0, 1.0]);
-                [c[0] + (sky[0] - c[0]) * haze, c[1] + (sky[1] - c[1]) * haze, c[2] + (sky[2] - c[2]) * haze]
+                [
+                    c[0] + (sky[0] - c[0]) * haze,
+                    c[1] + (sky[1] - c[1]) * haze,
+                    c[2] + (sky[2] - c[2]) * haze,
+                ]
             }
             None => Scene::sky(d),
         };
@@ -637,7 +888,14 @@ fn render_row(scene: &Scene, cam: &Camera, seed: u64, index: u64, v: usize, dept
 }
 
 /// The LiDAR returns within the camera's view (plus a margin), in the LiDAR frame.
-fn cast_lidar(scene: &Scene, cam: &Camera, lidar: &Lidar, seed: u64, index: u64, threads: usize) -> Vec<Point> {
+fn cast_lidar(
+    scene: &Scene,
+    cam: &Camera,
+    lidar: &Lidar,
+    seed: u64,
+    index: u64,
+    threads: usize,
+) -> Vec<Point> {
     let origin = [0.0, LIDAR_HEIGHT, -LIDAR_BEHIND];
     let margin = 3f64.to_radians();
     let left = ((0.0 - 0.5 - cam.cx) / cam.fx).atan() - margin;
@@ -647,8 +905,13 @@ fn cast_lidar(scene: &Scene, cam: &Camera, lidar: &Lidar, seed: u64, index: u64,
     // Keep the LiDAR's angular density relative to the pixels when the camera is resampled.
     let step = (lidar.azimuth_step_deg * Camera::kitti().fx / cam.fx).to_radians();
     let (k0, k1) = ((left / step).floor() as i64, (right / step).ceil() as i64);
-    let beams: Vec<(usize, f64)> =
-        lidar.elevations_deg.iter().map(|e| e.to_radians()).enumerate().filter(|&(_, e)| e <= top && e >= bottom).collect();
+    let beams: Vec<(usize, f64)> = lidar
+        .elevations_deg
+        .iter()
+        .map(|e| e.to_radians())
+        .enumerate()
+        .filter(|&(_, e)| e <= top && e >= bottom)
+        .collect();
     let per_beam = |&(b, e): &(usize, f64)| -> Vec<Point> {
         let mut out = Vec::new();
         for k in k0..=k1 {
@@ -658,15 +921,26 @@ fn cast_lidar(scene: &Scene, cam: &Camera, lidar: &Lidar, seed: u64, index: u64,
                 continue;
             }
             let d = [az.sin() * e.cos(), e.sin(), az.cos() * e.cos()];
-            let Some(hit) = scene.cast(origin, d, lidar.max_range_m) else { continue };
+            let Some(hit) = scene.cast(origin, d, lidar.max_range_m) else {
+                continue;
+            };
             // Box–Muller from two hashes.
-            let (u1, u2) = (hash_unit(&[key[0], key[1], key[2], key[3], 2]).max(1e-300), hash_unit(&[key[0], key[1], key[2], key[3], 3]));
-            let noise = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos() * lidar.range_noise_m;
+            let (u1, u2) = (
+                hash_unit(&[key[0], key[1], key[2], key[3], 2]).max(1e-300),
+                hash_unit(&[key[0], key[1], key[2], key[3], 3]),
+            );
+            let noise =
+                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos() * lidar.range_noise_m;
             let p = add(origin, scale(d, hit.t + noise));
             let a = scene.albedo(&hit, p);
             let refl = (0.3 * a[0] + 0.59 * a[1] + 0.11 * a[2]).clamp(0.0, 1.0);
             // World → LiDAR frame (x forward, y left, z up).
-            out.push([(p[2] + LIDAR_BEHIND) as f32, (-p[0]) as f32, (p[1] - LIDAR_HEIGHT) as f32, refl as f32]);
+            out.push([
+                (p[2] + LIDAR_BEHIND) as f32,
+                (-p[0]) as f32,
+                (p[1] - LIDAR_HEIGHT) as f32,
+                refl as f32,
+            ]);
         }
         out
     };
@@ -702,12 +976,33 @@ mod tests {
 
     #[test]
     fn box_and_cylinder_intersections() {
-        let b = Object::new(Shape::Box { c: [0.0, 1.0, 10.0], half: [1.0, 1.0, 1.0], cs: 1.0, sn: 0.0 }, Material::Plain([1.0; 3]));
-        let h = b.intersect([0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 100.0).unwrap();
+        let b = Object::new(
+            Shape::Box {
+                c: [0.0, 1.0, 10.0],
+                half: [1.0, 1.0, 1.0],
+                cs: 1.0,
+                sn: 0.0,
+            },
+            Material::Plain([1.0; 3]),
+        );
+        let h = b
+            .intersect([0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 100.0)
+            .unwrap();
         assert!((h.t - 9.0).abs() < 1e-12 && h.n == [0.0, 0.0, -1.0]);
-        let c = Object::new(Shape::Cylinder { c: [0.0, 0.0, 10.0], r: 0.5, h: 3.0 }, Material::Plain([1.0; 3]));
-        let h = c.intersect([0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 100.0).unwrap();
+        let c = Object::new(
+            Shape::Cylinder {
+                c: [0.0, 0.0, 10.0],
+                r: 0.5,
+                h: 3.0,
+            },
+            Material::Plain([1.0; 3]),
+        );
+        let h = c
+            .intersect([0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 100.0)
+            .unwrap();
         assert!((h.t - 9.5).abs() < 1e-12);
-        assert!(c.intersect([0.0, 4.0, 0.0], [0.0, 0.0, 1.0], 100.0).is_none());
+        assert!(c
+            .intersect([0.0, 4.0, 0.0], [0.0, 0.0, 1.0], 100.0)
+            .is_none());
     }
 }

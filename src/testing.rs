@@ -39,9 +39,15 @@ impl Rng {
     }
     /// A seed that differs per run, for "fresh random inputs"; printed so failures reproduce.
     pub fn fresh(test: &str) -> Rng {
-        let seed = std::env::var("DEPTHC_TEST_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
-            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1)
-        });
+        let seed = std::env::var("DEPTHC_TEST_SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| {
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos() as u64)
+                    .unwrap_or(1)
+            });
         eprintln!("{test}: DEPTHC_TEST_SEED={seed}");
         Rng::new(seed)
     }
@@ -66,7 +72,15 @@ impl Rng {
     }
     /// Values in [lo, hi) where a fraction `density` is non-zero, the rest exactly 0.
     pub fn sparse(&mut self, n: usize, density: f32, lo: f32, hi: f32) -> Vec<f32> {
-        (0..n).map(|_| if self.uniform() < density { self.range(lo, hi) } else { 0.0 }).collect()
+        (0..n)
+            .map(|_| {
+                if self.uniform() < density {
+                    self.range(lo, hi)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
     }
 }
 
@@ -86,24 +100,50 @@ pub fn rel_l2(a: &[f32], b: &[f32]) -> f64 {
 }
 
 /// A graph of one node, inputs named `in0..`, outputs `out0..`, shapes left fully symbolic.
-pub fn one_node_graph(op: &str, n_inputs: usize, n_outputs: usize, attrs: serde_json::Value, params: &[(&str, ParamTensor)]) -> Graph {
-    let sym = |p: &str, rank: usize| -> Vec<Dim> { (0..rank).map(|i| Dim::Sym(format!("{p}{i}"))).collect() };
-    let inputs: Vec<ValueInfo> = (0..n_inputs).map(|i| ValueInfo { name: format!("in{i}"), dtype: "f32".into(), shape: sym(&format!("i{i}d"), 4) }).collect();
-    let outputs: Vec<ValueInfo> = (0..n_outputs).map(|i| ValueInfo { name: format!("out{i}"), dtype: "f32".into(), shape: sym(&format!("o{i}d"), 4) }).collect();
+pub fn one_node_graph(
+    op: &str,
+    n_inputs: usize,
+    n_outputs: usize,
+    attrs: serde_json::Value,
+    params: &[(&str, ParamTensor)],
+) -> Graph {
+    let sym = |p: &str, rank: usize| -> Vec<Dim> {
+        (0..rank).map(|i| Dim::Sym(format!("{p}{i}"))).collect()
+    };
+    let inputs: Vec<ValueInfo> = (0..n_inputs)
+        .map(|i| ValueInfo {
+            name: format!("in{i}"),
+            dtype: "f32".into(),
+            shape: sym(&format!("i{i}d"), 4),
+        })
+        .collect();
+    let outputs: Vec<ValueInfo> = (0..n_outputs)
+        .map(|i| ValueInfo {
+            name: format!("out{i}"),
+            dtype: "f32".into(),
+            shape: sym(&format!("o{i}d"), 4),
+        })
+        .collect();
     let node = NodeSpec {
         name: format!("{op}_under_test"),
         op: op.into(),
         inputs: inputs.iter().map(|v| v.name.clone()).collect(),
         outputs: outputs.iter().map(|v| v.name.clone()).collect(),
         attrs: attrs.as_object().cloned().unwrap_or_default(),
-        params: params.iter().map(|(role, _)| (role.to_string(), format!("p.{role}"))).collect(),
+        params: params
+            .iter()
+            .map(|(role, _)| (role.to_string(), format!("p.{role}")))
+            .collect(),
     };
     Graph {
         provenance: serde_json::Value::Null,
         inputs,
         outputs,
         nodes: vec![node],
-        params: params.iter().map(|(role, t)| (format!("p.{role}"), t.clone())).collect(),
+        params: params
+            .iter()
+            .map(|(role, t)| (format!("p.{role}"), t.clone()))
+            .collect(),
     }
 }
 
@@ -112,14 +152,27 @@ pub fn run_graph(graph: Graph, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> 
     let ctx = gpu();
     let names: Vec<String> = graph.inputs.iter().map(|v| v.name.clone()).collect();
     let model = Model::from_graph(&ctx, graph, "test graph")?;
-    let named: Vec<(&str, &Tensor)> = names.iter().map(String::as_str).zip(inputs.iter()).collect();
+    let named: Vec<(&str, &Tensor)> = names
+        .iter()
+        .map(String::as_str)
+        .zip(inputs.iter())
+        .collect();
     let mut session = Session::for_inputs(&model, &named)?;
     Ok(session.run(&named)?.into_iter().map(|(_, t)| t).collect())
 }
 
 /// One op on the test device: `run_graph(one_node_graph(...))`.
-pub fn run_op(op: &str, attrs: serde_json::Value, params: &[(&str, ParamTensor)], inputs: &[Tensor], n_outputs: usize) -> crate::Result<Vec<Tensor>> {
-    run_graph(one_node_graph(op, inputs.len(), n_outputs, attrs, params), inputs)
+pub fn run_op(
+    op: &str,
+    attrs: serde_json::Value,
+    params: &[(&str, ParamTensor)],
+    inputs: &[Tensor],
+    n_outputs: usize,
+) -> crate::Result<Vec<Tensor>> {
+    run_graph(
+        one_node_graph(op, inputs.len(), n_outputs, attrs, params),
+        inputs,
+    )
 }
 
 /// Asserts relative L2 ≤ `tol`, with a message naming the case.

@@ -29,7 +29,14 @@ fn tmp(name: &str) -> PathBuf {
 fn command(args: &[&str], env: &[(&str, String)]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_depthc"));
     c.arg("complete").args(args);
-    for v in ["SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", "SLURM_ARRAY_TASK_MIN", "SLURM_ARRAY_TASK_MAX", "SLURM_ARRAY_TASK_STEP", "JOB_COMPLETION_INDEX"] {
+    for v in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_MAX",
+        "SLURM_ARRAY_TASK_STEP",
+        "JOB_COMPLETION_INDEX",
+    ] {
         c.env_remove(v);
     }
     for (k, v) in env {
@@ -47,7 +54,11 @@ fn complete(args: &[&str]) -> Output {
 }
 
 fn text(o: &Output) -> String {
-    format!("stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
 fn ok(o: Output) -> Output {
@@ -56,7 +67,8 @@ fn ok(o: Output) -> Output {
 }
 
 fn json_of(o: &Output) -> Value {
-    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("--json printed no JSON ({e}):\n{}", text(o)))
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("--json printed no JSON ({e}):\n{}", text(o)))
 }
 
 fn s(p: &Path) -> &str {
@@ -65,25 +77,45 @@ fn s(p: &Path) -> &str {
 
 /// Writes raw uint16 values as a KITTI depth PNG.
 fn write_u16_png(path: &Path, w: usize, h: usize, raw: Vec<u16>) {
-    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw).unwrap().save(path).unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw)
+        .unwrap()
+        .save(path)
+        .unwrap();
 }
 
 /// A sparse frame: about 10 % of the pixels hold a depth in 2–60 m (a multiple of 1/256 m).
 fn sparse_raw(w: usize, h: usize, seed: u64) -> Vec<u16> {
     let mut rng = depthc::testing::Rng::new(seed);
-    (0..w * h).map(|_| if rng.uniform() < 0.1 { (rng.range(2.0, 60.0) * 256.0) as u16 } else { 0 }).collect()
+    (0..w * h)
+        .map(|_| {
+            if rng.uniform() < 0.1 {
+                (rng.range(2.0, 60.0) * 256.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect()
 }
 
 fn write_frames(dir: &Path, names: &[&str], w: usize, h: usize) {
     std::fs::create_dir_all(dir).unwrap();
     for (i, n) in names.iter().enumerate() {
-        write_u16_png(&dir.join(format!("{n}.png")), w, h, sparse_raw(w, h, 1000 + i as u64));
+        write_u16_png(
+            &dir.join(format!("{n}.png")),
+            w,
+            h,
+            sparse_raw(w, h, 1000 + i as u64),
+        );
     }
 }
 
 fn read_u16_png(path: &Path) -> (usize, usize, Vec<u16>) {
     let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert!(matches!(img, image::DynamicImage::ImageLuma16(_)), "{} is not a uint16 PNG", path.display());
+    assert!(
+        matches!(img, image::DynamicImage::ImageLuma16(_)),
+        "{} is not a uint16 PNG",
+        path.display()
+    );
     let img = img.to_luma16();
     (img.width() as usize, img.height() as usize, img.into_raw())
 }
@@ -106,27 +138,52 @@ fn files(dir: &Path) -> BTreeSet<String> {
 }
 
 fn partials(dir: &Path) -> Vec<String> {
-    files(dir).into_iter().filter(|f| f.ends_with(".partial")).collect()
+    files(dir)
+        .into_iter()
+        .filter(|f| f.ends_with(".partial"))
+        .collect()
 }
 
 /// File → (modification time, bytes).
 fn snapshot(dir: &Path) -> BTreeMap<String, (SystemTime, Vec<u8>)> {
-    files(dir).into_iter().map(|f| {
-        let p = dir.join(&f);
-        (f, (std::fs::metadata(&p).unwrap().modified().unwrap(), std::fs::read(&p).unwrap()))
-    }).collect()
+    files(dir)
+        .into_iter()
+        .map(|f| {
+            let p = dir.join(&f);
+            (
+                f,
+                (
+                    std::fs::metadata(&p).unwrap().modified().unwrap(),
+                    std::fs::read(&p).unwrap(),
+                ),
+            )
+        })
+        .collect()
 }
 
 /// A model file holding `graph` and `params`.
 fn model_file(path: &Path, graph: &Value, params: &[(&str, Vec<usize>, Vec<f32>)]) -> PathBuf {
-    let bytes: Vec<Vec<u8>> = params.iter().map(|(_, _, d)| bytemuck::cast_slice(d).to_vec()).collect();
+    let bytes: Vec<Vec<u8>> = params
+        .iter()
+        .map(|(_, _, d)| bytemuck::cast_slice(d).to_vec())
+        .collect();
     let views: Vec<(String, safetensors::tensor::TensorView)> = params
         .iter()
         .zip(&bytes)
-        .map(|((n, shape, _), b)| (n.to_string(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b).unwrap()))
+        .map(|((n, shape, _), b)| {
+            (
+                n.to_string(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
+                    .unwrap(),
+            )
+        })
         .collect();
     let meta: HashMap<String, String> = [("depthc.graph".to_string(), graph.to_string())].into();
-    std::fs::write(path, safetensors::tensor::serialize(views, Some(meta)).unwrap()).unwrap();
+    std::fs::write(
+        path,
+        safetensors::tensor::serialize(views, Some(meta)).unwrap(),
+    )
+    .unwrap();
     path.to_path_buf()
 }
 
@@ -142,7 +199,12 @@ fn identity_model(dir: &Path, provenance: Value, shape: Value) -> PathBuf {
 }
 
 fn frame<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["frames"].as_array().unwrap().iter().find(|f| f["input"].as_str().unwrap().ends_with(name)).unwrap_or_else(|| panic!("no frame {name} in {summary}"))
+    summary["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["input"].as_str().unwrap().ends_with(name))
+        .unwrap_or_else(|| panic!("no frame {name} in {summary}"))
 }
 
 fn names_with_status(summary: &Value, status: &str) -> BTreeSet<String> {
@@ -151,7 +213,13 @@ fn names_with_status(summary: &Value, status: &str) -> BTreeSet<String> {
         .unwrap()
         .iter()
         .filter(|f| f["status"] == status)
-        .map(|f| Path::new(f["input"].as_str().unwrap()).file_name().unwrap().to_string_lossy().into_owned())
+        .map(|f| {
+            Path::new(f["input"].as_str().unwrap())
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        })
         .collect()
 }
 
@@ -165,41 +233,93 @@ fn corrupted_and_invalid_frames_are_reported_and_the_rest_complete() {
     // A truncated PNG, an 8-bit PNG, an EXR with a NaN, a safetensors map with a negative depth.
     let good = std::fs::read(inp.join("a.png")).unwrap();
     std::fs::write(inp.join("b.png"), &good[..good.len() / 3]).unwrap();
-    image::GrayImage::from_pixel(96, 64, image::Luma([9])).save(inp.join("d.png")).unwrap();
+    image::GrayImage::from_pixel(96, 64, image::Luma([9]))
+        .save(inp.join("d.png"))
+        .unwrap();
     let mut nan = depthc::Tensor::zeros(vec![1, 1, 64, 96]);
     nan.data[5] = f32::NAN;
     depthc::io::images::write_exr(&inp.join("g.exr"), &nan).unwrap();
     let mut neg = depthc::Tensor::zeros(vec![1, 1, 64, 96]);
     neg.data[100] = -2.0;
-    depthc::io::tensors::write_safetensors(&inp.join("h.safetensors"), &[("sparse_depth".into(), neg)], None).unwrap();
+    depthc::io::tensors::write_safetensors(
+        &inp.join("h.safetensors"),
+        &[("sparse_depth".into(), neg)],
+        None,
+    )
+    .unwrap();
 
     let o = complete(&[s(&inp), "-o", s(&out), "--model", s(&ncnn_fixture())]);
-    assert!(!o.status.success(), "exit status must be non-zero when a frame failed:\n{}", text(&o));
+    assert!(
+        !o.status.success(),
+        "exit status must be non-zero when a frame failed:\n{}",
+        text(&o)
+    );
     let all = text(&o);
-    for (name, why) in [("b.png", "cannot decode PNG"), ("d.png", "16-bit"), ("g.exr", "NaN"), ("h.safetensors", "negative")] {
-        assert!(all.lines().any(|l| l.contains(name) && l.contains(why)), "{name} with reason '{why}' not reported:\n{all}");
+    for (name, why) in [
+        ("b.png", "cannot decode PNG"),
+        ("d.png", "16-bit"),
+        ("g.exr", "NaN"),
+        ("h.safetensors", "negative"),
+    ] {
+        assert!(
+            all.lines().any(|l| l.contains(name) && l.contains(why)),
+            "{name} with reason '{why}' not reported:\n{all}"
+        );
     }
     assert!(all.contains("done 4, skipped 0, failed 4"), "{all}");
     let written = files(&out);
     for n in ["a", "c", "e", "f"] {
-        assert!(written.contains(&format!("{n}.png")), "{n}.png missing: {written:?}");
+        assert!(
+            written.contains(&format!("{n}.png")),
+            "{n}.png missing: {written:?}"
+        );
     }
-    assert_eq!(written.len(), 4, "failed frames must write nothing: {written:?}");
+    assert_eq!(
+        written.len(),
+        4,
+        "failed frames must write nothing: {written:?}"
+    );
     assert_eq!(read_u16_png(&out.join("f.png")).0, 48);
 
     // The same with --json: per-frame status and reason.
-    let o = complete(&[s(&inp), "-o", s(&out), "--model", s(&ncnn_fixture()), "--json"]);
+    let o = complete(&[
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&ncnn_fixture()),
+        "--json",
+    ]);
     assert!(!o.status.success());
     let v = json_of(&o);
-    assert_eq!(names_with_status(&v, "failed"), ["b.png", "d.png", "g.exr", "h.safetensors"].map(String::from).into());
-    assert!(frame(&v, "g.exr")["error"].as_str().unwrap().contains("NaN"));
+    assert_eq!(
+        names_with_status(&v, "failed"),
+        ["b.png", "d.png", "g.exr", "h.safetensors"]
+            .map(String::from)
+            .into()
+    );
+    assert!(frame(&v, "g.exr")["error"]
+        .as_str()
+        .unwrap()
+        .contains("NaN"));
 
     // A model planned for one fixed size: a frame of another size fails with the reason.
     let fixed = identity_model(&d, json!({"model": "fixed"}), json!([1, 1, 64, 96]));
-    let o = complete(&[s(&inp.join("a.png")), s(&inp.join("f.png")), "-o", s(&d.join("out_fixed")), "--model", s(&fixed)]);
+    let o = complete(&[
+        s(&inp.join("a.png")),
+        s(&inp.join("f.png")),
+        "-o",
+        s(&d.join("out_fixed")),
+        "--model",
+        s(&fixed),
+    ]);
     assert!(!o.status.success());
     let all = text(&o);
-    assert!(all.lines().any(|l| l.contains("f.png") && l.contains("the model expects [1, 1, 64, 96]")), "{all}");
+    assert!(
+        all.lines()
+            .any(|l| l.contains("f.png") && l.contains("the model expects [1, 1, 64, 96]")),
+        "{all}"
+    );
     assert!(d.join("out_fixed/a.png").is_file());
 }
 
@@ -211,7 +331,19 @@ fn resume_skips_finished_frames_and_clears_partial_files() {
     write_frames(&inp, &names, 96, 64);
     let model = ncnn_fixture();
     let args = |extra: &[&str]| -> Vec<String> {
-        let mut a: Vec<String> = [s(&inp), "-o", s(&out), "--model", s(&model), "--format", "kitti,exr", "--preview", "--json"].map(String::from).to_vec();
+        let mut a: Vec<String> = [
+            s(&inp),
+            "-o",
+            s(&out),
+            "--model",
+            s(&model),
+            "--format",
+            "kitti,exr",
+            "--preview",
+            "--json",
+        ]
+        .map(String::from)
+        .to_vec();
         a.extend(extra.iter().map(|x| x.to_string()));
         a
     };
@@ -232,8 +364,19 @@ fn resume_skips_finished_frames_and_clears_partial_files() {
     std::thread::sleep(Duration::from_millis(20));
 
     let v = json_of(&ok(run(&["--resume"])));
-    assert_eq!((v["done"].as_u64(), v["skipped"].as_u64(), v["failed"].as_u64()), (Some(2), Some(4), Some(0)), "{v}");
-    assert_eq!(names_with_status(&v, "done"), ["f4.png", "f5.png"].map(String::from).into());
+    assert_eq!(
+        (
+            v["done"].as_u64(),
+            v["skipped"].as_u64(),
+            v["failed"].as_u64()
+        ),
+        (Some(2), Some(4), Some(0)),
+        "{v}"
+    );
+    assert_eq!(
+        names_with_status(&v, "done"),
+        ["f4.png", "f5.png"].map(String::from).into()
+    );
     assert!(partials(&out).is_empty(), "left: {:?}", partials(&out));
     let after = snapshot(&out);
     for (f, (mtime, bytes)) in &before {
@@ -244,13 +387,20 @@ fn resume_skips_finished_frames_and_clears_partial_files() {
         assert!(m2 == mtime && b2 == bytes, "{f} was rewritten by --resume");
     }
     for n in names {
-        for f in [format!("{n}.png"), format!("exr/{n}.exr"), format!("preview/{n}.png")] {
+        for f in [
+            format!("{n}.png"),
+            format!("exr/{n}.exr"),
+            format!("preview/{n}.png"),
+        ] {
             assert!(after.contains_key(&f), "{f} missing after --resume");
         }
     }
     // Nothing left to do.
     let v = json_of(&ok(run(&["--resume"])));
-    assert_eq!((v["done"].as_u64(), v["skipped"].as_u64()), (Some(0), Some(6)));
+    assert_eq!(
+        (v["done"].as_u64(), v["skipped"].as_u64()),
+        (Some(0), Some(6))
+    );
     assert_eq!(snapshot(&out), after);
 }
 
@@ -259,10 +409,30 @@ fn resume_after_a_killed_run_redoes_nothing() {
     let d = tmp("kill");
     let (inp, out) = (d.join("in"), d.join("out"));
     let names: Vec<String> = (0..16).map(|i| format!("k{i:02}")).collect();
-    write_frames(&inp, &names.iter().map(String::as_str).collect::<Vec<_>>(), 192, 128);
+    write_frames(
+        &inp,
+        &names.iter().map(String::as_str).collect::<Vec<_>>(),
+        192,
+        128,
+    );
     let model = ncnn_fixture();
-    let args = [s(&inp), "-o", s(&out), "--model", s(&model), "--format", "kitti,exr,ros16,ros32", "--preview", "--prefetch", "1"];
-    let mut child = command(&args, &[]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let args = [
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+        "--format",
+        "kitti,exr,ros16,ros32",
+        "--preview",
+        "--prefetch",
+        "1",
+    ];
+    let mut child = command(&args, &[])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let t0 = Instant::now();
     // Kill it once a few frames are finished (the last file of a frame is its preview).
     while !out.join("preview/k03.png").exists() && t0.elapsed() < Duration::from_secs(60) {
@@ -272,20 +442,45 @@ fn resume_after_a_killed_run_redoes_nothing() {
     let _ = child.wait();
     let complete_frames: Vec<&String> = names
         .iter()
-        .filter(|n| [format!("{n}.png"), format!("exr/{n}.exr"), format!("ros16/{n}.png"), format!("ros32/{n}.exr"), format!("preview/{n}.png")].iter().all(|f| out.join(f).is_file()))
+        .filter(|n| {
+            [
+                format!("{n}.png"),
+                format!("exr/{n}.exr"),
+                format!("ros16/{n}.png"),
+                format!("ros32/{n}.exr"),
+                format!("preview/{n}.png"),
+            ]
+            .iter()
+            .all(|f| out.join(f).is_file())
+        })
         .collect();
-    eprintln!("killed with {} of {} frames complete, {} files written", complete_frames.len(), names.len(), files(&out).len());
+    eprintln!(
+        "killed with {} of {} frames complete, {} files written",
+        complete_frames.len(),
+        names.len(),
+        files(&out).len()
+    );
     let before = snapshot(&out);
 
     let mut a = args.to_vec();
     a.extend(["--resume", "--json"]);
     let v = json_of(&ok(complete(&a)));
-    assert_eq!(v["skipped"].as_u64(), Some(complete_frames.len() as u64), "{v}");
-    assert_eq!(v["done"].as_u64(), Some((names.len() - complete_frames.len()) as u64));
+    assert_eq!(
+        v["skipped"].as_u64(),
+        Some(complete_frames.len() as u64),
+        "{v}"
+    );
+    assert_eq!(
+        v["done"].as_u64(),
+        Some((names.len() - complete_frames.len()) as u64)
+    );
     assert!(partials(&out).is_empty(), "left: {:?}", partials(&out));
     let after = snapshot(&out);
     for n in &complete_frames {
-        for (f, old) in before.iter().filter(|(f, _)| Path::new(f).file_stem().unwrap().to_string_lossy() == n.as_str()) {
+        for (f, old) in before
+            .iter()
+            .filter(|(f, _)| Path::new(f).file_stem().unwrap().to_string_lossy() == n.as_str())
+        {
             assert!(&after[f] == old, "{f} of a finished frame was rewritten");
         }
     }
@@ -297,7 +492,12 @@ fn shards_cover_every_input_once_and_slurm_and_kubernetes_agree() {
     let d = tmp("shard");
     let inp = d.join("in");
     let names: Vec<String> = (0..7).map(|i| format!("s{i}")).collect();
-    write_frames(&inp, &names.iter().map(String::as_str).collect::<Vec<_>>(), 64, 48);
+    write_frames(
+        &inp,
+        &names.iter().map(String::as_str).collect::<Vec<_>>(),
+        64,
+        48,
+    );
     let model = ncnn_fixture();
     let run = |out: &Path, extra: &[&str], env: &[(&str, String)]| -> BTreeSet<String> {
         let mut a = vec![s(&inp), "-o", s(out), "--model", s(&model), "--json"];
@@ -307,7 +507,9 @@ fn shards_cover_every_input_once_and_slurm_and_kubernetes_agree() {
         names_with_status(&v, "done")
     };
     let out = d.join("out");
-    let explicit: Vec<BTreeSet<String>> = (0..3).map(|k| run(&out, &["--shard", &format!("{k}/3")], &[])).collect();
+    let explicit: Vec<BTreeSet<String>> = (0..3)
+        .map(|k| run(&out, &["--shard", &format!("{k}/3")], &[]))
+        .collect();
     let mut union = BTreeSet::new();
     for (k, part) in explicit.iter().enumerate() {
         for other in &explicit[k + 1..] {
@@ -323,14 +525,35 @@ fn shards_cover_every_input_once_and_slurm_and_kubernetes_agree() {
 
     // A Slurm array --array=1-3 and a Kubernetes Indexed Job with 3 completions give the same split.
     for (k, part) in explicit.iter().enumerate() {
-        let slurm = [("SLURM_ARRAY_TASK_ID", (k + 1).to_string()), ("SLURM_ARRAY_TASK_COUNT", "3".into()), ("SLURM_ARRAY_TASK_MIN", "1".into()), ("SLURM_ARRAY_TASK_MAX", "3".into())];
-        assert_eq!(run(&d.join(format!("slurm{k}")), &[], &slurm), *part, "slurm task {}", k + 1);
+        let slurm = [
+            ("SLURM_ARRAY_TASK_ID", (k + 1).to_string()),
+            ("SLURM_ARRAY_TASK_COUNT", "3".into()),
+            ("SLURM_ARRAY_TASK_MIN", "1".into()),
+            ("SLURM_ARRAY_TASK_MAX", "3".into()),
+        ];
+        assert_eq!(
+            run(&d.join(format!("slurm{k}")), &[], &slurm),
+            *part,
+            "slurm task {}",
+            k + 1
+        );
         let k8s = [("JOB_COMPLETION_INDEX", k.to_string())];
-        assert_eq!(run(&d.join(format!("k8s{k}")), &["--shard-count", "3"], &k8s), *part, "kubernetes index {k}");
+        assert_eq!(
+            run(&d.join(format!("k8s{k}")), &["--shard-count", "3"], &k8s),
+            *part,
+            "kubernetes index {k}"
+        );
     }
     // Kubernetes without the count is refused before anything runs.
-    let o = complete_env(&[s(&inp), "-o", s(&d.join("nocount")), "--model", s(&model)], &[("JOB_COMPLETION_INDEX", "0".into())]);
-    assert!(!o.status.success() && text(&o).contains("--shard-count"), "{}", text(&o));
+    let o = complete_env(
+        &[s(&inp), "-o", s(&d.join("nocount")), "--model", s(&model)],
+        &[("JOB_COMPLETION_INDEX", "0".into())],
+    );
+    assert!(
+        !o.status.success() && text(&o).contains("--shard-count"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
@@ -346,7 +569,18 @@ fn formats_decode_back_to_the_completed_depth() {
     raw[2] = 1;
     write_u16_png(&inp.join("x.png"), w, h, raw.clone());
     let model = identity_model(&d, json!({"model": "identity"}), json!(["N", 1, "H", "W"]));
-    let o = ok(complete(&[s(&inp), "-o", s(&out), "--model", s(&model), "--format", "kitti,exr", "--format", "ros16,ros32", "--json"]));
+    let o = ok(complete(&[
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+        "--format",
+        "kitti,exr",
+        "--format",
+        "ros16,ros32",
+        "--json",
+    ]));
     let v = json_of(&o);
     assert_eq!(v["formats"], json!(["kitti", "exr", "ros16", "ros32"]));
     let metres: Vec<f32> = raw.iter().map(|&v| v as f32 / 256.0).collect();
@@ -360,16 +594,32 @@ fn formats_decode_back_to_the_completed_depth() {
     assert_eq!(exr.data, metres, "exr: float metres");
 
     let (_, _, ros16) = read_u16_png(&out.join("ros16/x.png"));
-    let want16: Vec<u16> = metres.iter().map(|&m| if m > 0.0 && (m as f64 * 1000.0).round() <= 65535.0 { (m as f64 * 1000.0).round() as u16 } else { 0 }).collect();
+    let want16: Vec<u16> = metres
+        .iter()
+        .map(|&m| {
+            if m > 0.0 && (m as f64 * 1000.0).round() <= 65535.0 {
+                (m as f64 * 1000.0).round() as u16
+            } else {
+                0
+            }
+        })
+        .collect();
     assert_eq!(ros16, want16, "ros16: uint16 millimetres, 0 = invalid");
-    assert_eq!((ros16[0], ros16[1], ros16[2]), (0, 0, 4), "beyond 65.535 m is invalid; 1/256 m = 3.9 mm");
+    assert_eq!(
+        (ros16[0], ros16[1], ros16[2]),
+        (0, 0, 4),
+        "beyond 65.535 m is invalid; 1/256 m = 3.9 mm"
+    );
 
     let ros32 = depthc::io::images::read_exr(&out.join("ros32/x.exr")).unwrap();
     for (i, (&got, &m)) in ros32.data.iter().zip(&metres).enumerate() {
         if m > 0.0 {
             assert_eq!(got, m, "ros32 pixel {i}");
         } else {
-            assert!(got.is_nan(), "ros32 pixel {i}: no depth must be NaN, got {got}");
+            assert!(
+                got.is_nan(),
+                "ros32 pixel {i}: no depth must be NaN, got {got}"
+            );
         }
     }
 }
@@ -383,30 +633,90 @@ fn json_summary_has_frames_metrics_and_totals() {
     std::fs::create_dir_all(&gt).unwrap();
     for n in ["j0", "j1"] {
         let (w, h, raw) = read_u16_png(&inp.join(format!("{n}.png")));
-        write_u16_png(&gt.join(format!("{n}.png")), w, h, raw.iter().map(|&v| if v > 0 { v + 256 } else { 0 }).collect());
+        write_u16_png(
+            &gt.join(format!("{n}.png")),
+            w,
+            h,
+            raw.iter()
+                .map(|&v| if v > 0 { v + 256 } else { 0 })
+                .collect(),
+        );
     }
     let model = identity_model(&d, json!({"model": "identity"}), json!(["N", 1, "H", "W"]));
-    let o = ok(complete(&[s(&inp), "-o", s(&out), "--model", s(&model), "--gt", s(&gt), "--preview", "--json"]));
+    let o = ok(complete(&[
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+        "--gt",
+        s(&gt),
+        "--preview",
+        "--json",
+    ]));
     let v = json_of(&o);
-    for k in ["model", "device", "output_dir", "formats", "shard", "inputs_total", "inputs_in_shard", "done", "skipped", "failed", "seconds", "frames_per_second", "mean", "frames"] {
+    for k in [
+        "model",
+        "device",
+        "output_dir",
+        "formats",
+        "shard",
+        "inputs_total",
+        "inputs_in_shard",
+        "done",
+        "skipped",
+        "failed",
+        "seconds",
+        "frames_per_second",
+        "mean",
+        "frames",
+    ] {
         assert!(v.get(k).is_some(), "no '{k}' in {v}");
     }
-    assert_eq!((v["done"].as_u64(), v["failed"].as_u64(), v["inputs_total"].as_u64()), (Some(2), Some(0), Some(2)));
+    assert_eq!(
+        (
+            v["done"].as_u64(),
+            v["failed"].as_u64(),
+            v["inputs_total"].as_u64()
+        ),
+        (Some(2), Some(0), Some(2))
+    );
     assert!(v["frames_per_second"].as_f64().unwrap() > 0.0);
-    assert_eq!(v["shard"], json!({"index": 0, "count": 1, "source": "none"}));
+    assert_eq!(
+        v["shard"],
+        json!({"index": 0, "count": 1, "source": "none"})
+    );
     let f = frame(&v, "j1.png");
     assert_eq!(f["status"], "done");
-    assert_eq!(f["outputs"].as_array().unwrap().len(), 2, "kitti + preview: {f}");
-    assert!((f["metrics"]["mae_mm"].as_f64().unwrap() - 1000.0).abs() < 1e-6, "{f}");
+    assert_eq!(
+        f["outputs"].as_array().unwrap().len(),
+        2,
+        "kitti + preview: {f}"
+    );
+    assert!(
+        (f["metrics"]["mae_mm"].as_f64().unwrap() - 1000.0).abs() < 1e-6,
+        "{f}"
+    );
     assert!((v["mean"]["rmse_mm"].as_f64().unwrap() - 1000.0).abs() < 1e-6);
     // With ground truth the preview has three panels.
     let p = image::open(out.join("preview/j1.png")).unwrap();
     assert_eq!(p.width(), 96);
     assert!(p.height() > 3 * 64, "{}", p.height());
     // Without --json the same figures come as a table.
-    let o = ok(complete(&[s(&inp), "-o", s(&out), "--model", s(&model), "--gt", s(&gt)]));
+    let o = ok(complete(&[
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+        "--gt",
+        s(&gt),
+    ]));
     let t = String::from_utf8_lossy(&o.stdout);
-    assert!(t.contains("done 2, skipped 0, failed 0") && t.contains("mean of 2 frames"), "{t}");
+    assert!(
+        t.contains("done 2, skipped 0, failed 0") && t.contains("mean of 2 frames"),
+        "{t}"
+    );
 }
 
 #[test]
@@ -417,11 +727,23 @@ fn spatial_multiple_pads_and_crops_back() {
     let (w, h) = (90, 60);
     let raw = sparse_raw(w, h, 3);
     write_u16_png(&inp.join("m.png"), w, h, raw.clone());
-    let model = identity_model(&d, json!({"model": "identity x8", "input_conventions": {"spatial_multiple": 8}}), json!(["N", 1, "H", "W"]));
+    let model = identity_model(
+        &d,
+        json!({"model": "identity x8", "input_conventions": {"spatial_multiple": 8}}),
+        json!(["N", 1, "H", "W"]),
+    );
     let o = ok(complete(&[s(&inp), "-o", s(&out), "--model", s(&model)]));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("padded to multiples of 8"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("padded to multiples of 8"),
+        "{}",
+        text(&o)
+    );
     let (pw, ph, got) = read_u16_png(&out.join("m.png"));
-    assert_eq!((pw, ph), (w, h), "the output is cropped back to the input size");
+    assert_eq!(
+        (pw, ph),
+        (w, h),
+        "the output is cropped back to the input size"
+    );
     assert_eq!(got, raw);
 }
 
@@ -434,7 +756,11 @@ fn guided_models_get_colour_and_intrinsics_or_a_clear_error() {
     write_frames(&inp, &["g"], w, h);
     std::fs::create_dir_all(&rgb).unwrap();
     // Red = column / 5, so depth + red / 255 tells which columns arrived.
-    image::RgbImage::from_fn(w as u32, h as u32, |x, _| image::Rgb([(x / 5).min(255) as u8, 7, 9])).save(rgb.join("g.png")).unwrap();
+    image::RgbImage::from_fn(w as u32, h as u32, |x, _| {
+        image::Rgb([(x / 5).min(255) as u8, 7, 9])
+    })
+    .save(rgb.join("g.png"))
+    .unwrap();
     // depth = sparse_depth + conv1x1(rgb, [1, 0, 0]); the intrinsics input is taken but unused.
     let graph = json!({
         "format": "depthc-graph", "format_version": 1, "provenance": {"model": "guided test"},
@@ -449,14 +775,29 @@ fn guided_models_get_colour_and_intrinsics_or_a_clear_error() {
             {"name": "sum", "op": "add", "inputs": ["sparse_depth", "r"], "outputs": ["depth"]}
         ]
     });
-    let model = model_file(&d.join("guided.safetensors"), &graph, &[("w", vec![1, 3, 1, 1], vec![1.0, 0.0, 0.0])]);
-    let base = [s(&inp), "-o", s(&out), "--model", s(&model), "--crop", "kitti"];
+    let model = model_file(
+        &d.join("guided.safetensors"),
+        &graph,
+        &[("w", vec![1, 3, 1, 1], vec![1.0, 0.0, 0.0])],
+    );
+    let base = [
+        s(&inp),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+        "--crop",
+        "kitti",
+    ];
 
     // Missing inputs: refused before any frame is read, naming the flags.
     let o = complete(&base);
     assert!(!o.status.success());
     let t = text(&o);
-    assert!(t.contains("--rgb DIR") && t.contains("--intrinsics") && t.contains("--calib"), "{t}");
+    assert!(
+        t.contains("--rgb DIR") && t.contains("--intrinsics") && t.contains("--calib"),
+        "{t}"
+    );
     assert!(!out.join("g.png").exists());
 
     let calib = common::shared().join("data/kitti/calib/calib_cam_to_cam_2011_09_26.txt");
@@ -465,7 +806,12 @@ fn guided_models_get_colour_and_intrinsics_or_a_clear_error() {
     let v = json_of(&ok(complete(&a)));
     let k = &frame(&v, "g.png")["intrinsics"];
     let close = |x: &Value, want: f64| (x.as_f64().unwrap() - want).abs() < 1e-6;
-    assert!(close(&k["fx"], 721.5377) && close(&k["cx"], 609.5593 - 13.0) && close(&k["cy"], 172.854 - 23.0), "{k}");
+    assert!(
+        close(&k["fx"], 721.5377)
+            && close(&k["cx"], 609.5593 - 13.0)
+            && close(&k["cy"], 172.854 - 23.0),
+        "{k}"
+    );
     let (_, _, raw_in) = read_u16_png(&inp.join("g.png"));
     let (pw, ph, got) = read_u16_png(&out.join("g.png"));
     assert_eq!((pw, ph), (1216, 352));
@@ -473,13 +819,26 @@ fn guided_models_get_colour_and_intrinsics_or_a_clear_error() {
         let m_in = raw_in[(y + 23) * w + x + 13] as f64 / 256.0;
         let red = ((x + 13) / 5).min(255) as f64 / 255.0;
         let want = ((m_in + red) * 256.0).round();
-        assert!((got[y * 1216 + x] as f64 - want).abs() <= 1.0, "pixel ({y}, {x}): {} vs {want}", got[y * 1216 + x]);
+        assert!(
+            (got[y * 1216 + x] as f64 - want).abs() <= 1.0,
+            "pixel ({y}, {x}): {} vs {want}",
+            got[y * 1216 + x]
+        );
     }
     // --intrinsics are of the file on disk; the crop moves the principal point.
     let mut a = base.to_vec();
-    a.extend(["--rgb", s(&rgb), "--intrinsics", "700,701,620,180", "--json"]);
+    a.extend([
+        "--rgb",
+        s(&rgb),
+        "--intrinsics",
+        "700,701,620,180",
+        "--json",
+    ]);
     let v = json_of(&ok(complete(&a)));
-    assert_eq!(frame(&v, "g.png")["intrinsics"], json!({"fx": 700.0, "fy": 701.0, "cx": 607.0, "cy": 157.0}));
+    assert_eq!(
+        frame(&v, "g.png")["intrinsics"],
+        json!({"fx": 700.0, "fy": 701.0, "cx": 607.0, "cy": 157.0})
+    );
 }
 
 #[test]
@@ -495,20 +854,60 @@ fn inputs_from_files_globs_and_folders_in_name_order() {
         let mut a = specs.to_vec();
         a.extend(["-o", s(&out), "--model", s(&model), "--json"]);
         let v = json_of(&ok(complete(&a)));
-        v["frames"].as_array().unwrap().iter().map(|f| Path::new(f["input"].as_str().unwrap()).file_name().unwrap().to_string_lossy().into_owned()).collect()
+        v["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| {
+                Path::new(f["input"].as_str().unwrap())
+                    .file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect()
     };
-    assert_eq!(order(&[s(&inp)]), ["a2.png", "b1.png", "c3.png"], "folders are not searched recursively");
-    assert_eq!(order(&[s(&inp.join("*1.png")), s(&inp.join("c?.png"))]), ["b1.png", "c3.png"]);
-    assert_eq!(order(&[s(&inp.join("sub")), s(&inp.join("a2.png"))]), ["a2.png", "z9.png"]);
+    assert_eq!(
+        order(&[s(&inp)]),
+        ["a2.png", "b1.png", "c3.png"],
+        "folders are not searched recursively"
+    );
+    assert_eq!(
+        order(&[s(&inp.join("*1.png")), s(&inp.join("c?.png"))]),
+        ["b1.png", "c3.png"]
+    );
+    assert_eq!(
+        order(&[s(&inp.join("sub")), s(&inp.join("a2.png"))]),
+        ["a2.png", "z9.png"]
+    );
     let o = complete(&[s(&inp.join("*.exr")), "-o", s(&out), "--model", s(&model)]);
-    assert!(!o.status.success() && text(&o).contains("matches no depth file"), "{}", text(&o));
+    assert!(
+        !o.status.success() && text(&o).contains("matches no depth file"),
+        "{}",
+        text(&o)
+    );
     // Two inputs with one stem would write the same outputs.
     write_frames(&inp.join("sub"), &["a2"], 64, 48);
-    let o = complete(&[s(&inp), s(&inp.join("sub")), "-o", s(&out), "--model", s(&model)]);
-    assert!(!o.status.success() && text(&o).contains("same file stem"), "{}", text(&o));
+    let o = complete(&[
+        s(&inp),
+        s(&inp.join("sub")),
+        "-o",
+        s(&out),
+        "--model",
+        s(&model),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("same file stem"),
+        "{}",
+        text(&o)
+    );
     // Outputs never overwrite the inputs.
     let o = complete(&[s(&inp), "-o", s(&inp), "--model", s(&model)]);
-    assert!(!o.status.success() && text(&o).contains("overwrite its own input"), "{}", text(&o));
+    assert!(
+        !o.status.success() && text(&o).contains("overwrite its own input"),
+        "{}",
+        text(&o)
+    );
 }
 
 /// The real KITTI frames with the default (built-in) model: uint16 PNGs and previews, the IP-Basic
@@ -520,15 +919,34 @@ fn kitti_frames_complete_with_the_default_model() {
     let out = d.join("out");
     let sparse = shared.join("data/kitti/velodyne_raw");
     let gt = shared.join("data/kitti/groundtruth");
-    let o = ok(complete(&[s(&sparse), "-o", s(&out), "--crop", "kitti", "--preview", "--gt", s(&gt), "--json"]));
+    let o = ok(complete(&[
+        s(&sparse),
+        "-o",
+        s(&out),
+        "--crop",
+        "kitti",
+        "--preview",
+        "--gt",
+        s(&gt),
+        "--json",
+    ]));
     let v = json_of(&o);
-    assert_eq!(v["model"], format!("built-in {}", depthc::models::DEFAULT_MODEL));
+    assert_eq!(
+        v["model"],
+        format!("built-in {}", depthc::models::DEFAULT_MODEL)
+    );
     assert_eq!(v["done"].as_u64(), Some(2));
-    eprintln!("depthc complete on the KITTI frames: {:.2} frames/s", v["frames_per_second"].as_f64().unwrap());
+    eprintln!(
+        "depthc complete on the KITTI frames: {:.2} frames/s",
+        v["frames_per_second"].as_f64().unwrap()
+    );
     for n in ["K1", "K3"] {
         let (w, h, raw) = read_u16_png(&out.join(format!("{n}.png")));
         assert_eq!((w, h), (1216, 352));
-        assert!(raw.iter().filter(|&&v| v > 0).count() > w * h / 2, "{n}: the completed depth is mostly dense");
+        assert!(
+            raw.iter().filter(|&&v| v > 0).count() > w * h / 2,
+            "{n}: the completed depth is mostly dense"
+        );
         let p = image::open(out.join(format!("preview/{n}.png"))).unwrap();
         assert_eq!(p.width(), 1216);
         assert!(p.height() >= 3 * 352);
@@ -537,19 +955,37 @@ fn kitti_frames_complete_with_the_default_model() {
     let m = &frame(&v, "K1.png")["metrics"];
     let mae = m["mae_mm"].as_f64().unwrap();
     if depthc::models::DEFAULT_MODEL == "ipbasic-gaussian-extrapolate" {
-        assert!((mae - 268.1).abs() < 0.01 * 268.1 && (m["rmse_mm"].as_f64().unwrap() - 1079.8).abs() < 0.01 * 1079.8, "{m}");
+        assert!(
+            (mae - 268.1).abs() < 0.01 * 268.1
+                && (m["rmse_mm"].as_f64().unwrap() - 1079.8).abs() < 0.01 * 1079.8,
+            "{m}"
+        );
     }
     // depthc eval on the written PNGs (one pair at a time: the ground-truth folder holds a third frame).
     for n in ["K1", "K3"] {
         let e = Command::new(env!("CARGO_BIN_EXE_depthc"))
-            .args(["eval", "--pred", s(&out.join(format!("{n}.png"))), "--gt", s(&gt.join(format!("{n}.png"))), "--crop", "kitti", "--json"])
+            .args([
+                "eval",
+                "--pred",
+                s(&out.join(format!("{n}.png"))),
+                "--gt",
+                s(&gt.join(format!("{n}.png"))),
+                "--crop",
+                "kitti",
+                "--json",
+            ])
             .output()
             .unwrap();
         assert!(e.status.success(), "depthc eval: {}", text(&e));
         let ev: Value = serde_json::from_slice(&e.stdout).unwrap();
-        let want = frame(&v, &format!("{n}.png"))["metrics"]["mae_mm"].as_f64().unwrap();
+        let want = frame(&v, &format!("{n}.png"))["metrics"]["mae_mm"]
+            .as_f64()
+            .unwrap();
         let got = ev["mean"]["mae_mm"].as_f64().unwrap();
         // The PNG holds depth rounded to 1/256 m: at most 2 mm off on average.
-        assert!((got - want).abs() < 2.0, "{n}: eval MAE {got} vs complete {want}");
+        assert!(
+            (got - want).abs() < 2.0,
+            "{n}: eval MAE {got} vs complete {want}"
+        );
     }
 }

@@ -22,7 +22,12 @@ fn fixture_files() -> Vec<std::path::PathBuf> {
 fn tolerance(path: &std::path::Path) -> f64 {
     let bytes = std::fs::read(path).expect("read fixture");
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("fixture header");
-    let text = meta.metadata().as_ref().and_then(|m| m.get("depthc.fixture")).cloned().expect("fixture has depthc.fixture metadata");
+    let text = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("depthc.fixture"))
+        .cloned()
+        .expect("fixture has depthc.fixture metadata");
     let v: serde_json::Value = serde_json::from_str(&text).expect("fixture metadata is JSON");
     v["tolerance_rel_l2"].as_f64().expect("tolerance_rel_l2")
 }
@@ -32,16 +37,24 @@ fn every_fixture_matches_pytorch_reference() {
     with_timeout(600, || {
         let ctx = gpu();
         let files = fixture_files();
-        assert!(files.len() >= 20, "expected the fixture set, found {} files", files.len());
+        assert!(
+            files.len() >= 20,
+            "expected the fixture set, found {} files",
+            files.len()
+        );
         let mut failures = Vec::new();
         for path in &files {
-            let name = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+            let name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default();
             let tol = tolerance(path);
             let inputs = common::tensors_with_prefix(path, "fixture.input.");
             let expected = common::tensors_with_prefix(path, "fixture.expected.");
             let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
                 let model = Model::load(&ctx, path)?;
-                let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+                let named: Vec<(&str, &Tensor)> =
+                    inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
                 let mut session = Session::for_inputs(&model, &named)?;
                 session.run(&named)
             })();
@@ -55,20 +68,31 @@ fn every_fixture_matches_pytorch_reference() {
                             continue;
                         };
                         if got.shape != want.shape {
-                            failures.push(format!("{name}/{out_name}: shape {:?}, expected {:?}", got.shape, want.shape));
+                            failures.push(format!(
+                                "{name}/{out_name}: shape {:?}, expected {:?}",
+                                got.shape, want.shape
+                            ));
                             continue;
                         }
                         let e = rel_l2(&got.data, &want.data);
                         let finite = got.data.iter().all(|v| v.is_finite());
                         eprintln!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})");
                         if !(e <= tol) || !finite {
-                            failures.push(format!("{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"));
+                            failures.push(format!(
+                                "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
+                            ));
                         }
                     }
                 }
             }
         }
-        assert!(failures.is_empty(), "{} of {} fixtures failed:\n{}", failures.len(), files.len(), failures.join("\n"));
+        assert!(
+            failures.is_empty(),
+            "{} of {} fixtures failed:\n{}",
+            failures.len(),
+            files.len(),
+            failures.join("\n")
+        );
     });
 }
 
@@ -83,6 +107,13 @@ fn fixtures_cover_every_registered_op() {
         })
         .flatten()
         .collect();
-    let missing: Vec<&str> = depthc::ops::REGISTRY.iter().map(|(n, _)| *n).filter(|n| !covered.contains(*n)).collect();
-    assert!(missing.is_empty(), "ops without a PyTorch fixture: {missing:?}");
+    let missing: Vec<&str> = depthc::ops::REGISTRY
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| !covered.contains(*n))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "ops without a PyTorch fixture: {missing:?}"
+    );
 }

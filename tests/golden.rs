@@ -26,11 +26,21 @@ fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
         let get = |n: &str| g.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone());
         let input = get("sparse_depth").expect("golden has sparse_depth");
         let mut session = Session::for_inputs(&model, &[("sparse_depth", &input)]).unwrap();
-        let out = session.run(&[("sparse_depth", &input)]).unwrap_or_else(|e| panic!("{prefix} {frame}: {e}"));
+        let out = session
+            .run(&[("sparse_depth", &input)])
+            .unwrap_or_else(|e| panic!("{prefix} {frame}: {e}"));
         for (_, t) in &out {
-            assert!(t.data.iter().all(|v| v.is_finite()), "{prefix} {frame}: non-finite output");
+            assert!(
+                t.data.iter().all(|v| v.is_finite()),
+                "{prefix} {frame}: non-finite output"
+            );
         }
-        let out_of = |n: &str| out.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone()).unwrap_or_else(|| panic!("model has no output '{n}'"));
+        let out_of = |n: &str| {
+            out.iter()
+                .find(|(k, _)| k == n)
+                .map(|(_, t)| t.clone())
+                .unwrap_or_else(|| panic!("model has no output '{n}'"))
+        };
         let pairs: &[(&str, &str, f64, f64)] = &[
             ("depth", "pred", PRED_MAX_M, PRED_MEAN_M),
             ("confidence", "pred_conf", CONF_MAX, CONF_MAX),
@@ -52,22 +62,46 @@ fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
 
 #[test]
 fn ncnn_unguided_kitti_matches_original() {
-    with_timeout(900, || check_model("ncnn_unguided_kitti_ep3.state_dict.safetensors", "ncnn_unguided_kitti", &["K1", "K3"]));
+    with_timeout(900, || {
+        check_model(
+            "ncnn_unguided_kitti_ep3.state_dict.safetensors",
+            "ncnn_unguided_kitti",
+            &["K1", "K3"],
+        )
+    });
 }
 
 #[test]
 fn ncnn_conf_l1_kitti_matches_original() {
-    with_timeout(900, || check_model("ncnn_conf_l1_kitti.state_dict.safetensors", "ncnn_conf_l1_kitti", &["K1", "K3"]));
+    with_timeout(900, || {
+        check_model(
+            "ncnn_conf_l1_kitti.state_dict.safetensors",
+            "ncnn_conf_l1_kitti",
+            &["K1", "K3"],
+        )
+    });
 }
 
 #[test]
 fn ncnn_conf_l2_kitti_matches_original() {
-    with_timeout(900, || check_model("ncnn_conf_l2_kitti.state_dict.safetensors", "ncnn_conf_l2_kitti", &["K1", "K3"]));
+    with_timeout(900, || {
+        check_model(
+            "ncnn_conf_l2_kitti.state_dict.safetensors",
+            "ncnn_conf_l2_kitti",
+            &["K1", "K3"],
+        )
+    });
 }
 
 #[test]
 fn ncnn_conf_l1_nyu_matches_original() {
-    with_timeout(900, || check_model("ncnn_conf_l1_nyu.state_dict.safetensors", "ncnn_conf_l1_nyu", &["N1", "N2", "N3"]));
+    with_timeout(900, || {
+        check_model(
+            "ncnn_conf_l1_nyu.state_dict.safetensors",
+            "ncnn_conf_l1_nyu",
+            &["N1", "N2", "N3"],
+        )
+    });
 }
 
 /// `depthc run` end to end: the CLI on the golden K1 input, scored against the KITTI ground
@@ -76,7 +110,8 @@ fn ncnn_conf_l1_nyu_matches_original() {
 fn cli_run_ncnn_conf_l1_kitti_mae_matches_original() {
     with_timeout(900, || {
         let model = common::converted_model("ncnn_conf_l1_kitti.state_dict.safetensors");
-        let out = std::env::temp_dir().join(format!("depthc-golden-{}.safetensors", std::process::id()));
+        let out =
+            std::env::temp_dir().join(format!("depthc-golden-{}.safetensors", std::process::id()));
         let input = golden("ncnn_conf_l1_kitti", "K1");
         let status = std::process::Command::new(env!("CARGO_BIN_EXE_depthc"))
             .args(["run", model.to_str().unwrap(), "--input"])
@@ -86,11 +121,23 @@ fn cli_run_ncnn_conf_l1_kitti_mae_matches_original() {
             .output()
             .expect("run depthc");
         let stdout = String::from_utf8_lossy(&status.stdout);
-        assert!(status.status.success(), "depthc run failed: {}\n{}", stdout, String::from_utf8_lossy(&status.stderr));
-        assert!(stdout.contains("run") && stdout.contains("ms"), "prints wall time: {stdout}");
+        assert!(
+            status.status.success(),
+            "depthc run failed: {}\n{}",
+            stdout,
+            String::from_utf8_lossy(&status.stderr)
+        );
+        assert!(
+            stdout.contains("run") && stdout.contains("ms"),
+            "prints wall time: {stdout}"
+        );
         let depth = depthc::io::tensors::read_tensor(&out, "depth").unwrap();
         let _ = std::fs::remove_file(&out);
-        let gt = read_depth_png(&common::shared().join("data/kitti/groundtruth/K1.png"), KITTI_DEPTH_SCALE).unwrap();
+        let gt = read_depth_png(
+            &common::shared().join("data/kitti/groundtruth/K1.png"),
+            KITTI_DEPTH_SCALE,
+        )
+        .unwrap();
         let gt: Tensor = crop_bottom_center(&gt, 352, 1216).unwrap();
         let (mut sum, mut n) = (0f64, 0usize);
         for (&p, &g) in depth.data.iter().zip(&gt.data) {
@@ -101,6 +148,9 @@ fn cli_run_ncnn_conf_l1_kitti_mae_matches_original() {
         }
         let mae_mm = sum / n as f64 * 1000.0;
         eprintln!("NCNN-conf L1 KITTI on K1 via depthc run: MAE {mae_mm:.2} mm over {n} pixels (original 179.8)");
-        assert!((mae_mm - 179.8).abs() <= 0.5, "MAE {mae_mm:.2} mm, original 179.8 mm");
+        assert!(
+            (mae_mm - 179.8).abs() <= 0.5,
+            "MAE {mae_mm:.2} mm, original 179.8 mm"
+        );
     });
 }

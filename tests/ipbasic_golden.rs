@@ -35,22 +35,47 @@ fn check_builtin(builtin: &str, golden_prefix: &str) {
     let model = depthc::models::resolve(&ctx, builtin).unwrap_or_else(|e| panic!("{builtin}: {e}"));
     let mut failures = Vec::new();
     for frame in ["K1", "K3"] {
-        let path = common::shared().join(format!("golden/official/{golden_prefix}__{frame}.safetensors"));
+        let path = common::shared().join(format!(
+            "golden/official/{golden_prefix}__{frame}.safetensors"
+        ));
         let g = read_safetensors(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let get = |n: &str| g.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone()).unwrap_or_else(|| panic!("{} has no '{n}'", path.display()));
+        let get = |n: &str| {
+            g.iter()
+                .find(|(k, _)| k == n)
+                .map(|(_, t)| t.clone())
+                .unwrap_or_else(|| panic!("{} has no '{n}'", path.display()))
+        };
         let (input, want) = (get("sparse_depth"), get("pred"));
         let mut session = Session::for_inputs(&model, &[("sparse_depth", &input)]).unwrap();
-        let out = session.run(&[("sparse_depth", &input)]).unwrap_or_else(|e| panic!("{builtin} {frame}: {e}"));
-        let got = &out.iter().find(|(n, _)| n == "depth").expect("output 'depth'").1;
+        let out = session
+            .run(&[("sparse_depth", &input)])
+            .unwrap_or_else(|e| panic!("{builtin} {frame}: {e}"));
+        let got = &out
+            .iter()
+            .find(|(n, _)| n == "depth")
+            .expect("output 'depth'")
+            .1;
         assert_eq!(got.shape, want.shape, "{builtin} {frame}: shape");
-        assert!(got.data.iter().all(|v| v.is_finite()), "{builtin} {frame}: non-finite output");
+        assert!(
+            got.data.iter().all(|v| v.is_finite()),
+            "{builtin} {frame}: non-finite output"
+        );
 
-        let diffs: Vec<f64> = got.data.iter().zip(&want.data).map(|(&a, &b)| (a as f64 - b as f64).abs()).collect();
+        let diffs: Vec<f64> = got
+            .data
+            .iter()
+            .zip(&want.data)
+            .map(|(&a, &b)| (a as f64 - b as f64).abs())
+            .collect();
         let within = diffs.iter().filter(|&&d| d <= WITHIN_M).count() as f64 / diffs.len() as f64;
         let max = diffs.iter().cloned().fold(0.0, f64::max);
         let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
 
-        let gt = read_depth_png(&common::shared().join(format!("data/kitti/groundtruth/{frame}.png")), KITTI_DEPTH_SCALE).unwrap();
+        let gt = read_depth_png(
+            &common::shared().join(format!("data/kitti/groundtruth/{frame}.png")),
+            KITTI_DEPTH_SCALE,
+        )
+        .unwrap();
         let gt: Tensor = crop_bottom_center(&gt, 352, 1216).unwrap();
         let (mae, rmse) = scores(&got.data, &gt.data);
         let (mae0, rmse0) = scores(&want.data, &gt.data);
@@ -60,10 +85,15 @@ fn check_builtin(builtin: &str, golden_prefix: &str) {
             within * 100.0
         );
         if max > MAX_DIFF_M {
-            failures.push(format!("{builtin} {frame}: max |diff| {max:.3e} m > {MAX_DIFF_M:.0e} m"));
+            failures.push(format!(
+                "{builtin} {frame}: max |diff| {max:.3e} m > {MAX_DIFF_M:.0e} m"
+            ));
         }
         if within < MIN_FRACTION_WITHIN {
-            failures.push(format!("{builtin} {frame}: only {:.3}% of pixels within 1 cm", within * 100.0));
+            failures.push(format!(
+                "{builtin} {frame}: only {:.3}% of pixels within 1 cm",
+                within * 100.0
+            ));
         }
         for (what, ours, theirs) in [("MAE", mae, mae0), ("RMSE", rmse, rmse0)] {
             if (ours - theirs).abs() > METRIC_REL_TOL * theirs {
@@ -76,17 +106,26 @@ fn check_builtin(builtin: &str, golden_prefix: &str) {
 
 #[test]
 fn ipbasic_fast_matches_original() {
-    with_timeout(600, || check_builtin("ipbasic-fast", "ipbasic_fast_bilateral"));
+    with_timeout(600, || {
+        check_builtin("ipbasic-fast", "ipbasic_fast_bilateral")
+    });
 }
 
 #[test]
 fn ipbasic_gaussian_extrapolate_matches_original() {
-    with_timeout(600, || check_builtin("ipbasic-gaussian-extrapolate", "ipbasic_fast_gaussian_extrapolate"));
+    with_timeout(600, || {
+        check_builtin(
+            "ipbasic-gaussian-extrapolate",
+            "ipbasic_fast_gaussian_extrapolate",
+        )
+    });
 }
 
 #[test]
 fn ipbasic_multiscale_matches_original() {
-    with_timeout(600, || check_builtin("ipbasic-multiscale", "ipbasic_multiscale_bilateral"));
+    with_timeout(600, || {
+        check_builtin("ipbasic-multiscale", "ipbasic_multiscale_bilateral")
+    });
 }
 
 /// The default of `depthc complete` is a built-in, and every built-in loads and runs on an
@@ -95,16 +134,32 @@ fn ipbasic_multiscale_matches_original() {
 fn builtins_load_and_run_on_odd_sizes() {
     with_timeout(600, || {
         let ctx = gpu();
-        assert!(depthc::models::BUILTINS.iter().any(|(n, _)| *n == depthc::models::DEFAULT_MODEL), "default model is not a built-in");
+        assert!(
+            depthc::models::BUILTINS
+                .iter()
+                .any(|(n, _)| *n == depthc::models::DEFAULT_MODEL),
+            "default model is not a built-in"
+        );
         let mut rng = depthc::testing::Rng::new(7);
-        let input = Tensor::new(vec![2, 1, 37, 53], rng.sparse(2 * 37 * 53, 0.05, 1.0, 80.0)).unwrap();
+        let input =
+            Tensor::new(vec![2, 1, 37, 53], rng.sparse(2 * 37 * 53, 0.05, 1.0, 80.0)).unwrap();
         for (name, _) in depthc::models::BUILTINS {
-            let model = depthc::models::resolve(&ctx, name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let model =
+                depthc::models::resolve(&ctx, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             let mut session = Session::for_inputs(&model, &[("sparse_depth", &input)]).unwrap();
-            let out = session.run(&[("sparse_depth", &input)]).unwrap_or_else(|e| panic!("{name}: {e}"));
-            let depth = &out.iter().find(|(n, _)| n == "depth").unwrap_or_else(|| panic!("{name}: no output 'depth'")).1;
+            let out = session
+                .run(&[("sparse_depth", &input)])
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let depth = &out
+                .iter()
+                .find(|(n, _)| n == "depth")
+                .unwrap_or_else(|| panic!("{name}: no output 'depth'"))
+                .1;
             assert_eq!(depth.shape, input.shape, "{name}");
-            assert!(depth.data.iter().all(|v| v.is_finite() && *v >= 0.0), "{name}: non-finite or negative depth");
+            assert!(
+                depth.data.iter().all(|v| v.is_finite() && *v >= 0.0),
+                "{name}: non-finite or negative depth"
+            );
         }
     });
 }

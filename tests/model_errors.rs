@@ -23,14 +23,29 @@ fn good_graph() -> Value {
     })
 }
 
-fn file_bytes(graph: &str, tensors: &[(&str, Vec<usize>, Vec<f32>)], dtype: safetensors::Dtype) -> Vec<u8> {
-    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, _, d)| bytemuck::cast_slice(d).to_vec()).collect();
+fn file_bytes(
+    graph: &str,
+    tensors: &[(&str, Vec<usize>, Vec<f32>)],
+    dtype: safetensors::Dtype,
+) -> Vec<u8> {
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, _, d)| bytemuck::cast_slice(d).to_vec())
+        .collect();
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
         .zip(&bytes)
         .map(|((n, s, _), b)| {
-            let (dt, data): (safetensors::Dtype, &[u8]) = if dtype == safetensors::Dtype::F16 && *n == "g" { (dtype, &b[..b.len() / 2]) } else { (safetensors::Dtype::F32, b) };
-            (n.to_string(), safetensors::tensor::TensorView::new(dt, s.clone(), data).unwrap())
+            let (dt, data): (safetensors::Dtype, &[u8]) =
+                if dtype == safetensors::Dtype::F16 && *n == "g" {
+                    (dtype, &b[..b.len() / 2])
+                } else {
+                    (safetensors::Dtype::F32, b)
+                };
+            (
+                n.to_string(),
+                safetensors::tensor::TensorView::new(dt, s.clone(), data).unwrap(),
+            )
         })
         .collect();
     let meta: HashMap<String, String> = [("depthc.graph".to_string(), graph.to_string())].into();
@@ -38,14 +53,22 @@ fn file_bytes(graph: &str, tensors: &[(&str, Vec<usize>, Vec<f32>)], dtype: safe
 }
 
 fn params() -> Vec<(&'static str, Vec<usize>, Vec<f32>)> {
-    vec![("g", vec![1], vec![2.0]), ("b", vec![1], vec![0.5]), ("m", vec![1], vec![0.0]), ("v", vec![1], vec![1.0])]
+    vec![
+        ("g", vec![1], vec![2.0]),
+        ("b", vec![1], vec![0.5]),
+        ("m", vec![1], vec![0.0]),
+        ("v", vec![1], vec![1.0]),
+    ]
 }
 
 /// Loads bytes as a model; Ok(()) if it loads.
 fn load(bytes: &[u8]) -> depthc::Result<Model> {
     let dir = std::env::temp_dir().join(format!("depthc-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(format!("m{}.safetensors", bytes.len() ^ (bytes.iter().map(|&b| b as usize).sum::<usize>() << 8)));
+    let path = dir.join(format!(
+        "m{}.safetensors",
+        bytes.len() ^ (bytes.iter().map(|&b| b as usize).sum::<usize>() << 8)
+    ));
     std::fs::write(&path, bytes).unwrap();
     let r = Model::load(&gpu(), &path);
     let _ = std::fs::remove_file(&path);
@@ -58,7 +81,10 @@ fn expect_err(case: &str, bytes: Vec<u8>, needles: &[&str]) {
         Err(e) => e.to_string(),
     };
     for n in needles {
-        assert!(err.contains(n), "{case}: error does not mention '{n}': {err}");
+        assert!(
+            err.contains(n),
+            "{case}: error does not mention '{n}': {err}"
+        );
     }
     eprintln!("{case}: {err}");
 }
@@ -71,74 +97,264 @@ fn with(mut g: Value, f: impl FnOnce(&mut Value)) -> String {
 #[test]
 fn good_model_loads_and_runs() {
     with_timeout(120, || {
-        let model = load(&file_bytes(&good_graph().to_string(), &params(), safetensors::Dtype::F32)).expect("good model");
+        let model = load(&file_bytes(
+            &good_graph().to_string(),
+            &params(),
+            safetensors::Dtype::F32,
+        ))
+        .expect("good model");
         let x = Tensor::new(vec![1, 1, 2, 3], vec![0., 1., 2., 3., 4., 5.]).unwrap();
         let mut s = Session::for_inputs(&model, &[("sparse_depth", &x)]).unwrap();
         let out = s.run(&[("sparse_depth", &x)]).unwrap();
         assert_eq!(out[0].0, "depth");
         assert_eq!(out[0].1.shape, vec![1, 2, 2, 3]);
-        assert!((out[0].1.data[1] - 2.5).abs() < 1e-4, "{}", out[0].1.data[1]);
+        assert!(
+            (out[0].1.data[1] - 2.5).abs() < 1e-4,
+            "{}",
+            out[0].1.data[1]
+        );
     });
 }
 
 #[test]
 fn bad_model_files_are_reported() {
     with_timeout(120, || {
-        let good = file_bytes(&good_graph().to_string(), &params(), safetensors::Dtype::F32);
-        expect_err("truncated", good[..good.len() - 7].to_vec(), &["model file", "safetensors"]);
+        let good = file_bytes(
+            &good_graph().to_string(),
+            &params(),
+            safetensors::Dtype::F32,
+        );
+        expect_err(
+            "truncated",
+            good[..good.len() - 7].to_vec(),
+            &["model file", "safetensors"],
+        );
         expect_err("empty", vec![], &["model file"]);
         expect_err("header only", good[..20].to_vec(), &["model file"]);
-        expect_err("bad JSON", file_bytes("{\"format\": \"depthc-graph\", nodes: [", &params(), safetensors::Dtype::F32), &["JSON"]);
-        let no_meta = safetensors::tensor::serialize(Vec::<(String, safetensors::tensor::TensorView)>::new(), None).unwrap();
-        expect_err("no graph metadata", no_meta, &["depthc.graph", "convert.py"]);
-        expect_err("version", file_bytes(&with(good_graph(), |g| g["format_version"] = json!(2)), &params(), safetensors::Dtype::F32), &["format_version"]);
-        expect_err("unknown op", file_bytes(&with(good_graph(), |g| g["nodes"][1]["op"] = json!("concatenate")), &params(), safetensors::Dtype::F32), &["dup", "unknown op 'concatenate'"]);
-        expect_err("unknown attribute", file_bytes(&with(good_graph(), |g| g["nodes"][1]["attrs"] = json!({"axes": 1})), &params(), safetensors::Dtype::F32), &["dup", "unknown attribute 'axes'"]);
-        expect_err("bad attribute type", file_bytes(&with(good_graph(), |g| g["nodes"][0]["attrs"] = json!({"eps": "small"})), &params(), safetensors::Dtype::F32), &["bn", "eps"]);
+        expect_err(
+            "bad JSON",
+            file_bytes(
+                "{\"format\": \"depthc-graph\", nodes: [",
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["JSON"],
+        );
+        let no_meta = safetensors::tensor::serialize(
+            Vec::<(String, safetensors::tensor::TensorView)>::new(),
+            None,
+        )
+        .unwrap();
+        expect_err(
+            "no graph metadata",
+            no_meta,
+            &["depthc.graph", "convert.py"],
+        );
+        expect_err(
+            "version",
+            file_bytes(
+                &with(good_graph(), |g| g["format_version"] = json!(2)),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["format_version"],
+        );
+        expect_err(
+            "unknown op",
+            file_bytes(
+                &with(good_graph(), |g| g["nodes"][1]["op"] = json!("concatenate")),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["dup", "unknown op 'concatenate'"],
+        );
+        expect_err(
+            "unknown attribute",
+            file_bytes(
+                &with(good_graph(), |g| {
+                    g["nodes"][1]["attrs"] = json!({"axes": 1})
+                }),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["dup", "unknown attribute 'axes'"],
+        );
+        expect_err(
+            "bad attribute type",
+            file_bytes(
+                &with(good_graph(), |g| {
+                    g["nodes"][0]["attrs"] = json!({"eps": "small"})
+                }),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["bn", "eps"],
+        );
         let mut missing = params();
         missing.retain(|(n, _, _)| *n != "v");
-        expect_err("missing tensor", file_bytes(&good_graph().to_string(), &missing, safetensors::Dtype::F32), &["bn", "'v'", "not in the file"]);
+        expect_err(
+            "missing tensor",
+            file_bytes(&good_graph().to_string(), &missing, safetensors::Dtype::F32),
+            &["bn", "'v'", "not in the file"],
+        );
         let mut wrong = params();
         wrong[1] = ("b", vec![2], vec![0.5, 0.5]);
-        expect_err("wrong shape", file_bytes(&good_graph().to_string(), &wrong, safetensors::Dtype::F32), &["bn", "bias", "[2]"]);
-        expect_err("f16 parameter", file_bytes(&good_graph().to_string(), &params(), safetensors::Dtype::F16), &["bn", "'g'", "F16"]);
-        expect_err("missing role", file_bytes(&with(good_graph(), |g| { g["nodes"][0]["params"].as_object_mut().unwrap().remove("running_var"); }), &params(), safetensors::Dtype::F32), &["bn", "running_var"]);
-        expect_err("dangling edge", file_bytes(&with(good_graph(), |g| g["nodes"][1]["inputs"][1] = json!("nowhere")), &params(), safetensors::Dtype::F32), &["dup", "nowhere", "dangling"]);
-        expect_err("output not produced", file_bytes(&with(good_graph(), |g| g["outputs"][0]["name"] = json!("dense")), &params(), safetensors::Dtype::F32), &["dense", "produced by no node"]);
-        expect_err("produced twice", file_bytes(&with(good_graph(), |g| g["nodes"][1]["outputs"][0] = json!("t")), &params(), safetensors::Dtype::F32), &["'t'", "produced twice"]);
+        expect_err(
+            "wrong shape",
+            file_bytes(&good_graph().to_string(), &wrong, safetensors::Dtype::F32),
+            &["bn", "bias", "[2]"],
+        );
+        expect_err(
+            "f16 parameter",
+            file_bytes(
+                &good_graph().to_string(),
+                &params(),
+                safetensors::Dtype::F16,
+            ),
+            &["bn", "'g'", "F16"],
+        );
+        expect_err(
+            "missing role",
+            file_bytes(
+                &with(good_graph(), |g| {
+                    g["nodes"][0]["params"]
+                        .as_object_mut()
+                        .unwrap()
+                        .remove("running_var");
+                }),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["bn", "running_var"],
+        );
+        expect_err(
+            "dangling edge",
+            file_bytes(
+                &with(good_graph(), |g| {
+                    g["nodes"][1]["inputs"][1] = json!("nowhere")
+                }),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["dup", "nowhere", "dangling"],
+        );
+        expect_err(
+            "output not produced",
+            file_bytes(
+                &with(good_graph(), |g| g["outputs"][0]["name"] = json!("dense")),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["dense", "produced by no node"],
+        );
+        expect_err(
+            "produced twice",
+            file_bytes(
+                &with(good_graph(), |g| g["nodes"][1]["outputs"][0] = json!("t")),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["'t'", "produced twice"],
+        );
         let cyclic = with(good_graph(), |g| {
             g["nodes"][0]["inputs"][0] = json!("depth");
             g["nodes"][1]["outputs"][0] = json!("depth");
             g["outputs"][0]["name"] = json!("t");
         });
-        expect_err("cycle", file_bytes(&cyclic, &params(), safetensors::Dtype::F32), &["cycle"]);
-        expect_err("f16 input", file_bytes(&with(good_graph(), |g| g["inputs"][0]["dtype"] = json!("f16")), &params(), safetensors::Dtype::F32), &["sparse_depth", "f16"]);
-        expect_err("bad dim", file_bytes(&with(good_graph(), |g| g["inputs"][0]["shape"][1] = json!(-1)), &params(), safetensors::Dtype::F32), &["sparse_depth", "dimension"]);
+        expect_err(
+            "cycle",
+            file_bytes(&cyclic, &params(), safetensors::Dtype::F32),
+            &["cycle"],
+        );
+        expect_err(
+            "f16 input",
+            file_bytes(
+                &with(good_graph(), |g| g["inputs"][0]["dtype"] = json!("f16")),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["sparse_depth", "f16"],
+        );
+        expect_err(
+            "bad dim",
+            file_bytes(
+                &with(good_graph(), |g| g["inputs"][0]["shape"][1] = json!(-1)),
+                &params(),
+                safetensors::Dtype::F32,
+            ),
+            &["sparse_depth", "dimension"],
+        );
     });
 }
 
 #[test]
 fn bad_inputs_are_reported() {
     with_timeout(120, || {
-        let model = load(&file_bytes(&good_graph().to_string(), &params(), safetensors::Dtype::F32)).unwrap();
+        let model = load(&file_bytes(
+            &good_graph().to_string(),
+            &params(),
+            safetensors::Dtype::F32,
+        ))
+        .unwrap();
         let x = Tensor::zeros(vec![1, 1, 4, 5]);
         let check = |case: &str, r: depthc::Result<()>, needles: &[&str]| {
-            let e = r.err().unwrap_or_else(|| panic!("{case}: accepted")).to_string();
+            let e = r
+                .err()
+                .unwrap_or_else(|| panic!("{case}: accepted"))
+                .to_string();
             for n in needles {
                 assert!(e.contains(n), "{case}: '{e}' does not mention '{n}'");
             }
         };
-        check("missing input", Session::new(&model, &[]).map(|_| ()), &["sparse_depth", "missing"]);
-        check("unknown input", Session::new(&model, &[("sparse_depth".into(), vec![1, 1, 4, 5]), ("rgb".into(), vec![1, 3, 4, 5])]).map(|_| ()), &["rgb", "no such input"]);
-        check("wrong rank", Session::new(&model, &[("sparse_depth".into(), vec![1, 4, 5])]).map(|_| ()), &["sparse_depth", "[N, 1, H, W]"]);
-        check("wrong channels", Session::new(&model, &[("sparse_depth".into(), vec![1, 3, 4, 5])]).map(|_| ()), &["sparse_depth", "[1, 3, 4, 5]"]);
+        check(
+            "missing input",
+            Session::new(&model, &[]).map(|_| ()),
+            &["sparse_depth", "missing"],
+        );
+        check(
+            "unknown input",
+            Session::new(
+                &model,
+                &[
+                    ("sparse_depth".into(), vec![1, 1, 4, 5]),
+                    ("rgb".into(), vec![1, 3, 4, 5]),
+                ],
+            )
+            .map(|_| ()),
+            &["rgb", "no such input"],
+        );
+        check(
+            "wrong rank",
+            Session::new(&model, &[("sparse_depth".into(), vec![1, 4, 5])]).map(|_| ()),
+            &["sparse_depth", "[N, 1, H, W]"],
+        );
+        check(
+            "wrong channels",
+            Session::new(&model, &[("sparse_depth".into(), vec![1, 3, 4, 5])]).map(|_| ()),
+            &["sparse_depth", "[1, 3, 4, 5]"],
+        );
         let mut s = Session::for_inputs(&model, &[("sparse_depth", &x)]).unwrap();
         let other = Tensor::zeros(vec![1, 1, 5, 4]);
-        check("wrong size at run", s.run(&[("sparse_depth", &other)]).map(|_| ()), &["sparse_depth", "[1, 1, 5, 4]", "planned"]);
-        check("missing at run", s.run(&[]).map(|_| ()), &["sparse_depth", "missing"]);
+        check(
+            "wrong size at run",
+            s.run(&[("sparse_depth", &other)]).map(|_| ()),
+            &["sparse_depth", "[1, 1, 5, 4]", "planned"],
+        );
+        check(
+            "missing at run",
+            s.run(&[]).map(|_| ()),
+            &["sparse_depth", "missing"],
+        );
         // Over the device's binding limit: a clear error naming the tensor and the limit.
-        let huge = vec![("sparse_depth".to_string(), vec![1usize, 1, 1 << 16, 1 << 16])];
-        check("too large", Session::new(&model, &huge).map(|_| ()), &["sparse_depth", "limit"]);
+        let huge = vec![(
+            "sparse_depth".to_string(),
+            vec![1usize, 1, 1 << 16, 1 << 16],
+        )];
+        check(
+            "too large",
+            Session::new(&model, &huge).map(|_| ()),
+            &["sparse_depth", "limit"],
+        );
         // And the session still works after all that.
         assert!(s.run(&[("sparse_depth", &x)]).is_ok());
         assert!(Tensor::new(vec![2, 2], vec![1.0]).is_err());

@@ -10,7 +10,9 @@ use depthc::testing::{gpu, rel_l2, with_timeout};
 use depthc::{Model, Session, Tensor};
 
 fn fixture(name: &str) -> std::path::PathBuf {
-    common::repo().join("tests/fixtures").join(format!("{name}.safetensors"))
+    common::repo()
+        .join("tests/fixtures")
+        .join(format!("{name}.safetensors"))
 }
 
 /// Runs a refinement fixture; returns (rel L2 of `depth`, dispatches per node op).
@@ -24,10 +26,19 @@ fn run_refinement(name: &str) -> (f64, Vec<(String, usize)>) {
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let mut session = Session::for_inputs(model, &named).unwrap();
     let out = session.run(&named).unwrap();
-    let (_, got) = out.iter().find(|(n, _)| n == "depth").expect("depth output");
-    let (_, want) = expected.iter().find(|(n, _)| n == "depth").expect("expected depth");
+    let (_, got) = out
+        .iter()
+        .find(|(n, _)| n == "depth")
+        .expect("depth output");
+    let (_, want) = expected
+        .iter()
+        .find(|(n, _)| n == "depth")
+        .expect("expected depth");
     assert_eq!(got.shape, want.shape);
-    assert!(got.data.iter().all(|v| v.is_finite()), "{name}: non-finite output");
+    assert!(
+        got.data.iter().all(|v| v.is_finite()),
+        "{name}: non-finite output"
+    );
     let e = rel_l2(&got.data, &want.data);
     let nodes = session.step_nodes();
     let per_op: Vec<(String, usize)> = model
@@ -42,7 +53,11 @@ fn run_refinement(name: &str) -> (f64, Vec<(String, usize)>) {
 
 fn cspn_dispatches(iterations: usize) -> usize {
     if std::env::var("DEPTHC_PROPAGATION_KERNEL").is_ok_and(|v| v == "fused") {
-        let f: usize = std::env::var("DEPTHC_PROPAGATION_FUSE").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
+        let f: usize = std::env::var("DEPTHC_PROPAGATION_FUSE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2)
+            .max(1);
         iterations.div_ceil(f)
     } else {
         iterations
@@ -59,7 +74,11 @@ fn cspnpp_refinement_matches_pytorch() {
             // two cspn nodes (half-resolution stage, full-resolution stage), 6 dispatches each
             // (fewer with the benchmarking knob DEPTHC_PROPAGATION_KERNEL=fused)
             let d = cspn_dispatches(6);
-            assert_eq!(per_op, vec![("cspn".to_string(), d), ("cspn".to_string(), d)], "{name}");
+            assert_eq!(
+                per_op,
+                vec![("cspn".to_string(), d), ("cspn".to_string(), d)],
+                "{name}"
+            );
         }
     });
 }
@@ -93,7 +112,9 @@ fn cspnpp_refinement_rejects_odd_sizes() {
 #[test]
 #[ignore = "needs 352x1216 files made outside the repository (DEPTHC_PROPAGATION_FULL=DIR), minutes on lavapipe"]
 fn full_size_refinements_match_pytorch() {
-    let dir = std::path::PathBuf::from(std::env::var("DEPTHC_PROPAGATION_FULL").expect("set DEPTHC_PROPAGATION_FULL"));
+    let dir = std::path::PathBuf::from(
+        std::env::var("DEPTHC_PROPAGATION_FULL").expect("set DEPTHC_PROPAGATION_FULL"),
+    );
     with_timeout(600, move || {
         let ctx = gpu();
         for name in ["cspnpp_refine__352x1216", "nlspn_refine__352x1216"] {
@@ -102,7 +123,10 @@ fn full_size_refinements_match_pytorch() {
             let inputs = common::tensors_with_prefix(&path, "fixture.input.");
             let expected = common::tensors_with_prefix(&path, "fixture.expected.");
             let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-            let out = Session::for_inputs(&model, &named).unwrap().run(&named).unwrap();
+            let out = Session::for_inputs(&model, &named)
+                .unwrap()
+                .run(&named)
+                .unwrap();
             let e = rel_l2(&out[0].1.data, &expected[0].1.data);
             eprintln!("{name}: rel L2 {e:.2e}");
             assert!(e <= 1e-5, "{name}: rel L2 {e:.3e} > 1e-5");

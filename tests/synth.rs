@@ -12,14 +12,29 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn depthc(args: &[&str]) -> Output {
-    let o = Command::new(env!("CARGO_BIN_EXE_depthc")).args(args).output().expect("run depthc");
-    assert!(o.status.success(), "depthc {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(env!("CARGO_BIN_EXE_depthc"))
+        .args(args)
+        .output()
+        .expect("run depthc");
+    assert!(
+        o.status.success(),
+        "depthc {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     o
 }
 
 fn synth(dir: &Path, seed: u64, frames: u64, extra: &[&str]) {
     let (seed, frames) = (seed.to_string(), frames.to_string());
-    let mut args = vec!["synth", "-o", dir.to_str().unwrap(), "--frames", &frames, "--seed", &seed];
+    let mut args = vec![
+        "synth",
+        "-o",
+        dir.to_str().unwrap(),
+        "--frames",
+        &frames,
+        "--seed",
+        &seed,
+    ];
     args.extend_from_slice(extra);
     depthc(&args);
 }
@@ -34,7 +49,10 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                out.push((p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+                out.push((
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
             }
         }
     }
@@ -43,9 +61,18 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 }
 
 fn depth(path: &Path) -> (usize, usize, Vec<f64>) {
-    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_luma16();
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_luma16();
     let (w, h) = (img.width() as usize, img.height() as usize);
-    (w, h, img.into_raw().into_iter().map(|v| v as f64 / 256.0).collect())
+    (
+        w,
+        h,
+        img.into_raw()
+            .into_iter()
+            .map(|v| v as f64 / 256.0)
+            .collect(),
+    )
 }
 
 const SMALL: &[&str] = &["--size", "310x94"];
@@ -58,7 +85,13 @@ fn synth_same_seed_is_byte_identical_and_seeds_differ() {
     synth(&c, 8, 2, SMALL);
     let (fa, fb, fc) = (files(&a), files(&b), files(&c));
     let names: Vec<&str> = fa.iter().map(|(n, _)| n.as_str()).collect();
-    for want in ["calib.txt", "groundtruth/000000.png", "groundtruth/000001.png", "image/000001.png", "velodyne_raw/000001.png"] {
+    for want in [
+        "calib.txt",
+        "groundtruth/000000.png",
+        "groundtruth/000001.png",
+        "image/000001.png",
+        "velodyne_raw/000001.png",
+    ] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }
     assert_eq!(fa.len(), 7);
@@ -83,11 +116,20 @@ fn agreement(dir: &Path, frame: &str) -> (f64, f64, f64, usize) {
     let (w, h, sparse) = depth(&dir.join(format!("velodyne_raw/{frame}.png")));
     let (gw, gh, gt) = depth(&dir.join(format!("groundtruth/{frame}.png")));
     assert_eq!((w, h), (gw, gh));
-    let both: Vec<(f64, f64)> = sparse.iter().zip(&gt).filter(|(s, g)| **s > 0.0 && **g > 0.0).map(|(&s, &g)| (s, g)).collect();
+    let both: Vec<(f64, f64)> = sparse
+        .iter()
+        .zip(&gt)
+        .filter(|(s, g)| **s > 0.0 && **g > 0.0)
+        .map(|(&s, &g)| (s, g))
+        .collect();
     let sparse_valid = sparse.iter().filter(|&&s| s > 0.0).count();
     let density = sparse_valid as f64 / (w * h) as f64;
     // Range noise σ = 2 cm: 4σ plus the PNG step.
-    let close = both.iter().filter(|(s, g)| (s - g).abs() <= 0.08 + 1.0 / 256.0).count() as f64 / both.len() as f64;
+    let close = both
+        .iter()
+        .filter(|(s, g)| (s - g).abs() <= 0.08 + 1.0 / 256.0)
+        .count() as f64
+        / both.len() as f64;
     // The point lands anywhere in its pixel, the ground truth is at the pixel centre: on slanted
     // surfaces the true depth at the point lies between the neighbouring centres' depths.
     let mut bracketed = 0usize;
@@ -112,7 +154,12 @@ fn agreement(dir: &Path, frame: &str) -> (f64, f64, f64, usize) {
             }
         }
     }
-    (density, close, bracketed as f64 / both.len() as f64, both.len())
+    (
+        density,
+        close,
+        bracketed as f64 / both.len() as f64,
+        both.len(),
+    )
 }
 
 #[test]
@@ -129,7 +176,10 @@ fn synth_sparse_agrees_with_ground_truth_small() {
         assert!((0.08..0.3).contains(&density), "{frame}: density {density}");
     }
     let calib = std::fs::read_to_string(dir.join("calib.txt")).unwrap();
-    assert!(calib.contains("S_rect_02: 310 94") && calib.contains("\nfx: ") && calib.contains("\ncy: "), "{calib}");
+    assert!(
+        calib.contains("S_rect_02: 310 94") && calib.contains("\nfx: ") && calib.contains("\ncy: "),
+        "{calib}"
+    );
 }
 
 #[test]
@@ -143,14 +193,35 @@ fn synth_full_size_density_agreement_and_project_roundtrip() {
     let gt_density = gt.iter().filter(|&&g| g > 0.0).count() as f64 / gt.len() as f64;
     eprintln!("ground truth density {:.1}%", 100.0 * gt_density);
     assert!((0.03..0.06).contains(&density), "sparse density {density}");
-    assert!(close >= 0.88 && bracketed >= 0.97, "agreement {close} {bracketed}");
+    assert!(
+        close >= 0.88 && bracketed >= 0.97,
+        "agreement {close} {bracketed}"
+    );
     assert!(gt_density > 0.5, "ground truth density {gt_density}");
     let calib = std::fs::read_to_string(dir.join("calib.txt")).unwrap();
-    for line in ["fx: 721.5377", "fy: 721.5377", "cx: 609.5593", "cy: 172.854", "S_rect_02: 1242 375"] {
-        assert!(calib.lines().any(|l| l == line), "calib.txt lacks '{line}':\n{calib}");
+    for line in [
+        "fx: 721.5377",
+        "fy: 721.5377",
+        "cx: 609.5593",
+        "cy: 172.854",
+        "S_rect_02: 1242 375",
+    ] {
+        assert!(
+            calib.lines().any(|l| l == line),
+            "calib.txt lacks '{line}':\n{calib}"
+        );
     }
     // The written calibration and scan reproduce the sparse map exactly.
     let out = dir.join("projected.png");
-    depthc(&["project", dir.join("velodyne/000000.bin").to_str().unwrap(), "--calib", dir.join("calib.txt").to_str().unwrap(), "-o", out.to_str().unwrap()]);
-    assert!(std::fs::read(&out).unwrap() == std::fs::read(dir.join("velodyne_raw/000000.png")).unwrap());
+    depthc(&[
+        "project",
+        dir.join("velodyne/000000.bin").to_str().unwrap(),
+        "--calib",
+        dir.join("calib.txt").to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        std::fs::read(&out).unwrap() == std::fs::read(dir.join("velodyne_raw/000000.png")).unwrap()
+    );
 }

@@ -26,7 +26,15 @@ fn synthetic(shape: &[usize], name: &str) -> Tensor {
         state ^= state >> 7;
         state ^= state << 17;
         let u = (state >> 40) as f32 / (1u64 << 24) as f32;
-        *v = if name == "sparse_depth" { if u < 0.05 { 1.0 + 79.0 * (u / 0.05) } else { 0.0 } } else { u };
+        *v = if name == "sparse_depth" {
+            if u < 0.05 {
+                1.0 + 79.0 * (u / 0.05)
+            } else {
+                0.0
+            }
+        } else {
+            u
+        };
     }
     t
 }
@@ -37,7 +45,10 @@ pub fn main(args: BenchArgs) -> Result<()> {
     println!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
     let shapes = model.input_shapes_for(1, h, w)?;
-    let inputs: Vec<(String, Tensor)> = shapes.iter().map(|(n, s)| (n.clone(), synthetic(s, n))).collect();
+    let inputs: Vec<(String, Tensor)> = shapes
+        .iter()
+        .map(|(n, s)| (n.clone(), synthetic(s, n)))
+        .collect();
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let mut session = Session::new(&model, &shapes)?;
     let flops = model.flops(&shapes)?;
@@ -64,13 +75,26 @@ pub fn main(args: BenchArgs) -> Result<()> {
         let node_flops = model.node_flops_public(&all);
         let prof = session.profile(&named)?;
         let total: f64 = prof.iter().map(|(_, d)| d.as_secs_f64()).sum();
-        println!("{:<28} {:<18} {:>10} {:>9} {:>9}", "node", "op", "ms", "GFLOP/s", "share");
+        println!(
+            "{:<28} {:<18} {:>10} {:>9} {:>9}",
+            "node", "op", "ms", "GFLOP/s", "share"
+        );
         for (node, d) in prof {
             let n = &model.nodes[node];
             let s = d.as_secs_f64();
-            println!("{:<28} {:<18} {:>10.2} {:>9.2} {:>8.1}%", n.name, n.op_name, s * 1e3, node_flops[node] as f64 / s / 1e9, 100.0 * s / total);
+            println!(
+                "{:<28} {:<18} {:>10.2} {:>9.2} {:>8.1}%",
+                n.name,
+                n.op_name,
+                s * 1e3,
+                node_flops[node] as f64 / s / 1e9,
+                100.0 * s / total
+            );
         }
-        println!("sum of per-node times {:.1} ms (one submission per node)", total * 1e3);
+        println!(
+            "sum of per-node times {:.1} ms (one submission per node)",
+            total * 1e3
+        );
     }
     Ok(())
 }

@@ -33,7 +33,12 @@ pub struct CompleteArgs {
     rgb: Option<PathBuf>,
     /// Camera intrinsics of the input files as they are on disk (before --crop), for models with
     /// an `intrinsics` input.
-    #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true, conflicts_with = "calib")]
+    #[arg(
+        long,
+        value_name = "FX,FY,CX,CY",
+        allow_hyphen_values = true,
+        conflicts_with = "calib"
+    )]
     intrinsics: Option<String>,
     /// KITTI calibration giving the intrinsics: calib_cam_to_cam.txt (P_rect_02) or an
     /// object-benchmark calib file (P2).
@@ -139,7 +144,12 @@ impl FrameReport {
             index: job.index,
             input: job.path.display().to_string(),
             status,
-            outputs: job.outputs.iter().chain(&job.preview).map(|p| p.display().to_string()).collect(),
+            outputs: job
+                .outputs
+                .iter()
+                .chain(&job.preview)
+                .map(|p| p.display().to_string())
+                .collect(),
             error: None,
             gpu_seconds: None,
             intrinsics: None,
@@ -148,7 +158,10 @@ impl FrameReport {
         }
     }
     fn failed(job: &Job, reason: String) -> Box<FrameReport> {
-        Box::new(FrameReport { error: Some(reason), ..FrameReport::new(job, Status::Failed) })
+        Box::new(FrameReport {
+            error: Some(reason),
+            ..FrameReport::new(job, Status::Failed)
+        })
     }
     fn name(&self) -> String {
         file_name(Path::new(&self.input))
@@ -177,7 +190,9 @@ struct Summary {
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| p.display().to_string())
 }
 
 /// An error as a per-frame reason: without the path when it is the frame's own input (the report
@@ -203,7 +218,11 @@ struct Needs {
 fn check_model(model: &Model, args: &CompleteArgs, have_intrinsics: bool) -> Result<Needs> {
     let mut missing = Vec::new();
     let mut unknown = Vec::new();
-    let mut needs = Needs { rgb: false, intrinsics: false, output: String::new() };
+    let mut needs = Needs {
+        rgb: false,
+        intrinsics: false,
+        output: String::new(),
+    };
     let mut has_sparse = false;
     for d in &model.inputs {
         match d.name.as_str() {
@@ -211,13 +230,19 @@ fn check_model(model: &Model, args: &CompleteArgs, have_intrinsics: bool) -> Res
             batch::RGB_INPUT => {
                 needs.rgb = true;
                 if args.rgb.is_none() {
-                    missing.push(format!("'rgb' {}: give --rgb DIR (colour PNGs named like the depth files)", d.shape_string()));
+                    missing.push(format!(
+                        "'rgb' {}: give --rgb DIR (colour PNGs named like the depth files)",
+                        d.shape_string()
+                    ));
                 }
             }
             batch::INTRINSICS_INPUT => {
                 needs.intrinsics = true;
                 if !have_intrinsics {
-                    missing.push(format!("'intrinsics' {}: give --intrinsics fx,fy,cx,cy or --calib FILE", d.shape_string()));
+                    missing.push(format!(
+                        "'intrinsics' {}: give --intrinsics fx,fy,cx,cy or --calib FILE",
+                        d.shape_string()
+                    ));
                 }
             }
             other => unknown.push(format!("'{other}' {}", d.shape_string())),
@@ -225,18 +250,35 @@ fn check_model(model: &Model, args: &CompleteArgs, have_intrinsics: bool) -> Res
     }
     let src = &model.source;
     if !has_sparse {
-        return Err(Error::input("--model", format!("{src} has no '{}' input: not a depth-completion model", batch::SPARSE_INPUT)));
+        return Err(Error::input(
+            "--model",
+            format!(
+                "{src} has no '{}' input: not a depth-completion model",
+                batch::SPARSE_INPUT
+            ),
+        ));
     }
     if !unknown.is_empty() {
         return Err(Error::input("--model", format!("{src} has input(s) depthc complete cannot supply: {} (it supplies sparse_depth, rgb, intrinsics)", unknown.join(", "))));
     }
     if !missing.is_empty() {
-        return Err(Error::input("--model", format!("{src} needs input(s) that were not given: {}", missing.join("; "))));
+        return Err(Error::input(
+            "--model",
+            format!(
+                "{src} needs input(s) that were not given: {}",
+                missing.join("; ")
+            ),
+        ));
     }
     needs.output = match model.outputs.iter().find(|o| o.name == batch::DEPTH_OUTPUT) {
         Some(o) => o.name.clone(),
         None if model.outputs.len() == 1 => model.outputs[0].name.clone(),
-        None => return Err(Error::input("--model", format!("{src} has no '{}' output", batch::DEPTH_OUTPUT))),
+        None => {
+            return Err(Error::input(
+                "--model",
+                format!("{src} has no '{}' output", batch::DEPTH_OUTPUT),
+            ))
+        }
     };
     if args.rgb.is_some() && !needs.rgb {
         eprintln!("note: the model has no 'rgb' input; --rgb is not used");
@@ -248,7 +290,13 @@ fn check_model(model: &Model, args: &CompleteArgs, have_intrinsics: bool) -> Res
 }
 
 /// Reads one frame on a reader thread: depth, colour, ground truth, cropped; intrinsics adjusted.
-fn read_frame(job: Job, crop: Crop, rgb_dir: Option<&Path>, gt_dir: Option<&Path>, intrinsics: Option<Intrinsics>) -> std::result::Result<Prepared, Box<FrameReport>> {
+fn read_frame(
+    job: Job,
+    crop: Crop,
+    rgb_dir: Option<&Path>,
+    gt_dir: Option<&Path>,
+    intrinsics: Option<Intrinsics>,
+) -> std::result::Result<Prepared, Box<FrameReport>> {
     let fail = |job: &Job, why: String| FrameReport::failed(job, why);
     let raw = match batch::read_sparse_depth(&job.path) {
         Ok(t) => t,
@@ -266,14 +314,25 @@ fn read_frame(job: Job, crop: Crop, rgb_dir: Option<&Path>, gt_dir: Option<&Path
         None => None,
         Some(dir) => {
             let Some(p) = batch::find_companion(dir, &job.path, &["png"]) else {
-                return Err(fail(&job, format!("no colour image {}.png in {}", job.stem, dir.display())));
+                return Err(fail(
+                    &job,
+                    format!("no colour image {}.png in {}", job.stem, dir.display()),
+                ));
             };
             let img = match images::read_rgb(&p) {
                 Ok(t) => t,
                 Err(e) => return Err(fail(&job, format!("colour image: {e}"))),
             };
             if (img.shape[2], img.shape[3]) != (h, w) {
-                return Err(fail(&job, format!("colour image {} is {}x{} (HxW), the depth {h}x{w}", p.display(), img.shape[2], img.shape[3])));
+                return Err(fail(
+                    &job,
+                    format!(
+                        "colour image {} is {}x{} (HxW), the depth {h}x{w}",
+                        p.display(),
+                        img.shape[2],
+                        img.shape[3]
+                    ),
+                ));
             }
             match crop.apply(img) {
                 Ok((c, _)) => Some(c),
@@ -285,24 +344,57 @@ fn read_frame(job: Job, crop: Crop, rgb_dir: Option<&Path>, gt_dir: Option<&Path
         None => None,
         Some(dir) => {
             let Some(p) = batch::find_companion(dir, &job.path, &["png", "exr"]) else {
-                return Err(fail(&job, format!("no ground truth {} (or {}.png) in {}", file_name(&job.path), job.stem, dir.display())));
+                return Err(fail(
+                    &job,
+                    format!(
+                        "no ground truth {} (or {}.png) in {}",
+                        file_name(&job.path),
+                        job.stem,
+                        dir.display()
+                    ),
+                ));
             };
-            let read = if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")) { images::read_exr(&p) } else { images::read_depth_png(&p, images::KITTI_DEPTH_SCALE) };
+            let read = if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr")) {
+                images::read_exr(&p)
+            } else {
+                images::read_depth_png(&p, images::KITTI_DEPTH_SCALE)
+            };
             let g = match read.and_then(|t| batch::as_depth_map(t, "ground truth")) {
                 Ok(t) => t,
                 Err(e) => return Err(fail(&job, format!("ground truth: {e}"))),
             };
             let g = match crop.apply(g) {
                 Ok((c, _)) => c,
-                Err(e) => return Err(fail(&job, format!("ground truth {}: --crop: {e}", p.display()))),
+                Err(e) => {
+                    return Err(fail(
+                        &job,
+                        format!("ground truth {}: --crop: {e}", p.display()),
+                    ))
+                }
             };
             if g.shape != sparse.shape {
-                return Err(fail(&job, format!("ground truth {} is {}x{} (HxW) after the crop, the depth {}x{}", p.display(), g.shape[2], g.shape[3], sparse.shape[2], sparse.shape[3])));
+                return Err(fail(
+                    &job,
+                    format!(
+                        "ground truth {} is {}x{} (HxW) after the crop, the depth {}x{}",
+                        p.display(),
+                        g.shape[2],
+                        g.shape[3],
+                        sparse.shape[2],
+                        sparse.shape[3]
+                    ),
+                ));
             }
             Some(g)
         }
     };
-    Ok(Prepared { intrinsics: intrinsics.map(|k| k.cropped(top, left)), job, sparse, rgb, gt })
+    Ok(Prepared {
+        intrinsics: intrinsics.map(|k| k.cropped(top, left)),
+        job,
+        sparse,
+        rgb,
+        gt,
+    })
 }
 
 /// Sessions by padded input size, the most recently used last.
@@ -312,14 +404,19 @@ struct Sessions<'m> {
 }
 
 impl<'m> Sessions<'m> {
-    fn get(&mut self, shapes: &[(String, Vec<usize>)], key: (usize, usize)) -> std::result::Result<&mut Session<'m>, String> {
+    fn get(
+        &mut self,
+        shapes: &[(String, Vec<usize>)],
+        key: (usize, usize),
+    ) -> std::result::Result<&mut Session<'m>, String> {
         let pos = match self.cache.iter().position(|(k, _)| *k == key) {
             Some(p) => p,
             None => {
                 if self.cache.len() >= SESSION_CACHE {
                     let (_, _evicted) = self.cache.remove(0);
                 }
-                let s = Session::new(self.model, shapes).map_err(|e| format!("no session for {}x{} (HxW): {e}", key.0, key.1));
+                let s = Session::new(self.model, shapes)
+                    .map_err(|e| format!("no session for {}x{} (HxW): {e}", key.0, key.1));
                 self.cache.push((key, s));
                 self.cache.len() - 1
             }
@@ -335,25 +432,47 @@ impl<'m> Sessions<'m> {
 }
 
 /// The GPU stage: pad to the model's spatial multiple, run, crop back.
-fn compute_frame(p: Prepared, sessions: &mut Sessions, multiple: Option<usize>, output: &str) -> std::result::Result<Computed, Box<FrameReport>> {
-    let Prepared { job, sparse, rgb, gt, intrinsics } = p;
+fn compute_frame(
+    p: Prepared,
+    sessions: &mut Sessions,
+    multiple: Option<usize>,
+    output: &str,
+) -> std::result::Result<Computed, Box<FrameReport>> {
+    let Prepared {
+        job,
+        sparse,
+        rgb,
+        gt,
+        intrinsics,
+    } = p;
     let (h, w) = (sparse.shape[2], sparse.shape[3]);
     let (ph, pw) = multiple.map_or((h, w), |m| (batch::round_up(h, m), batch::round_up(w, m)));
     let pad = |t: &Tensor| -> std::result::Result<Option<Tensor>, Box<FrameReport>> {
         if (ph, pw) == (h, w) {
             return Ok(None);
         }
-        batch::pad_bottom_right(t, ph, pw).map(Some).map_err(|e| FrameReport::failed(&job, format!("padding: {e}")))
+        batch::pad_bottom_right(t, ph, pw)
+            .map(Some)
+            .map_err(|e| FrameReport::failed(&job, format!("padding: {e}")))
     };
     let (sparse_padded, rgb_padded) = (pad(&sparse)?, rgb.as_ref().map(pad).transpose()?.flatten());
-    let mut inputs: Vec<(&str, Cow<Tensor>)> = vec![(batch::SPARSE_INPUT, sparse_padded.map_or(Cow::Borrowed(&sparse), Cow::Owned))];
+    let mut inputs: Vec<(&str, Cow<Tensor>)> = vec![(
+        batch::SPARSE_INPUT,
+        sparse_padded.map_or(Cow::Borrowed(&sparse), Cow::Owned),
+    )];
     if let Some(rgb) = &rgb {
-        inputs.push((batch::RGB_INPUT, rgb_padded.map_or(Cow::Borrowed(rgb), Cow::Owned)));
+        inputs.push((
+            batch::RGB_INPUT,
+            rgb_padded.map_or(Cow::Borrowed(rgb), Cow::Owned),
+        ));
     }
     if let Some(k) = intrinsics {
         inputs.push((batch::INTRINSICS_INPUT, Cow::Owned(k.tensor())));
     }
-    let shapes: Vec<(String, Vec<usize>)> = inputs.iter().map(|(n, t)| (n.to_string(), t.shape.clone())).collect();
+    let shapes: Vec<(String, Vec<usize>)> = inputs
+        .iter()
+        .map(|(n, t)| (n.to_string(), t.shape.clone()))
+        .collect();
     let t0 = Instant::now();
     let session = match sessions.get(&shapes, (ph, pw)) {
         Ok(s) => s,
@@ -366,26 +485,45 @@ fn compute_frame(p: Prepared, sessions: &mut Sessions, multiple: Option<usize>, 
     };
     let gpu_s = t0.elapsed().as_secs_f64();
     let Some((_, out)) = outs.into_iter().find(|(n, _)| n == output) else {
-        return Err(FrameReport::failed(&job, format!("the model produced no '{output}'")));
+        return Err(FrameReport::failed(
+            &job,
+            format!("the model produced no '{output}'"),
+        ));
     };
     let pred = match batch::crop_top_left(out, h, w).and_then(|t| batch::as_depth_map(t, output)) {
         Ok(t) => t,
         Err(e) => return Err(FrameReport::failed(&job, format!("output: {e}"))),
     };
-    Ok(Computed { job, sparse, gt, pred, gpu_s, intrinsics })
+    Ok(Computed {
+        job,
+        sparse,
+        gt,
+        pred,
+        gpu_s,
+        intrinsics,
+    })
 }
 
 /// The writer stage: every format and the preview, each through a `.partial` file and a rename;
 /// then the metrics.
 fn write_frame(c: Computed, formats: &[OutputFormat]) -> Box<FrameReport> {
-    let Computed { job, sparse, gt, pred, gpu_s, intrinsics } = c;
+    let Computed {
+        job,
+        sparse,
+        gt,
+        pred,
+        gpu_s,
+        intrinsics,
+    } = c;
     for (f, path) in formats.iter().zip(&job.outputs) {
         if let Err(e) = f.encode(&pred).and_then(|b| batch::write_output(path, &b)) {
             return FrameReport::failed(&job, format!("writing {}: {e}", f.name()));
         }
     }
     if let Some(path) = &job.preview {
-        if let Err(e) = preview::preview_png(&sparse, &pred, gt.as_ref()).and_then(|b| batch::write_output(path, &b)) {
+        if let Err(e) = preview::preview_png(&sparse, &pred, gt.as_ref())
+            .and_then(|b| batch::write_output(path, &b))
+        {
             return FrameReport::failed(&job, format!("writing the preview: {e}"));
         }
     }
@@ -422,13 +560,30 @@ struct Progress {
 
 impl Progress {
     fn new(total: usize) -> Progress {
-        Progress { tty: std::io::stderr().is_terminal(), total, finished: 0, failed: 0, start: Instant::now(), last_draw: None }
+        Progress {
+            tty: std::io::stderr().is_terminal(),
+            total,
+            finished: 0,
+            failed: 0,
+            start: Instant::now(),
+            last_draw: None,
+        }
     }
 
     fn rate_eta(&self) -> (f64, String) {
         let secs = self.start.elapsed().as_secs_f64();
-        let rate = if secs > 0.0 { self.finished as f64 / secs } else { 0.0 };
-        let eta = if rate > 0.0 { clock(Duration::from_secs_f64((self.total - self.finished) as f64 / rate)) } else { "?".into() };
+        let rate = if secs > 0.0 {
+            self.finished as f64 / secs
+        } else {
+            0.0
+        };
+        let eta = if rate > 0.0 {
+            clock(Duration::from_secs_f64(
+                (self.total - self.finished) as f64 / rate,
+            ))
+        } else {
+            "?".into()
+        };
         (rate, eta)
     }
 
@@ -438,12 +593,19 @@ impl Progress {
         if self.tty {
             if r.status == Status::Failed {
                 self.failed += 1;
-                let _ = writeln!(err, "\r\x1b[2Kfailed: {}: {}", r.name(), r.error.as_deref().unwrap_or("?"));
+                let _ = writeln!(
+                    err,
+                    "\r\x1b[2Kfailed: {}: {}",
+                    r.name(),
+                    r.error.as_deref().unwrap_or("?")
+                );
             }
             if let Some(e) = &r.score_error {
                 let _ = writeln!(err, "\r\x1b[2Knot scored: {}: {e}", r.name());
             }
-            let due = self.last_draw.is_none_or(|t| t.elapsed() >= Duration::from_millis(100));
+            let due = self
+                .last_draw
+                .is_none_or(|t| t.elapsed() >= Duration::from_millis(100));
             if due || self.finished == self.total || r.status == Status::Failed {
                 self.draw(&mut err);
             }
@@ -456,7 +618,11 @@ impl Progress {
                     self.failed += 1;
                     writeln!(err, "{head}: failed: {}", e.as_deref().unwrap_or("?"))
                 }
-                _ => writeln!(err, "{head}: done ({:.2} s on the GPU); {rate:.2} frames/s, ETA {eta}", r.gpu_seconds.unwrap_or(0.0)),
+                _ => writeln!(
+                    err,
+                    "{head}: done ({:.2} s on the GPU); {rate:.2} frames/s, ETA {eta}",
+                    r.gpu_seconds.unwrap_or(0.0)
+                ),
             };
             if let Some(e) = &r.score_error {
                 let _ = writeln!(err, "{head}: not scored: {e}");
@@ -467,10 +633,30 @@ impl Progress {
     fn draw(&mut self, err: &mut impl Write) {
         const WIDTH: usize = 30;
         let (rate, eta) = self.rate_eta();
-        let filled = (WIDTH * self.finished).checked_div(self.total).unwrap_or(WIDTH);
-        let bar: String = (0..WIDTH).map(|i| if i < filled { '=' } else if i == filled { '>' } else { ' ' }).collect();
-        let failed = if self.failed > 0 { format!(", {} failed", self.failed) } else { String::new() };
-        let _ = write!(err, "\r\x1b[2K{}/{} [{bar}] {rate:.2} frames/s, ETA {eta}{failed}", self.finished, self.total);
+        let filled = (WIDTH * self.finished)
+            .checked_div(self.total)
+            .unwrap_or(WIDTH);
+        let bar: String = (0..WIDTH)
+            .map(|i| {
+                if i < filled {
+                    '='
+                } else if i == filled {
+                    '>'
+                } else {
+                    ' '
+                }
+            })
+            .collect();
+        let failed = if self.failed > 0 {
+            format!(", {} failed", self.failed)
+        } else {
+            String::new()
+        };
+        let _ = write!(
+            err,
+            "\r\x1b[2K{}/{} [{bar}] {rate:.2} frames/s, ETA {eta}{failed}",
+            self.finished, self.total
+        );
         let _ = err.flush();
         self.last_draw = Some(Instant::now());
     }
@@ -485,32 +671,64 @@ impl Progress {
 fn metrics_row(label: &str, m: &FrameMetrics) -> String {
     format!(
         "{label:<28} {:>8} {:>9.1} {:>9.1} {:>8.3} {:>8.3} {:>7.4} {:>6.4} {:>6.4} {:>6.4}",
-        m.pixels, m.mae_mm, m.rmse_mm, m.imae_per_km, m.irmse_per_km, m.rel, m.delta1, m.delta2, m.delta3
+        m.pixels,
+        m.mae_mm,
+        m.rmse_mm,
+        m.imae_per_km,
+        m.irmse_per_km,
+        m.rel,
+        m.delta1,
+        m.delta2,
+        m.delta3
     )
 }
 
 fn print_summary(s: &Summary) {
     let shard = match s.shard.source {
         ShardSource::None => String::new(),
-        src => format!(" in shard {}/{} ({})", s.shard.index, s.shard.count, serde_json::to_value(src).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
+        src => format!(
+            " in shard {}/{} ({})",
+            s.shard.index,
+            s.shard.count,
+            serde_json::to_value(src)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default()
+        ),
     };
     println!(
         "{} frames{shard} of {} inputs: done {}, skipped {}, failed {}; {:.2} s, {:.2} frames/s",
-        s.inputs_in_shard, s.inputs_total, s.done, s.skipped, s.failed, s.seconds, s.frames_per_second
+        s.inputs_in_shard,
+        s.inputs_total,
+        s.done,
+        s.skipped,
+        s.failed,
+        s.seconds,
+        s.frames_per_second
     );
     for f in s.frames.iter().filter(|f| f.status == Status::Failed) {
-        println!("failed: {}: {}", f.name(), f.error.as_deref().unwrap_or("?"));
+        println!(
+            "failed: {}: {}",
+            f.name(),
+            f.error.as_deref().unwrap_or("?")
+        );
     }
     let scored: Vec<&FrameReport> = s.frames.iter().filter(|f| f.metrics.is_some()).collect();
     if !scored.is_empty() {
-        println!("{:<28} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>6}", "frame", "pixels", "MAE mm", "RMSE mm", "iMAE", "iRMSE", "REL", "d1", "d2", "d3");
+        println!(
+            "{:<28} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>6}",
+            "frame", "pixels", "MAE mm", "RMSE mm", "iMAE", "iRMSE", "REL", "d1", "d2", "d3"
+        );
         for f in &scored {
             if let Some(m) = &f.metrics {
                 println!("{}", metrics_row(&f.name(), m));
             }
         }
         if let Some(m) = &s.mean {
-            println!("{}", metrics_row(&format!("mean of {} frames", scored.len()), m));
+            println!(
+                "{}",
+                metrics_row(&format!("mean of {} frames", scored.len()), m)
+            );
         }
         println!("(MAE/RMSE in mm, iMAE/iRMSE in 1/km; missing predictions filled as the KITTI devkit does; skipped frames are not scored)");
     }
@@ -519,7 +737,9 @@ fn print_summary(s: &Summary) {
 pub fn main(args: CompleteArgs) -> Result<()> {
     let formats = OutputFormat::parse_list(&args.format)?;
     let crop = Crop::parse(args.crop.as_deref())?;
-    let shard = Shard::resolve(args.shard.as_deref(), args.shard_count, |k| std::env::var(k).ok())?;
+    let shard = Shard::resolve(args.shard.as_deref(), args.shard_count, |k| {
+        std::env::var(k).ok()
+    })?;
     let intrinsics = match (&args.intrinsics, &args.calib) {
         (Some(s), _) => Some(Intrinsics::parse(s)?),
         (None, Some(c)) => Some(Intrinsics::from_kitti_calib(c)?),
@@ -528,7 +748,10 @@ pub fn main(args: CompleteArgs) -> Result<()> {
     for (dir, flag) in [(&args.rgb, "--rgb"), (&args.gt, "--gt")] {
         if let Some(d) = dir {
             if !d.is_dir() {
-                return Err(Error::input(flag, format!("{} is not a folder", d.display())));
+                return Err(Error::input(
+                    flag,
+                    format!("{} is not a folder", d.display()),
+                ));
             }
         }
     }
@@ -541,7 +764,10 @@ pub fn main(args: CompleteArgs) -> Result<()> {
         let canon = std::fs::canonicalize(p).map_err(|e| Error::io(p, e))?;
         for o in batch::output_paths(out, &stem, &formats, args.preview) {
             if o.exists() && std::fs::canonicalize(&o).ok().as_ref() == Some(&canon) {
-                return Err(Error::io(&o, "would overwrite its own input: choose another output folder (-o)"));
+                return Err(Error::io(
+                    &o,
+                    "would overwrite its own input: choose another output folder (-o)",
+                ));
             }
         }
     }
@@ -551,7 +777,13 @@ pub fn main(args: CompleteArgs) -> Result<()> {
     let model = depthc::models::resolve(&ctx, &args.model)?;
     let needs = check_model(&model, &args, intrinsics.is_some())?;
     let multiple = model.spatial_multiple();
-    eprintln!("model: {}{}", model.source, multiple.map(|m| format!(" (inputs padded to multiples of {m})")).unwrap_or_default());
+    eprintln!(
+        "model: {}{}",
+        model.source,
+        multiple
+            .map(|m| format!(" (inputs padded to multiples of {m})"))
+            .unwrap_or_default()
+    );
 
     mkdir(out)?;
     for f in &formats {
@@ -568,7 +800,12 @@ pub fn main(args: CompleteArgs) -> Result<()> {
     let total = inputs.len();
     let selected = shard.select(inputs);
     if shard.source != ShardSource::None {
-        eprintln!("shard {}/{}: {} of {total} inputs", shard.index, shard.count, selected.len());
+        eprintln!(
+            "shard {}/{}: {} of {total} inputs",
+            shard.index,
+            shard.count,
+            selected.len()
+        );
     }
     let mut reports: Vec<FrameReport> = Vec::with_capacity(selected.len());
     let mut jobs = Vec::new();
@@ -578,7 +815,13 @@ pub fn main(args: CompleteArgs) -> Result<()> {
         let all = batch::output_paths(out, &stem, &formats, args.preview);
         stale += batch::remove_partials(&all);
         let preview = args.preview.then(|| batch::preview_path(out, &stem));
-        let job = Job { index, path, outputs: formats.iter().map(|f| f.path(out, &stem)).collect(), preview, stem };
+        let job = Job {
+            index,
+            path,
+            outputs: formats.iter().map(|f| f.path(out, &stem)).collect(),
+            preview,
+            stem,
+        };
         if args.resume && batch::all_exist(&all) {
             reports.push(FrameReport::new(&job, Status::Skipped));
         } else {
@@ -589,15 +832,33 @@ pub fn main(args: CompleteArgs) -> Result<()> {
         eprintln!("removed {stale} leftover .partial file(s) of an interrupted run");
     }
     if args.resume {
-        eprintln!("resume: {} of {} frames already complete, {} to do", reports.len(), reports.len() + jobs.len(), jobs.len());
+        eprintln!(
+            "resume: {} of {} frames already complete, {} to do",
+            reports.len(),
+            reports.len() + jobs.len(),
+            jobs.len()
+        );
     }
 
     let start = Instant::now();
     let mut progress = Progress::new(jobs.len());
-    let mut sessions = Sessions { model: &model, cache: Vec::new() };
-    let readers = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 4).min(args.prefetch.max(1));
-    let cfg = PipelineConfig { readers, ahead: args.prefetch.max(1), writers: 2 };
-    let (rgb_dir, gt_dir) = (needs.rgb.then_some(args.rgb.as_deref()).flatten(), args.gt.as_deref());
+    let mut sessions = Sessions {
+        model: &model,
+        cache: Vec::new(),
+    };
+    let readers = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .clamp(1, 4)
+        .min(args.prefetch.max(1));
+    let cfg = PipelineConfig {
+        readers,
+        ahead: args.prefetch.max(1),
+        writers: 2,
+    };
+    let (rgb_dir, gt_dir) = (
+        needs.rgb.then_some(args.rgb.as_deref()).flatten(),
+        args.gt.as_deref(),
+    );
     let intrinsics = if needs.intrinsics { intrinsics } else { None };
     batch::pipeline(
         jobs,
@@ -618,7 +879,11 @@ pub fn main(args: CompleteArgs) -> Result<()> {
     drop(sessions);
     reports.sort_by_key(|r| r.index);
     let count = |s: Status| reports.iter().filter(|r| r.status == s).count();
-    let (done, skipped, failed) = (count(Status::Done), count(Status::Skipped), count(Status::Failed));
+    let (done, skipped, failed) = (
+        count(Status::Done),
+        count(Status::Skipped),
+        count(Status::Failed),
+    );
     let scored: Vec<FrameMetrics> = reports.iter().filter_map(|r| r.metrics.clone()).collect();
     let summary = Summary {
         model: model.source.clone(),
@@ -634,18 +899,29 @@ pub fn main(args: CompleteArgs) -> Result<()> {
         skipped,
         failed,
         seconds,
-        frames_per_second: if seconds > 0.0 { done as f64 / seconds } else { 0.0 },
+        frames_per_second: if seconds > 0.0 {
+            done as f64 / seconds
+        } else {
+            0.0
+        },
         mean: mean(&scored),
         frames: reports,
     };
     if args.json {
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::input("--json", e.to_string()))?;
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| Error::input("--json", e.to_string()))?;
         println!("{text}");
     } else {
         print_summary(&summary);
     }
     if failed > 0 {
-        return Err(Error::io(out, format!("{failed} of {} frames failed (reasons above)", summary.inputs_in_shard)));
+        return Err(Error::io(
+            out,
+            format!(
+                "{failed} of {} frames failed (reasons above)",
+                summary.inputs_in_shard
+            ),
+        ));
     }
     Ok(())
 }

@@ -27,7 +27,10 @@ pub struct EvalArgs {
 }
 
 fn is_depth_file(p: &Path, allow_exr: bool) -> bool {
-    let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = p
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     p.is_file() && (ext.as_deref() == Some("png") || (allow_exr && ext.as_deref() == Some("exr")))
 }
 
@@ -51,17 +54,42 @@ fn pairs(pred: &Path, gt: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
             if g.is_empty() {
                 return Err(Error::io(gt, "no .png ground-truth files"));
             }
-            let stem = |x: &PathBuf| x.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-            let by_stem: Vec<Option<&PathBuf>> = p.iter().map(|x| g.iter().find(|y| stem(y) == stem(x))).collect();
+            let stem = |x: &PathBuf| {
+                x.file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_default()
+            };
+            let by_stem: Vec<Option<&PathBuf>> = p
+                .iter()
+                .map(|x| g.iter().find(|y| stem(y) == stem(x)))
+                .collect();
             if !p.is_empty() && by_stem.iter().all(Option::is_some) {
-                let unused: Vec<String> = g.iter().filter(|y| !p.iter().any(|x| stem(x) == stem(y))).map(stem).collect();
+                let unused: Vec<String> = g
+                    .iter()
+                    .filter(|y| !p.iter().any(|x| stem(x) == stem(y)))
+                    .map(stem)
+                    .collect();
                 if !unused.is_empty() {
-                    eprintln!("note: {} ground-truth files have no prediction and are not scored: {}", unused.len(), unused.join(", "));
+                    eprintln!(
+                        "note: {} ground-truth files have no prediction and are not scored: {}",
+                        unused.len(),
+                        unused.join(", ")
+                    );
                 }
-                return Ok(p.iter().cloned().zip(by_stem.into_iter().flatten().cloned()).collect());
+                return Ok(p
+                    .iter()
+                    .cloned()
+                    .zip(by_stem.into_iter().flatten().cloned())
+                    .collect());
             }
             if p.len() != g.len() {
-                let missing: Vec<String> = p.iter().zip(&by_stem).filter(|(_, m)| m.is_none()).map(|(x, _)| stem(x)).take(5).collect();
+                let missing: Vec<String> = p
+                    .iter()
+                    .zip(&by_stem)
+                    .filter(|(_, m)| m.is_none())
+                    .map(|(x, _)| stem(x))
+                    .take(5)
+                    .collect();
                 return Err(Error::io(
                     pred,
                     format!(
@@ -81,7 +109,11 @@ fn pairs(pred: &Path, gt: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
 }
 
 fn read_pred(path: &Path) -> Result<Tensor> {
-    if path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("exr")) {
+    if path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
+    {
         read_exr(path)
     } else {
         read_depth_png(path, KITTI_DEPTH_SCALE)
@@ -92,10 +124,14 @@ fn crop(t: Tensor, how: Option<&str>, path: &Path) -> Result<Tensor> {
     match how {
         None => Ok(t),
         Some("kitti") if t.shape.len() == 4 && (t.shape[2], t.shape[3]) != (352, 1216) => {
-            crop_bottom_center(&t, 352, 1216).map_err(|e| Error::io(path, format!("--crop kitti: {e}")))
+            crop_bottom_center(&t, 352, 1216)
+                .map_err(|e| Error::io(path, format!("--crop kitti: {e}")))
         }
         Some("kitti") => Ok(t),
-        Some(other) => Err(Error::input("--crop", format!("unknown crop '{other}' (known: kitti)"))),
+        Some(other) => Err(Error::input(
+            "--crop",
+            format!("unknown crop '{other}' (known: kitti)"),
+        )),
     }
 }
 
@@ -103,11 +139,14 @@ fn score(pred: &Path, gt: &Path, args: &EvalArgs) -> Result<FrameMetrics> {
     let how = args.crop.as_deref();
     let g = crop(read_depth_png(gt, KITTI_DEPTH_SCALE)?, how, gt)?;
     let p = crop(read_pred(pred)?, how, pred)?;
-    frame_metrics(&p, &g, !args.no_fill).map_err(|e| Error::io(pred, format!("{e} (vs {})", gt.display())))
+    frame_metrics(&p, &g, !args.no_fill)
+        .map_err(|e| Error::io(pred, format!("{e} (vs {})", gt.display())))
 }
 
 fn name(p: &Path) -> String {
-    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| p.display().to_string())
 }
 
 #[derive(serde::Serialize)]
@@ -149,19 +188,36 @@ fn row(label: &str, m: &FrameMetrics) -> String {
 pub fn main(args: EvalArgs) -> Result<()> {
     if let Some(c) = args.crop.as_deref() {
         if c != "kitti" {
-            return Err(Error::input("--crop", format!("unknown crop '{c}' (known: kitti)")));
+            return Err(Error::input(
+                "--crop",
+                format!("unknown crop '{c}' (known: kitti)"),
+            ));
         }
     }
     let pairs = pairs(&args.pred, &args.gt)?;
     if !args.json {
         println!(
             "{:<28} {:>8} {:>9} {:>9} {:>8} {:>8} {:>7} {:>6} {:>6} {:>6} {:>7}",
-            "frame", "pixels", "MAE mm", "RMSE mm", "iMAE", "iRMSE", "REL", "d1", "d2", "d3", "covered"
+            "frame",
+            "pixels",
+            "MAE mm",
+            "RMSE mm",
+            "iMAE",
+            "iRMSE",
+            "REL",
+            "d1",
+            "d2",
+            "d3",
+            "covered"
         );
     }
     let mut frames = Vec::new();
     for (p, g) in &pairs {
-        let label = if name(p) == name(g) { name(g) } else { format!("{} ~ {}", name(p), name(g)) };
+        let label = if name(p) == name(g) {
+            name(g)
+        } else {
+            format!("{} ~ {}", name(p), name(g))
+        };
         let r = score(p, g, &args);
         if !args.json {
             match &r {
@@ -173,14 +229,27 @@ pub fn main(args: EvalArgs) -> Result<()> {
             Ok(m) => (Some(m), None),
             Err(e) => (None, Some(e.to_string())),
         };
-        frames.push(FrameReport { pred: p.display().to_string(), gt: g.display().to_string(), metrics, error });
+        frames.push(FrameReport {
+            pred: p.display().to_string(),
+            gt: g.display().to_string(),
+            metrics,
+            error,
+        });
     }
     let ok: Vec<FrameMetrics> = frames.iter().filter_map(|f| f.metrics.clone()).collect();
     let failed = frames.len() - ok.len();
     let avg = mean(&ok);
     if args.json {
-        let report = Report { fill: !args.no_fill, crop: args.crop.clone(), scored: ok.len(), failed, mean: avg, frames };
-        let text = serde_json::to_string_pretty(&report).map_err(|e| Error::input("--json", e.to_string()))?;
+        let report = Report {
+            fill: !args.no_fill,
+            crop: args.crop.clone(),
+            scored: ok.len(),
+            failed,
+            mean: avg,
+            frames,
+        };
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| Error::input("--json", e.to_string()))?;
         println!("{text}");
     } else if let Some(m) = &avg {
         println!("{}", row(&format!("mean of {} frames", ok.len()), m));
@@ -190,7 +259,10 @@ pub fn main(args: EvalArgs) -> Result<()> {
         );
     }
     if failed > 0 {
-        return Err(Error::io(&args.pred, format!("{failed} of {} frames could not be scored", pairs.len())));
+        return Err(Error::io(
+            &args.pred,
+            format!("{failed} of {} frames could not be scored", pairs.len()),
+        ));
     }
     Ok(())
 }

@@ -34,14 +34,26 @@ pub fn main(args: InfoArgs) -> Result<()> {
     for v in &model.outputs {
         println!("  {} {} {}", v.name, v.dtype, v.shape_string());
     }
-    println!("nodes: {} (after load-time folding and fusion)", model.nodes.len());
+    println!(
+        "nodes: {} (after load-time folding and fusion)",
+        model.nodes.len()
+    );
     for (op, n) in model.op_counts() {
         println!("  {op}: {n}");
     }
-    println!("parameters: {} ({})", model.param_count, human_bytes(model.param_count as u64 * 4));
+    println!(
+        "parameters: {} ({})",
+        model.param_count,
+        human_bytes(model.param_count as u64 * 4)
+    );
     let shapes = model.input_shapes_for(args.batch, h, w)?;
     let flops = model.flops(&shapes)?;
-    println!("at {}x{}x{h}x{w}: {:.2} GFLOP per run", args.batch, "·", flops as f64 / 1e9);
+    println!(
+        "at {}x{}x{h}x{w}: {:.2} GFLOP per run",
+        args.batch,
+        "·",
+        flops as f64 / 1e9
+    );
     let session = Session::new(&model, &shapes)?;
     println!(
         "planned activation memory: {} peak ({} without reuse), {} dispatches per run",

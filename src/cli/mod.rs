@@ -13,7 +13,10 @@ use depthc::{Error, Result};
 pub fn parse_size(s: &str) -> Result<(usize, usize)> {
     let bad = || Error::input("--size", format!("'{s}' is not HxW (e.g. 352x1216)"));
     let (h, w) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let (h, w) = (h.trim().parse::<usize>().map_err(|_| bad())?, w.trim().parse::<usize>().map_err(|_| bad())?);
+    let (h, w) = (
+        h.trim().parse::<usize>().map_err(|_| bad())?,
+        w.trim().parse::<usize>().map_err(|_| bad())?,
+    );
     if h == 0 || w == 0 {
         return Err(bad());
     }

@@ -31,12 +31,18 @@ pub struct ProjectArgs {
 pub fn parse_wxh(s: &str, what: &str) -> Result<(usize, usize)> {
     let bad = || Error::input(what, format!("'{s}' is not WxH (e.g. 1242x375)"));
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let (w, h) = (w.trim().parse::<usize>().map_err(|_| bad())?, h.trim().parse::<usize>().map_err(|_| bad())?);
+    let (w, h) = (
+        w.trim().parse::<usize>().map_err(|_| bad())?,
+        h.trim().parse::<usize>().map_err(|_| bad())?,
+    );
     if w == 0 || h == 0 {
         return Err(bad());
     }
     if w > 1 << 15 || h > 1 << 15 || w * h > 1 << 26 {
-        return Err(Error::input(what, format!("{w}x{h} is too large (at most 32768 a side and 2^26 pixels)")));
+        return Err(Error::input(
+            what,
+            format!("{w}x{h} is too large (at most 32768 a side and 2^26 pixels)"),
+        ));
     }
     Ok((w, h))
 }
@@ -45,13 +51,22 @@ pub fn parse_wxh(s: &str, what: &str) -> Result<(usize, usize)> {
 fn sibling_image(calib: &Path) -> Option<PathBuf> {
     let dir = calib.parent()?;
     let stem = calib.file_stem()?;
-    let img = dir.parent().unwrap_or(Path::new("")).join("image_2").join(stem).with_extension("png");
+    let img = dir
+        .parent()
+        .unwrap_or(Path::new(""))
+        .join("image_2")
+        .join(stem)
+        .with_extension("png");
     img.is_file().then_some(img)
 }
 
 pub fn main(args: ProjectArgs) -> Result<()> {
     let calib = Calibration::load(&args.calib, args.calib_cam.as_deref())?;
-    let (w, h, from) = match (&args.image_size, sibling_image(&args.calib), calib.image_size) {
+    let (w, h, from) = match (
+        &args.image_size,
+        sibling_image(&args.calib),
+        calib.image_size,
+    ) {
         (Some(s), _, _) => {
             let (w, h) = parse_wxh(s, "--image-size")?;
             (w, h, "--image-size".to_string())

@@ -20,7 +20,10 @@ pub struct RunArgs {
 }
 
 fn load_input(name: &str, file: &Path) -> Result<Tensor> {
-    let is_st = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
+    let is_st = file
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
     if is_st {
         tensors::read_tensor(file, name)
     } else {
@@ -34,7 +37,9 @@ pub fn main(args: RunArgs) -> Result<()> {
     let model = depthc::models::resolve(&ctx, &args.model)?;
     let mut inputs: Vec<(String, Tensor)> = Vec::new();
     for spec in &args.inputs {
-        let (name, file) = spec.split_once('=').ok_or_else(|| Error::input(spec, "expected NAME=FILE"))?;
+        let (name, file) = spec
+            .split_once('=')
+            .ok_or_else(|| Error::input(spec, "expected NAME=FILE"))?;
         let mut t = load_input(name, Path::new(file))?;
         match args.crop.as_deref() {
             None => {}
@@ -43,7 +48,12 @@ pub fn main(args: RunArgs) -> Result<()> {
                     t = images::crop_bottom_center(&t, 352, 1216)?;
                 }
             }
-            Some(other) => return Err(Error::input("--crop", format!("unknown crop '{other}' (known: kitti)"))),
+            Some(other) => {
+                return Err(Error::input(
+                    "--crop",
+                    format!("unknown crop '{other}' (known: kitti)"),
+                ))
+            }
         }
         inputs.push((name.to_string(), t));
     }

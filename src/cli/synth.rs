@@ -41,7 +41,9 @@ pub fn main(args: SynthArgs) -> Result<()> {
         None => Camera::kitti(),
     };
     let lidar = Lidar::hdl64e();
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let dirs = ["velodyne_raw", "groundtruth", "image"].map(|d| args.output.join(d));
     for d in &dirs {
         mkdir(d)?;
@@ -49,20 +51,36 @@ pub fn main(args: SynthArgs) -> Result<()> {
     if args.velodyne {
         mkdir(&args.output.join("velodyne"))?;
     }
-    write_atomic(&args.output.join("calib.txt"), camera.calib_txt(&lidar).as_bytes())?;
+    write_atomic(
+        &args.output.join("calib.txt"),
+        camera.calib_txt(&lidar).as_bytes(),
+    )?;
     let (w, h) = (camera.width, camera.height);
     for index in 0..args.frames {
         let t0 = Instant::now();
         let frame = render_frame(args.seed, index, &camera, &lidar, threads);
         let rendered = t0.elapsed();
         let name = format!("{index:06}");
-        write_depth_png(&dirs[0].join(format!("{name}.png")), &frame.sparse, KITTI_DEPTH_SCALE)?;
-        write_depth_png(&dirs[1].join(format!("{name}.png")), &frame.groundtruth, KITTI_DEPTH_SCALE)?;
+        write_depth_png(
+            &dirs[0].join(format!("{name}.png")),
+            &frame.sparse,
+            KITTI_DEPTH_SCALE,
+        )?;
+        write_depth_png(
+            &dirs[1].join(format!("{name}.png")),
+            &frame.groundtruth,
+            KITTI_DEPTH_SCALE,
+        )?;
         let img_path = dirs[2].join(format!("{name}.png"));
-        let img = image::RgbImage::from_raw(w as u32, h as u32, frame.image).ok_or_else(|| Error::io(&img_path, "image buffer size mismatch"))?;
-        img.save_with_format(&img_path, image::ImageFormat::Png).map_err(|e| Error::io(&img_path, e))?;
+        let img = image::RgbImage::from_raw(w as u32, h as u32, frame.image)
+            .ok_or_else(|| Error::io(&img_path, "image buffer size mismatch"))?;
+        img.save_with_format(&img_path, image::ImageFormat::Png)
+            .map_err(|e| Error::io(&img_path, e))?;
         if args.velodyne {
-            write_atomic(&args.output.join("velodyne").join(format!("{name}.bin")), &velodyne_bin_bytes(&frame.points))?;
+            write_atomic(
+                &args.output.join("velodyne").join(format!("{name}.bin")),
+                &velodyne_bin_bytes(&frame.points),
+            )?;
         }
         let gt_valid = frame.groundtruth.data.iter().filter(|&&d| d > 0.0).count();
         println!(
@@ -73,6 +91,10 @@ pub fn main(args: SynthArgs) -> Result<()> {
             rendered.as_secs_f64()
         );
     }
-    println!("wrote {} frame(s) to {}", args.frames, args.output.display());
+    println!(
+        "wrote {} frame(s) to {}",
+        args.frames,
+        args.output.display()
+    );
     Ok(())
 }

@@ -65,7 +65,12 @@ pub fn list_adapters() -> Vec<AdapterSummary> {
     adapters
         .iter()
         .enumerate()
-        .map(|(index, a)| AdapterSummary { index, info: a.get_info(), limits: a.limits(), features: a.features() })
+        .map(|(index, a)| AdapterSummary {
+            index,
+            info: a.get_info(),
+            limits: a.limits(),
+            features: a.features(),
+        })
         .collect()
 }
 
@@ -73,7 +78,9 @@ pub fn list_adapters() -> Vec<AdapterSummary> {
 /// otherwise discrete > integrated > virtual > CPU.
 fn choose(adapters: &[wgpu::Adapter], selector: Option<&str>) -> Result<usize> {
     if adapters.is_empty() {
-        return Err(Error::NoAdapter(format!("no Vulkan adapter found; {INSTALL_HINT}")));
+        return Err(Error::NoAdapter(format!(
+            "no Vulkan adapter found; {INSTALL_HINT}"
+        )));
     }
     let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
     if let Some(sel) = selector.map(str::trim).filter(|s| !s.is_empty()) {
@@ -88,11 +95,16 @@ fn choose(adapters: &[wgpu::Adapter], selector: Option<&str>) -> Result<usize> {
             };
         }
         let lower = sel.to_lowercase();
-        return names.iter().position(|n| n.to_lowercase().contains(&lower)).ok_or_else(|| {
-            Error::NoAdapter(format!("DEPTHC_ADAPTER={sel} matches none of {names:?}"))
-        });
+        return names
+            .iter()
+            .position(|n| n.to_lowercase().contains(&lower))
+            .ok_or_else(|| {
+                Error::NoAdapter(format!("DEPTHC_ADAPTER={sel} matches none of {names:?}"))
+            });
     }
-    Ok((0..adapters.len()).min_by_key(|&i| (type_rank(adapters[i].get_info().device_type), i)).unwrap_or(0))
+    Ok((0..adapters.len())
+        .min_by_key(|&i| (type_rank(adapters[i].get_info().device_type), i))
+        .unwrap_or(0))
 }
 
 impl Context {
@@ -118,7 +130,12 @@ impl Context {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| Error::Gpu(format!("adapter '{}' refused a device: {e}", adapter_info.name)))?;
+        .map_err(|e| {
+            Error::Gpu(format!(
+                "adapter '{}' refused a device: {e}",
+                adapter_info.name
+            ))
+        })?;
         // wgpu panics on errors outside an error scope by default; everything depthc does runs in
         // a scope (`Context::scoped`), so anything reaching here is reported, not fatal.
         device.on_uncaptured_error(Arc::new(|e| eprintln!("depthc: uncaptured GPU error: {e}")));
@@ -136,8 +153,13 @@ impl Context {
 
     /// One line naming the adapter, for logs.
     pub fn describe(&self) -> String {
-        format!("{} ({:?}, {:?}, driver {})", self.adapter_info.name, self.adapter_info.device_type,
-            self.adapter_info.backend, self.adapter_info.driver_info)
+        format!(
+            "{} ({:?}, {:?}, driver {})",
+            self.adapter_info.name,
+            self.adapter_info.device_type,
+            self.adapter_info.backend,
+            self.adapter_info.driver_info
+        )
     }
 
     /// Runs `f` inside validation and out-of-memory error scopes, turning what wgpu reports into
@@ -161,7 +183,11 @@ impl Context {
 
     /// Submits `commands`, maps `readbacks` for reading and blocks until the GPU is done or the
     /// timeout passes. The only place the device is polled.
-    pub fn submit_and_wait(&self, commands: wgpu::CommandBuffer, readbacks: &[&wgpu::Buffer]) -> Result<()> {
+    pub fn submit_and_wait(
+        &self,
+        commands: wgpu::CommandBuffer,
+        readbacks: &[&wgpu::Buffer],
+    ) -> Result<()> {
         let _guard = self.poll_lock.lock().unwrap_or_else(|p| p.into_inner());
         let index = self.queue.submit(Some(commands));
         let failed = Arc::new(Mutex::new(None::<String>));
@@ -173,9 +199,16 @@ impl Context {
                 }
             });
         }
-        match self.device.poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(self.timeout) }) {
+        match self.device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: Some(self.timeout),
+        }) {
             Ok(_) => {}
-            Err(wgpu::PollError::Timeout) => return Err(Error::Timeout { seconds: self.timeout.as_secs_f64() }),
+            Err(wgpu::PollError::Timeout) => {
+                return Err(Error::Timeout {
+                    seconds: self.timeout.as_secs_f64(),
+                })
+            }
             Err(e) => return Err(Error::Gpu(format!("waiting for the GPU: {e}"))),
         }
         // The map callbacks for this submission have run once the wait returns.

@@ -31,7 +31,14 @@ impl PipelineCache {
         entry: &'static str,
         constants: &[(&str, f64)],
     ) -> Result<Arc<Kernel>> {
-        let key: Key = (family, entry, constants.iter().map(|(k, v)| (k.to_string(), v.to_bits())).collect());
+        let key: Key = (
+            family,
+            entry,
+            constants
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_bits()))
+                .collect(),
+        );
         let mut kernels = self.kernels.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(k) = kernels.get(&key) {
             return Ok(k.clone());
@@ -41,15 +48,22 @@ impl PipelineCache {
             match modules.get(family) {
                 Some(m) => m.clone(),
                 None => {
-                    let m = ctx.scoped(&format!("shaders/{family}.wgsl does not compile"), || {
-                        // Our own shaders, whose loops are all bounded by uniforms: skip the loop
-                        // counters naga would inject, which stop lavapipe from unrolling register
-                        // tiles. Bounds checks stay on.
-                        let checks = wgpu::ShaderRuntimeChecks { force_loop_bounding: false, ..wgpu::ShaderRuntimeChecks::checked() };
-                        let desc = wgpu::ShaderModuleDescriptor { label: Some(family), source: wgpu::ShaderSource::Wgsl(wgsl.into()) };
-                        // SAFETY: the shaders are this crate's, every loop terminates.
-                        Ok(unsafe { ctx.device.create_shader_module_trusted(desc, checks) })
-                    })?;
+                    let m =
+                        ctx.scoped(&format!("shaders/{family}.wgsl does not compile"), || {
+                            // Our own shaders, whose loops are all bounded by uniforms: skip the loop
+                            // counters naga would inject, which stop lavapipe from unrolling register
+                            // tiles. Bounds checks stay on.
+                            let checks = wgpu::ShaderRuntimeChecks {
+                                force_loop_bounding: false,
+                                ..wgpu::ShaderRuntimeChecks::checked()
+                            };
+                            let desc = wgpu::ShaderModuleDescriptor {
+                                label: Some(family),
+                                source: wgpu::ShaderSource::Wgsl(wgsl.into()),
+                            };
+                            // SAFETY: the shaders are this crate's, every loop terminates.
+                            Ok(unsafe { ctx.device.create_shader_module_trusted(desc, checks) })
+                        })?;
                     let m = Arc::new(m);
                     modules.insert(family, m.clone());
                     m
@@ -63,17 +77,26 @@ impl PipelineCache {
             format!("{family}/{entry}[{}]", c.join(","))
         };
         let pipeline = ctx.scoped(&format!("pipeline {label}"), || {
-            Ok(ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(&label),
-                layout: None,
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions { constants, zero_initialize_workgroup_memory: false },
-                cache: None,
-            }))
+            Ok(ctx
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&label),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                }))
         })?;
         let layout = pipeline.get_bind_group_layout(0);
-        let kernel = Arc::new(Kernel { label, pipeline, layout });
+        let kernel = Arc::new(Kernel {
+            label,
+            pipeline,
+            layout,
+        });
         kernels.insert(key, kernel.clone());
         Ok(kernel)
     }

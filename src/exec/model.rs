@@ -50,11 +50,19 @@ impl Model {
                 TensorId(tensor_names.len() - 1)
             })
         };
-        let input_ids: Vec<TensorId> = graph.inputs.iter().map(|v| id_of(&v.name, &mut ids)).collect();
+        let input_ids: Vec<TensorId> = graph
+            .inputs
+            .iter()
+            .map(|v| id_of(&v.name, &mut ids))
+            .collect();
         let mut nodes = Vec::with_capacity(graph.nodes.len());
         let mut used_params: std::collections::HashSet<&str> = Default::default();
         for spec in &graph.nodes {
-            let op = ops::build(&BuildCtx { node: spec, graph: &graph, gpu: ctx })?;
+            let op = ops::build(&BuildCtx {
+                node: spec,
+                graph: &graph,
+                gpu: ctx,
+            })?;
             used_params.extend(spec.params.values().map(String::as_str));
             nodes.push(ModelNode {
                 name: spec.name.clone(),
@@ -64,8 +72,16 @@ impl Model {
                 outputs: spec.outputs.iter().map(|t| id_of(t, &mut ids)).collect(),
             });
         }
-        let output_ids = graph.outputs.iter().map(|v| id_of(&v.name, &mut ids)).collect();
-        let param_count = used_params.iter().filter_map(|p| graph.params.get(*p)).map(|p| p.data.len()).sum();
+        let output_ids = graph
+            .outputs
+            .iter()
+            .map(|v| id_of(&v.name, &mut ids))
+            .collect();
+        let param_count = used_params
+            .iter()
+            .filter_map(|p| graph.params.get(*p))
+            .map(|p| p.data.len())
+            .sum();
         Ok(Model {
             ctx: ctx.clone(),
             provenance: graph.provenance,
@@ -94,38 +110,65 @@ impl Model {
                 .iter()
                 .find(|(n, _)| n == &decl.name)
                 .map(|(_, s)| s.clone())
-                .ok_or_else(|| Error::input(&decl.name, format!("missing: the model needs it, shape {}", decl.shape_string())))?;
+                .ok_or_else(|| {
+                    Error::input(
+                        &decl.name,
+                        format!("missing: the model needs it, shape {}", decl.shape_string()),
+                    )
+                })?;
             bind_dims(decl, &shape, &mut symbols)?;
             tensor_shapes[id.0] = Some(shape);
         }
         for (name, _) in shapes {
             if !self.inputs.iter().any(|d| &d.name == name) {
                 let known: Vec<&str> = self.inputs.iter().map(|d| d.name.as_str()).collect();
-                return Err(Error::input(name, format!("the model has no such input (inputs: {})", known.join(", "))));
+                return Err(Error::input(
+                    name,
+                    format!("the model has no such input (inputs: {})", known.join(", ")),
+                ));
             }
         }
         if let Some(m) = self.spatial_multiple() {
             for (decl, id) in self.inputs.iter().zip(&self.input_ids) {
                 if let Some(s) = &tensor_shapes[id.0] {
                     if s.len() == 4 && (s[2] % m != 0 || s[3] % m != 0) {
-                        return Err(Error::input(&decl.name, format!("H and W must be multiples of {m}, got {}x{}", s[2], s[3])));
+                        return Err(Error::input(
+                            &decl.name,
+                            format!("H and W must be multiples of {m}, got {}x{}", s[2], s[3]),
+                        ));
                     }
                 }
             }
         }
         for node in &self.nodes {
-            let ins: Vec<Shape> = node.inputs.iter().map(|t| tensor_shapes[t.0].clone().unwrap_or_default()).collect();
+            let ins: Vec<Shape> = node
+                .inputs
+                .iter()
+                .map(|t| tensor_shapes[t.0].clone().unwrap_or_default())
+                .collect();
             let outs = node.op.output_shapes(&ins).map_err(|msg| Error::Shape {
                 node: node.name.clone(),
                 op: node.op_name.clone(),
                 msg: format!("{msg} (inputs {})", self.describe_inputs(node, &ins)),
             })?;
             if outs.len() != node.outputs.len() {
-                return Err(Error::Shape { node: node.name.clone(), op: node.op_name.clone(), msg: format!("produces {} outputs, the graph names {}", outs.len(), node.outputs.len()) });
+                return Err(Error::Shape {
+                    node: node.name.clone(),
+                    op: node.op_name.clone(),
+                    msg: format!(
+                        "produces {} outputs, the graph names {}",
+                        outs.len(),
+                        node.outputs.len()
+                    ),
+                });
             }
             for (t, s) in node.outputs.iter().zip(outs) {
                 if s.contains(&0) {
-                    return Err(Error::Shape { node: node.name.clone(), op: node.op_name.clone(), msg: format!("output '{}' would be empty: {s:?}", self.tensor_names[t.0]) });
+                    return Err(Error::Shape {
+                        node: node.name.clone(),
+                        op: node.op_name.clone(),
+                        msg: format!("output '{}' would be empty: {s:?}", self.tensor_names[t.0]),
+                    });
                 }
                 tensor_shapes[t.0] = Some(s);
             }
@@ -133,20 +176,40 @@ impl Model {
         for (decl, id) in self.outputs.iter().zip(&self.output_ids) {
             let got = tensor_shapes[id.0].clone().unwrap_or_default();
             bind_dims(decl, &got, &mut symbols).map_err(|_| {
-                Error::graph_tensor(None, &decl.name, format!("graph output has shape {got:?}, declared {}", decl.shape_string()))
+                Error::graph_tensor(
+                    None,
+                    &decl.name,
+                    format!(
+                        "graph output has shape {got:?}, declared {}",
+                        decl.shape_string()
+                    ),
+                )
             })?;
         }
-        Ok(tensor_shapes.into_iter().map(Option::unwrap_or_default).collect())
+        Ok(tensor_shapes
+            .into_iter()
+            .map(Option::unwrap_or_default)
+            .collect())
     }
 
     fn describe_inputs(&self, node: &ModelNode, shapes: &[Shape]) -> String {
-        let parts: Vec<String> = node.inputs.iter().zip(shapes).map(|(t, s)| format!("'{}' {s:?}", self.tensor_names[t.0])).collect();
+        let parts: Vec<String> = node
+            .inputs
+            .iter()
+            .zip(shapes)
+            .map(|(t, s)| format!("'{}' {s:?}", self.tensor_names[t.0]))
+            .collect();
         parts.join(", ")
     }
 
     /// `provenance.input_conventions.spatial_multiple`, when the model declares one.
     pub fn spatial_multiple(&self) -> Option<usize> {
-        self.provenance.get("input_conventions")?.get("spatial_multiple")?.as_u64().map(|m| m as usize).filter(|&m| m > 1)
+        self.provenance
+            .get("input_conventions")?
+            .get("spatial_multiple")?
+            .as_u64()
+            .map(|m| m as usize)
+            .filter(|&m| m > 1)
     }
 
     /// Total FLOPs of one run at the given input shapes.
@@ -193,7 +256,10 @@ impl Model {
                         Dim::Sym(s) if s == "N" => Ok(n),
                         Dim::Sym(s) if s == "H" => Ok(h),
                         Dim::Sym(s) if s == "W" => Ok(w),
-                        Dim::Sym(s) => Err(Error::input(&d.name, format!("dimension '{s}' cannot be derived from N, H, W"))),
+                        Dim::Sym(s) => Err(Error::input(
+                            &d.name,
+                            format!("dimension '{s}' cannot be derived from N, H, W"),
+                        )),
                     })
                     .collect::<Result<Shape>>()?;
                 Ok((d.name.clone(), s))
@@ -202,22 +268,44 @@ impl Model {
     }
 }
 
-fn bind_dims(decl: &ValueInfo, shape: &[usize], symbols: &mut HashMap<String, usize>) -> Result<()> {
+fn bind_dims(
+    decl: &ValueInfo,
+    shape: &[usize],
+    symbols: &mut HashMap<String, usize>,
+) -> Result<()> {
     if decl.shape.len() != shape.len() {
-        return Err(Error::input(&decl.name, format!("has shape {shape:?}, the model expects {}", decl.shape_string())));
+        return Err(Error::input(
+            &decl.name,
+            format!(
+                "has shape {shape:?}, the model expects {}",
+                decl.shape_string()
+            ),
+        ));
     }
     for (d, &v) in decl.shape.iter().zip(shape) {
         match d {
             Dim::Fixed(f) if *f != v => {
-                return Err(Error::input(&decl.name, format!("has shape {shape:?}, the model expects {}", decl.shape_string())))
+                return Err(Error::input(
+                    &decl.name,
+                    format!(
+                        "has shape {shape:?}, the model expects {}",
+                        decl.shape_string()
+                    ),
+                ))
             }
             Dim::Sym(s) => {
                 if v == 0 {
-                    return Err(Error::input(&decl.name, format!("dimension '{s}' is 0 in {shape:?}")));
+                    return Err(Error::input(
+                        &decl.name,
+                        format!("dimension '{s}' is 0 in {shape:?}"),
+                    ));
                 }
                 match symbols.get(s) {
                     Some(&bound) if bound != v => {
-                        return Err(Error::input(&decl.name, format!("dimension '{s}' is {v} here but {bound} in another input")))
+                        return Err(Error::input(
+                            &decl.name,
+                            format!("dimension '{s}' is {v} here but {bound} in another input"),
+                        ))
                     }
                     _ => {
                         symbols.insert(s.clone(), v);

@@ -47,8 +47,18 @@ impl MemoryPlan {
                     continue;
                 }
                 let need = tensor_bytes[t.0];
-                let best_fit = free.iter().enumerate().filter(|(_, &b)| buffer_sizes[b] >= need).min_by_key(|(_, &b)| buffer_sizes[b]).map(|(k, _)| k);
-                let pick = best_fit.or_else(|| free.iter().enumerate().max_by_key(|(_, &b)| buffer_sizes[b]).map(|(k, _)| k));
+                let best_fit = free
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &b)| buffer_sizes[b] >= need)
+                    .min_by_key(|(_, &b)| buffer_sizes[b])
+                    .map(|(k, _)| k);
+                let pick = best_fit.or_else(|| {
+                    free.iter()
+                        .enumerate()
+                        .max_by_key(|(_, &b)| buffer_sizes[b])
+                        .map(|(k, _)| k)
+                });
                 let b = match pick {
                     Some(k) => {
                         let b = free.swap_remove(k);
@@ -63,7 +73,11 @@ impl MemoryPlan {
                 buffer_of[t.0] = b;
             }
             for &t in node.inputs.iter().chain(&node.outputs) {
-                if !dedicated(t) && last_use[t.0] == i && buffer_of[t.0] != usize::MAX && !free.contains(&buffer_of[t.0]) {
+                if !dedicated(t)
+                    && last_use[t.0] == i
+                    && buffer_of[t.0] != usize::MAX
+                    && !free.contains(&buffer_of[t.0])
+                {
                     free.push(buffer_of[t.0]);
                 }
             }
@@ -73,6 +87,10 @@ impl MemoryPlan {
             buffer_sizes.push(4);
             *b = buffer_sizes.len() - 1;
         }
-        MemoryPlan { buffer_of, buffer_sizes, unshared_bytes: tensor_bytes.iter().sum() }
+        MemoryPlan {
+            buffer_of,
+            buffer_sizes,
+            unshared_bytes: tensor_bytes.iter().sum(),
+        }
     }
 }

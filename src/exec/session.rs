@@ -14,19 +14,40 @@ pub struct Tensor {
 impl Tensor {
     pub fn new(shape: Vec<usize>, data: Vec<f32>) -> Result<Tensor> {
         if numel(&shape) != data.len() {
-            return Err(Error::input("tensor", format!("shape {shape:?} holds {} values, got {}", numel(&shape), data.len())));
+            return Err(Error::input(
+                "tensor",
+                format!(
+                    "shape {shape:?} holds {} values, got {}",
+                    numel(&shape),
+                    data.len()
+                ),
+            ));
         }
         Ok(Tensor { shape, data })
     }
     pub fn zeros(shape: Vec<usize>) -> Tensor {
         let n = numel(&shape);
-        Tensor { shape, data: vec![0.0; n] }
+        Tensor {
+            shape,
+            data: vec![0.0; n],
+        }
     }
 }
 
 enum Recorded {
-    Dispatch { node: usize, kernel: Arc<crate::device::Kernel>, bind_group: wgpu::BindGroup, workgroups: [u32; 3] },
-    Copy { src: usize, src_offset: u64, dst: usize, dst_offset: u64, size: u64 },
+    Dispatch {
+        node: usize,
+        kernel: Arc<crate::device::Kernel>,
+        bind_group: wgpu::BindGroup,
+        workgroups: [u32; 3],
+    },
+    Copy {
+        src: usize,
+        src_offset: u64,
+        dst: usize,
+        dst_offset: u64,
+        size: u64,
+    },
 }
 
 /// A model planned for fixed input shapes. Creating it allocates every buffer, writes every
@@ -45,7 +66,6 @@ pub struct Session<'m> {
     node_ranges: Vec<(usize, std::ops::Range<usize>)>,
 }
 
-
 impl<'m> Session<'m> {
     /// Plans `model` for the given input shapes (name → shape, one per graph input).
     pub fn new(model: &'m Model, input_shapes: &[(String, Shape)]) -> Result<Session<'m>> {
@@ -56,13 +76,19 @@ impl<'m> Session<'m> {
     fn create(model: &'m Model, input_shapes: &[(String, Shape)]) -> Result<Session<'m>> {
         let ctx = model.ctx.clone();
         let shapes = model.infer_shapes(input_shapes)?;
-        let tensor_bytes: Vec<u64> = shapes.iter().map(|s| (numel(s).max(1) * 4) as u64).collect();
+        let tensor_bytes: Vec<u64> = shapes
+            .iter()
+            .map(|s| (numel(s).max(1) * 4) as u64)
+            .collect();
         let binding_limit = ctx.limits.max_storage_buffer_binding_size as u64;
         let buffer_limit = ctx.limits.max_buffer_size;
         for (t, &b) in tensor_bytes.iter().enumerate() {
             if b > binding_limit.min(buffer_limit) {
                 return Err(Error::Limit {
-                    what: format!("tensor '{}' of shape {:?}", model.tensor_names[t], shapes[t]),
+                    what: format!(
+                        "tensor '{}' of shape {:?}",
+                        model.tensor_names[t], shapes[t]
+                    ),
                     needed: b,
                     limit: binding_limit.min(buffer_limit),
                 });
@@ -70,14 +96,28 @@ impl<'m> Session<'m> {
         }
         let plan = MemoryPlan::new(model, &tensor_bytes);
         let device = &ctx.device;
-        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
         let buffers: Vec<wgpu::Buffer> = plan
             .buffer_sizes
             .iter()
             .enumerate()
             .map(|(i, &size)| {
-                let names: Vec<&str> = plan.buffer_of.iter().enumerate().filter(|(_, &b)| b == i).map(|(t, _)| model.tensor_names[t].as_str()).take(3).collect();
-                device.create_buffer(&wgpu::BufferDescriptor { label: Some(&format!("tensor/{}", names.join("+"))), size, usage, mapped_at_creation: false })
+                let names: Vec<&str> = plan
+                    .buffer_of
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &b)| b == i)
+                    .map(|(t, _)| model.tensor_names[t].as_str())
+                    .take(3)
+                    .collect();
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("tensor/{}", names.join("+"))),
+                    size,
+                    usage,
+                    mapped_at_creation: false,
+                })
             })
             .collect();
         let staging: Vec<wgpu::Buffer> = model
@@ -113,7 +153,10 @@ impl<'m> Session<'m> {
                 uniform_bytes.resize(off, 0);
                 uniform_bytes.extend_from_slice(bytemuck::cast_slice(uniform));
                 uniform_bytes.resize(off + (uniform.len() * 4).div_ceil(16) * 16, 0);
-                uniform_offsets.push(Some((off as u64, ((uniform.len() * 4).div_ceil(16) * 16) as u64)));
+                uniform_offsets.push(Some((
+                    off as u64,
+                    ((uniform.len() * 4).div_ceil(16) * 16) as u64,
+                )));
             }
         }
         let uniforms = (!uniform_bytes.is_empty()).then(|| {
@@ -140,12 +183,23 @@ impl<'m> Session<'m> {
         for (node, step) in encoded {
             let name = &model.nodes[node].name;
             match step {
-                Step::Dispatch { kernel, binds, workgroups, .. } => {
+                Step::Dispatch {
+                    kernel,
+                    binds,
+                    workgroups,
+                    ..
+                } => {
                     let mut entries = Vec::new();
-                    if let (Some(Some((off, size))), Some(u)) = (uniform_iter.next(), uniforms.as_ref()) {
+                    if let (Some(Some((off, size))), Some(u)) =
+                        (uniform_iter.next(), uniforms.as_ref())
+                    {
                         entries.push(wgpu::BindGroupEntry {
                             binding: 0,
-                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: u, offset: off, size: wgpu::BufferSize::new(size) }),
+                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                buffer: u,
+                                offset: off,
+                                size: wgpu::BufferSize::new(size),
+                            }),
                         });
                     }
                     for (k, b) in binds.iter().enumerate() {
@@ -156,20 +210,42 @@ impl<'m> Session<'m> {
                                 None => return Err(Error::Gpu(format!("node '{name}': binding {} names a tensor the node does not have", k + 1))),
                             },
                         };
-                        entries.push(wgpu::BindGroupEntry { binding: k as u32 + 1, resource: buffer.as_entire_binding() });
+                        entries.push(wgpu::BindGroupEntry {
+                            binding: k as u32 + 1,
+                            resource: buffer.as_entire_binding(),
+                        });
                     }
                     let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                         label: Some(&format!("{name}/{}", kernel.label)),
                         layout: &kernel.layout,
                         entries: &entries,
                     });
-                    steps.push(Recorded::Dispatch { node, kernel, bind_group, workgroups });
+                    steps.push(Recorded::Dispatch {
+                        node,
+                        kernel,
+                        bind_group,
+                        workgroups,
+                    });
                 }
-                Step::Copy { src, src_offset, dst, dst_offset, size } => {
+                Step::Copy {
+                    src,
+                    src_offset,
+                    dst,
+                    dst_offset,
+                    size,
+                } => {
                     let (Some(s), Some(d)) = (buf_index(node, &src), buf_index(node, &dst)) else {
-                        return Err(Error::Gpu(format!("node '{name}': a copy names a tensor the node does not have")));
+                        return Err(Error::Gpu(format!(
+                            "node '{name}': a copy names a tensor the node does not have"
+                        )));
                     };
-                    steps.push(Recorded::Copy { src: s, src_offset, dst: d, dst_offset, size });
+                    steps.push(Recorded::Copy {
+                        src: s,
+                        src_offset,
+                        dst: d,
+                        dst_offset,
+                        size,
+                    });
                 }
             }
             match node_ranges.last_mut() {
@@ -177,12 +253,24 @@ impl<'m> Session<'m> {
                 _ => node_ranges.push((node, steps.len() - 1..steps.len())),
             }
         }
-        Ok(Session { model, shapes, plan, buffers, staging, steps, _uniforms: uniforms, node_ranges })
+        Ok(Session {
+            model,
+            shapes,
+            plan,
+            buffers,
+            staging,
+            steps,
+            _uniforms: uniforms,
+            node_ranges,
+        })
     }
 
     /// Convenience: a session for the shapes of `inputs`.
     pub fn for_inputs(model: &'m Model, inputs: &[(&str, &Tensor)]) -> Result<Session<'m>> {
-        let shapes: Vec<(String, Shape)> = inputs.iter().map(|(n, t)| (n.to_string(), t.shape.clone())).collect();
+        let shapes: Vec<(String, Shape)> = inputs
+            .iter()
+            .map(|(n, t)| (n.to_string(), t.shape.clone()))
+            .collect();
         Session::new(model, &shapes)
     }
 
@@ -198,12 +286,26 @@ impl<'m> Session<'m> {
             }
         }
         for (decl, id) in m.inputs.iter().zip(&m.input_ids) {
-            let t = inputs.iter().find(|(n, _)| *n == decl.name).map(|(_, t)| *t).ok_or_else(|| Error::input(&decl.name, "missing"))?;
+            let t = inputs
+                .iter()
+                .find(|(n, _)| *n == decl.name)
+                .map(|(_, t)| *t)
+                .ok_or_else(|| Error::input(&decl.name, "missing"))?;
             let want = &self.shapes[id.0];
             if &t.shape != want || t.data.len() != numel(want) {
-                return Err(Error::input(&decl.name, format!("has shape {:?}, this session was planned for {want:?}", t.shape)));
+                return Err(Error::input(
+                    &decl.name,
+                    format!(
+                        "has shape {:?}, this session was planned for {want:?}",
+                        t.shape
+                    ),
+                ));
             }
-            m.ctx.queue.write_buffer(&self.buffers[self.plan.buffer_of[id.0]], 0, bytemuck::cast_slice(&t.data));
+            m.ctx.queue.write_buffer(
+                &self.buffers[self.plan.buffer_of[id.0]],
+                0,
+                bytemuck::cast_slice(&t.data),
+            );
         }
         Ok(())
     }
@@ -212,14 +314,37 @@ impl<'m> Session<'m> {
         let mut i = range.start;
         while i < range.end {
             match &self.steps[i] {
-                Recorded::Copy { src, src_offset, dst, dst_offset, size } => {
-                    encoder.copy_buffer_to_buffer(&self.buffers[*src], *src_offset, &self.buffers[*dst], *dst_offset, *size);
+                Recorded::Copy {
+                    src,
+                    src_offset,
+                    dst,
+                    dst_offset,
+                    size,
+                } => {
+                    encoder.copy_buffer_to_buffer(
+                        &self.buffers[*src],
+                        *src_offset,
+                        &self.buffers[*dst],
+                        *dst_offset,
+                        *size,
+                    );
                     i += 1;
                 }
                 Recorded::Dispatch { .. } => {
-                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("depthc"), timestamp_writes: None });
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("depthc"),
+                        timestamp_writes: None,
+                    });
                     while i < range.end {
-                        let Recorded::Dispatch { kernel, bind_group, workgroups, .. } = &self.steps[i] else { break };
+                        let Recorded::Dispatch {
+                            kernel,
+                            bind_group,
+                            workgroups,
+                            ..
+                        } = &self.steps[i]
+                        else {
+                            break;
+                        };
                         pass.set_pipeline(&kernel.pipeline);
                         pass.set_bind_group(0, bind_group, &[]);
                         pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
@@ -236,11 +361,19 @@ impl<'m> Session<'m> {
         for ((decl, id), staging) in m.outputs.iter().zip(&m.output_ids).zip(&self.staging) {
             let n = numel(&self.shapes[id.0]);
             let data = {
-                let view = staging.get_mapped_range(..).map_err(|e| Error::Gpu(format!("reading '{}': {e:?}", decl.name)))?;
+                let view = staging
+                    .get_mapped_range(..)
+                    .map_err(|e| Error::Gpu(format!("reading '{}': {e:?}", decl.name)))?;
                 bytemuck::cast_slice::<u8, f32>(&view[..n * 4]).to_vec()
             };
             staging.unmap();
-            out.push((decl.name.clone(), Tensor { shape: self.shapes[id.0].clone(), data }));
+            out.push((
+                decl.name.clone(),
+                Tensor {
+                    shape: self.shapes[id.0].clone(),
+                    data,
+                },
+            ));
         }
         Ok(out)
     }
@@ -251,10 +384,20 @@ impl<'m> Session<'m> {
         let ctx = self.model.ctx.clone();
         ctx.scoped("running the model", || {
             self.upload_inputs(inputs)?;
-            let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("depthc/run") });
+            let mut encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("depthc/run"),
+                });
             self.record(&mut encoder, 0..self.steps.len());
             for (id, staging) in self.model.output_ids.iter().zip(&self.staging) {
-                encoder.copy_buffer_to_buffer(&self.buffers[self.plan.buffer_of[id.0]], 0, staging, 0, staging.size());
+                encoder.copy_buffer_to_buffer(
+                    &self.buffers[self.plan.buffer_of[id.0]],
+                    0,
+                    staging,
+                    0,
+                    staging.size(),
+                );
             }
             let readbacks: Vec<&wgpu::Buffer> = self.staging.iter().collect();
             ctx.submit_and_wait(encoder.finish(), &readbacks)
@@ -268,10 +411,19 @@ impl<'m> Session<'m> {
         let ctx = self.model.ctx.clone();
         ctx.scoped("profiling the model", || {
             self.upload_inputs(inputs)?;
-            ctx.submit_and_wait(ctx.device.create_command_encoder(&Default::default()).finish(), &[])?;
+            ctx.submit_and_wait(
+                ctx.device
+                    .create_command_encoder(&Default::default())
+                    .finish(),
+                &[],
+            )?;
             let mut times = Vec::new();
             for (node, range) in self.node_ranges.clone() {
-                let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("depthc/profile") });
+                let mut encoder =
+                    ctx.device
+                        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                            label: Some("depthc/profile"),
+                        });
                 self.record(&mut encoder, range);
                 let t0 = Instant::now();
                 ctx.submit_and_wait(encoder.finish(), &[])?;
@@ -283,11 +435,20 @@ impl<'m> Session<'m> {
 
     /// The dispatch count of one run.
     pub fn dispatch_count(&self) -> usize {
-        self.steps.iter().filter(|s| matches!(s, Recorded::Dispatch { .. })).count()
+        self.steps
+            .iter()
+            .filter(|s| matches!(s, Recorded::Dispatch { .. }))
+            .count()
     }
 
     /// Which node each recorded step belongs to (for diagnostics).
     pub fn step_nodes(&self) -> Vec<usize> {
-        self.steps.iter().map(|s| match s { Recorded::Dispatch { node, .. } => *node, Recorded::Copy { .. } => usize::MAX }).collect()
+        self.steps
+            .iter()
+            .map(|s| match s {
+                Recorded::Dispatch { node, .. } => *node,
+                Recorded::Copy { .. } => usize::MAX,
+            })
+            .collect()
     }
 }

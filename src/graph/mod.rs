@@ -84,33 +84,59 @@ pub struct Graph {
 }
 
 fn str_field<'a>(obj: &'a Map<String, Value>, key: &str, ctx: &str) -> Result<&'a str> {
-    obj.get(key).and_then(Value::as_str).ok_or_else(|| Error::Graph {
-        node: None,
-        tensor: None,
-        msg: format!("{ctx}: field '{key}' must be a string"),
-    })
+    obj.get(key)
+        .and_then(Value::as_str)
+        .ok_or_else(|| Error::Graph {
+            node: None,
+            tensor: None,
+            msg: format!("{ctx}: field '{key}' must be a string"),
+        })
 }
 
 fn str_list(obj: &Map<String, Value>, key: &str, node: &str) -> Result<Vec<String>> {
-    let arr = obj.get(key).and_then(Value::as_array).ok_or_else(|| Error::graph(node, format!("'{key}' must be a list of tensor names")))?;
+    let arr = obj
+        .get(key)
+        .and_then(Value::as_array)
+        .ok_or_else(|| Error::graph(node, format!("'{key}' must be a list of tensor names")))?;
     arr.iter()
-        .map(|v| v.as_str().map(str::to_string).ok_or_else(|| Error::graph(node, format!("'{key}' must hold strings, found {v}"))))
+        .map(|v| {
+            v.as_str()
+                .map(str::to_string)
+                .ok_or_else(|| Error::graph(node, format!("'{key}' must hold strings, found {v}")))
+        })
         .collect()
 }
 
 fn parse_value_info(v: &Value, what: &str) -> Result<ValueInfo> {
-    let obj = v.as_object().ok_or_else(|| Error::Graph { node: None, tensor: None, msg: format!("each {what} must be an object") })?;
-    let name = str_field(obj, "name", what)?.to_string();
-    let dtype = obj.get("dtype").and_then(Value::as_str).unwrap_or("f32").to_string();
-    let shape_v = obj.get("shape").and_then(Value::as_array).ok_or_else(|| {
-        Error::graph_tensor(None, &name, format!("{what} needs a 'shape' list"))
+    let obj = v.as_object().ok_or_else(|| Error::Graph {
+        node: None,
+        tensor: None,
+        msg: format!("each {what} must be an object"),
     })?;
+    let name = str_field(obj, "name", what)?.to_string();
+    let dtype = obj
+        .get("dtype")
+        .and_then(Value::as_str)
+        .unwrap_or("f32")
+        .to_string();
+    let shape_v = obj
+        .get("shape")
+        .and_then(Value::as_array)
+        .ok_or_else(|| Error::graph_tensor(None, &name, format!("{what} needs a 'shape' list")))?;
     let mut shape = Vec::new();
     for d in shape_v {
         shape.push(match d {
-            Value::Number(n) if n.as_u64().is_some() => Dim::Fixed(n.as_u64().unwrap_or(0) as usize),
+            Value::Number(n) if n.as_u64().is_some() => {
+                Dim::Fixed(n.as_u64().unwrap_or(0) as usize)
+            }
             Value::String(s) if !s.is_empty() => Dim::Sym(s.clone()),
-            other => return Err(Error::graph_tensor(None, &name, format!("bad dimension {other} (a number or a symbol)"))),
+            other => {
+                return Err(Error::graph_tensor(
+                    None,
+                    &name,
+                    format!("bad dimension {other} (a number or a symbol)"),
+                ))
+            }
         });
     }
     Ok(ValueInfo { name, dtype, shape })
@@ -124,10 +150,18 @@ impl Graph {
             tensor: None,
             msg: format!("graph JSON does not parse: {e}"),
         })?;
-        let obj = doc.as_object().ok_or_else(|| Error::Graph { node: None, tensor: None, msg: "graph document must be a JSON object".into() })?;
+        let obj = doc.as_object().ok_or_else(|| Error::Graph {
+            node: None,
+            tensor: None,
+            msg: "graph document must be a JSON object".into(),
+        })?;
         let format = obj.get("format").and_then(Value::as_str).unwrap_or("");
         if format != FORMAT_NAME {
-            return Err(Error::Graph { node: None, tensor: None, msg: format!("'format' is '{format}', expected '{FORMAT_NAME}'") });
+            return Err(Error::Graph {
+                node: None,
+                tensor: None,
+                msg: format!("'format' is '{format}', expected '{FORMAT_NAME}'"),
+            });
         }
         match obj.get("format_version").and_then(Value::as_u64) {
             Some(FORMAT_VERSION) => {}
@@ -140,13 +174,29 @@ impl Graph {
             }
         }
         let list = |key: &str| -> Result<&Vec<Value>> {
-            obj.get(key).and_then(Value::as_array).ok_or_else(|| Error::Graph { node: None, tensor: None, msg: format!("'{key}' must be a list") })
+            obj.get(key)
+                .and_then(Value::as_array)
+                .ok_or_else(|| Error::Graph {
+                    node: None,
+                    tensor: None,
+                    msg: format!("'{key}' must be a list"),
+                })
         };
-        let inputs = list("inputs")?.iter().map(|v| parse_value_info(v, "input")).collect::<Result<Vec<_>>>()?;
-        let outputs = list("outputs")?.iter().map(|v| parse_value_info(v, "output")).collect::<Result<Vec<_>>>()?;
+        let inputs = list("inputs")?
+            .iter()
+            .map(|v| parse_value_info(v, "input"))
+            .collect::<Result<Vec<_>>>()?;
+        let outputs = list("outputs")?
+            .iter()
+            .map(|v| parse_value_info(v, "output"))
+            .collect::<Result<Vec<_>>>()?;
         let mut nodes = Vec::new();
         for (i, v) in list("nodes")?.iter().enumerate() {
-            let o = v.as_object().ok_or_else(|| Error::Graph { node: None, tensor: None, msg: format!("node #{i} is not an object") })?;
+            let o = v.as_object().ok_or_else(|| Error::Graph {
+                node: None,
+                tensor: None,
+                msg: format!("node #{i} is not an object"),
+            })?;
             let name = str_field(o, "name", &format!("node #{i}"))?.to_string();
             let op = str_field(o, "op", &format!("node '{name}'"))?.to_string();
             let inputs = str_list(o, "inputs", &name)?;
@@ -161,7 +211,9 @@ impl Graph {
                 None | Some(Value::Null) => {}
                 Some(Value::Object(m)) => {
                     for (role, t) in m {
-                        let t = t.as_str().ok_or_else(|| Error::graph(&name, format!("param '{role}' must name a tensor")))?;
+                        let t = t.as_str().ok_or_else(|| {
+                            Error::graph(&name, format!("param '{role}' must name a tensor"))
+                        })?;
                         params.insert(role.clone(), t.to_string());
                     }
                 }
@@ -172,24 +224,45 @@ impl Graph {
                     return Err(Error::graph(&name, format!("unknown node field '{key}'")));
                 }
             }
-            nodes.push(NodeSpec { name, op, inputs, outputs, attrs, params });
+            nodes.push(NodeSpec {
+                name,
+                op,
+                inputs,
+                outputs,
+                attrs,
+                params,
+            });
         }
         let provenance = obj.get("provenance").cloned().unwrap_or(Value::Null);
-        Ok(Graph { provenance, inputs, outputs, nodes, params: HashMap::new() })
+        Ok(Graph {
+            provenance,
+            inputs,
+            outputs,
+            nodes,
+            params: HashMap::new(),
+        })
     }
 
     /// Checks edges, names, dtypes and parameters, and sorts nodes topologically.
     pub fn validate_and_sort(&mut self) -> Result<()> {
         for v in self.inputs.iter().chain(&self.outputs) {
             if v.dtype != "f32" {
-                return Err(Error::graph_tensor(None, &v.name, format!("dtype '{}' is not supported (version 1 runs f32)", v.dtype)));
+                return Err(Error::graph_tensor(
+                    None,
+                    &v.name,
+                    format!("dtype '{}' is not supported (version 1 runs f32)", v.dtype),
+                ));
             }
         }
         let mut seen_nodes = HashSet::new();
         let mut producer: HashMap<&str, Option<usize>> = HashMap::new();
         for v in &self.inputs {
             if producer.insert(&v.name, None).is_some() {
-                return Err(Error::graph_tensor(None, &v.name, "graph input declared twice"));
+                return Err(Error::graph_tensor(
+                    None,
+                    &v.name,
+                    "graph input declared twice",
+                ));
             }
         }
         for (i, n) in self.nodes.iter().enumerate() {
@@ -201,12 +274,20 @@ impl Graph {
             }
             for t in &n.outputs {
                 if producer.insert(t, Some(i)).is_some() {
-                    return Err(Error::graph_tensor(Some(&n.name), t, "tensor is produced twice (by a graph input or another node)"));
+                    return Err(Error::graph_tensor(
+                        Some(&n.name),
+                        t,
+                        "tensor is produced twice (by a graph input or another node)",
+                    ));
                 }
             }
             for (role, t) in &n.params {
                 if !self.params.contains_key(t) {
-                    return Err(Error::graph_tensor(Some(&n.name), t, format!("parameter '{role}' names a tensor that is not in the file")));
+                    return Err(Error::graph_tensor(
+                        Some(&n.name),
+                        t,
+                        format!("parameter '{role}' names a tensor that is not in the file"),
+                    ));
                 }
             }
         }
@@ -219,7 +300,11 @@ impl Graph {
         }
         for v in &self.outputs {
             if !producer.contains_key(v.name.as_str()) {
-                return Err(Error::graph_tensor(None, &v.name, "graph output is produced by no node"));
+                return Err(Error::graph_tensor(
+                    None,
+                    &v.name,
+                    "graph output is produced by no node",
+                ));
             }
         }
         // Kahn's algorithm, keeping file order among ready nodes so builds are deterministic.
@@ -234,7 +319,8 @@ impl Graph {
                 }
             }
         }
-        let mut ready: std::collections::BTreeSet<usize> = (0..n).filter(|&i| indegree[i] == 0).collect();
+        let mut ready: std::collections::BTreeSet<usize> =
+            (0..n).filter(|&i| indegree[i] == 0).collect();
         let mut order = Vec::with_capacity(n);
         while let Some(&i) = ready.iter().next() {
             ready.remove(&i);
@@ -247,17 +333,30 @@ impl Graph {
             }
         }
         if order.len() != n {
-            let stuck = (0..n).find(|&i| indegree[i] > 0).map(|i| self.nodes[i].name.clone()).unwrap_or_default();
-            return Err(Error::graph(stuck, "the graph has a cycle through this node"));
+            let stuck = (0..n)
+                .find(|&i| indegree[i] > 0)
+                .map(|i| self.nodes[i].name.clone())
+                .unwrap_or_default();
+            return Err(Error::graph(
+                stuck,
+                "the graph has a cycle through this node",
+            ));
         }
-        let mut old: Vec<Option<NodeSpec>> = std::mem::take(&mut self.nodes).into_iter().map(Some).collect();
+        let mut old: Vec<Option<NodeSpec>> = std::mem::take(&mut self.nodes)
+            .into_iter()
+            .map(Some)
+            .collect();
         self.nodes = order.into_iter().filter_map(|i| old[i].take()).collect();
         Ok(())
     }
 
     /// Number of nodes reading `tensor`, plus one if it is a graph output.
     pub fn readers(&self, tensor: &str) -> usize {
-        let by_nodes: usize = self.nodes.iter().map(|n| n.inputs.iter().filter(|t| *t == tensor).count()).sum();
+        let by_nodes: usize = self
+            .nodes
+            .iter()
+            .map(|n| n.inputs.iter().filter(|t| *t == tensor).count())
+            .sum();
         by_nodes + self.outputs.iter().filter(|o| o.name == tensor).count()
     }
 }

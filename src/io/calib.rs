@@ -38,12 +38,20 @@ impl CalibFile {
             .filter_map(|l| l.split_once(':'))
             .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
             .collect();
-        CalibFile { path: path.to_path_buf(), entries }
+        CalibFile {
+            path: path.to_path_buf(),
+            entries,
+        }
     }
 
     /// The first of `keys` present.
     fn find(&self, keys: &[&str]) -> Option<&str> {
-        keys.iter().find_map(|k| self.entries.iter().find(|(ek, _)| ek == k).map(|(_, v)| v.as_str()))
+        keys.iter().find_map(|k| {
+            self.entries
+                .iter()
+                .find(|(ek, _)| ek == k)
+                .map(|(_, v)| v.as_str())
+        })
     }
 
     pub fn has(&self, key: &str) -> bool {
@@ -54,30 +62,54 @@ impl CalibFile {
     pub fn numbers(&self, keys: &[&str], n: usize) -> Result<Vec<f64>> {
         let key = keys[0];
         let text = self.find(keys).ok_or_else(|| {
-            let also = if keys.len() > 1 { format!(" (nor {})", keys[1..].join(", ")) } else { String::new() };
+            let also = if keys.len() > 1 {
+                format!(" (nor {})", keys[1..].join(", "))
+            } else {
+                String::new()
+            };
             Error::io(&self.path, format!("calibration key '{key}'{also} missing"))
         })?;
         let values: Vec<f64> = text
             .split_whitespace()
-            .map(|t| t.parse::<f64>().map_err(|_| Error::io(&self.path, format!("calibration key '{key}': '{t}' is not a number"))))
+            .map(|t| {
+                t.parse::<f64>().map_err(|_| {
+                    Error::io(
+                        &self.path,
+                        format!("calibration key '{key}': '{t}' is not a number"),
+                    )
+                })
+            })
             .collect::<Result<_>>()?;
         if values.len() != n {
-            return Err(Error::io(&self.path, format!("calibration key '{key}' has {} values, expected {n}", values.len())));
+            return Err(Error::io(
+                &self.path,
+                format!(
+                    "calibration key '{key}' has {} values, expected {n}",
+                    values.len()
+                ),
+            ));
         }
         if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-            return Err(Error::io(&self.path, format!("calibration key '{key}': {v} is not finite")));
+            return Err(Error::io(
+                &self.path,
+                format!("calibration key '{key}': {v} is not finite"),
+            ));
         }
         Ok(values)
     }
 
     pub fn mat34(&self, keys: &[&str]) -> Result<Mat34> {
         let v = self.numbers(keys, 12)?;
-        Ok(std::array::from_fn(|r| std::array::from_fn(|c| v[4 * r + c])))
+        Ok(std::array::from_fn(|r| {
+            std::array::from_fn(|c| v[4 * r + c])
+        }))
     }
 
     pub fn mat33(&self, keys: &[&str]) -> Result<Mat33> {
         let v = self.numbers(keys, 9)?;
-        Ok(std::array::from_fn(|r| std::array::from_fn(|c| v[3 * r + c])))
+        Ok(std::array::from_fn(|r| {
+            std::array::from_fn(|c| v[3 * r + c])
+        }))
     }
 
     /// `S_rect_02: W H` where present and sensible.
@@ -119,7 +151,10 @@ impl Calibration {
 
     /// The raw-data pair `calib_velo_to_cam.txt` + `calib_cam_to_cam.txt`.
     pub fn from_raw_files(velo_to_cam: &Path, cam_to_cam: &Path) -> Result<Calibration> {
-        Calibration::from_raw(&CalibFile::read(velo_to_cam)?, &CalibFile::read(cam_to_cam)?)
+        Calibration::from_raw(
+            &CalibFile::read(velo_to_cam)?,
+            &CalibFile::read(cam_to_cam)?,
+        )
     }
 
     pub fn from_raw(velo_to_cam: &CalibFile, cam_to_cam: &CalibFile) -> Result<Calibration> {
@@ -150,12 +185,23 @@ impl Calibration {
 
     /// `R0_rect · Tr_velo_to_cam`: LiDAR → rectified camera 0.
     pub fn velo_to_rect(&self) -> Mat34 {
-        std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| self.r0_rect[i][k] * self.tr_velo_to_cam[k][j]).sum::<f64>()))
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                (0..3)
+                    .map(|k| self.r0_rect[i][k] * self.tr_velo_to_cam[k][j])
+                    .sum::<f64>()
+            })
+        })
     }
 
     /// `P2 · R0_rect · Tr_velo_to_cam`: LiDAR → camera-2 pixels (homogeneous).
     pub fn projection(&self) -> Mat34 {
         let a = self.velo_to_rect();
-        std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| self.p2[i][k] * a[k][j]).sum::<f64>() + if j == 3 { self.p2[i][3] } else { 0.0 }))
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                (0..3).map(|k| self.p2[i][k] * a[k][j]).sum::<f64>()
+                    + if j == 3 { self.p2[i][3] } else { 0.0 }
+            })
+        })
     }
 }

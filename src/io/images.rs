@@ -20,20 +20,41 @@ pub fn read_depth_png(path: &Path, scale: f32) -> Result<Tensor> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     match img {
         image::DynamicImage::ImageLuma16(buf) => {
-            let data = buf.into_raw().into_iter().map(|v| v as f32 / scale).collect();
+            let data = buf
+                .into_raw()
+                .into_iter()
+                .map(|v| v as f32 / scale)
+                .collect();
             Tensor::new(vec![1, 1, h, w], data)
         }
-        other => Err(Error::io(path, format!("expected a 16-bit single-channel depth PNG, got {:?}", other.color()))),
+        other => Err(Error::io(
+            path,
+            format!(
+                "expected a 16-bit single-channel depth PNG, got {:?}",
+                other.color()
+            ),
+        )),
     }
 }
 
 /// Writes `[1, 1, H, W]` metres as a uint16 PNG: round(m · scale), clamped to 0..=65535.
 pub fn write_depth_png(path: &Path, depth: &Tensor, scale: f32) -> Result<()> {
     let (h, w) = hw(depth, path)?;
-    let raw: Vec<u16> = depth.data.iter().map(|&m| if m.is_finite() { (m * scale).round().clamp(0.0, 65535.0) as u16 } else { 0 }).collect();
+    let raw: Vec<u16> = depth
+        .data
+        .iter()
+        .map(|&m| {
+            if m.is_finite() {
+                (m * scale).round().clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
     let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw)
         .ok_or_else(|| Error::io(path, "image buffer size mismatch"))?;
-    buf.save_with_format(path, image::ImageFormat::Png).map_err(|e| Error::io(path, e))
+    buf.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| Error::io(path, e))
 }
 
 /// Reads an RGB(A) 8-bit PNG as `[1, 3, H, W]` in 0–1.
@@ -81,17 +102,31 @@ pub fn read_exr(path: &Path) -> Result<Tensor> {
 
 /// Writes `[1, 1, H, W]` as a single-channel float EXR (channel "Z").
 pub fn write_exr(path: &Path, t: &Tensor) -> Result<()> {
-    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, WritableImage};
+    use exr::prelude::{
+        AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+        WritableImage,
+    };
     let (h, w) = hw(t, path)?;
     let channel = AnyChannel::new("Z", FlatSamples::F32(t.data.clone()));
-    let layer = Layer::new((w, h), LayerAttributes::named("depth"), Encoding::FAST_LOSSLESS, AnyChannels::sort(std::iter::once(channel).collect()));
-    Image::from_layer(layer).write().to_file(path).map_err(|e| Error::io(path, format!("cannot write EXR: {e}")))
+    let layer = Layer::new(
+        (w, h),
+        LayerAttributes::named("depth"),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(std::iter::once(channel).collect()),
+    );
+    Image::from_layer(layer)
+        .write()
+        .to_file(path)
+        .map_err(|e| Error::io(path, format!("cannot write EXR: {e}")))
 }
 
 fn hw(t: &Tensor, path: &Path) -> Result<(usize, usize)> {
     match t.shape.as_slice() {
         [1, 1, h, w] => Ok((*h, *w)),
-        s => Err(Error::io(path, format!("can only write a [1, 1, H, W] image, got {s:?}"))),
+        s => Err(Error::io(
+            path,
+            format!("can only write a [1, 1, H, W] image, got {s:?}"),
+        )),
     }
 }
 
@@ -103,7 +138,10 @@ pub fn crop_bottom_center(t: &Tensor, h: usize, w: usize) -> Result<Tensor> {
         s => return Err(Error::input("image", format!("cannot crop shape {s:?}"))),
     };
     if ih < h || iw < w {
-        return Err(Error::input("image", format!("{ih}x{iw} is smaller than the crop {h}x{w}")));
+        return Err(Error::input(
+            "image",
+            format!("{ih}x{iw} is smaller than the crop {h}x{w}"),
+        ));
     }
     let (top, left) = (ih - h, (iw - w) / 2);
     let mut data = Vec::with_capacity(n * c * h * w);
@@ -118,7 +156,11 @@ pub fn crop_bottom_center(t: &Tensor, h: usize, w: usize) -> Result<Tensor> {
 
 /// Reads an input image by extension: `.png` (16-bit → depth metres, 8-bit → RGB 0–1) or `.exr`.
 pub fn read_image(path: &Path) -> Result<Tensor> {
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
     match ext.as_str() {
         "exr" => read_exr(path),
         "png" => match read_depth_png(path, KITTI_DEPTH_SCALE) {
@@ -126,6 +168,9 @@ pub fn read_image(path: &Path) -> Result<Tensor> {
             Err(Error::Io { msg, .. }) if msg.starts_with("expected a 16-bit") => read_rgb(path),
             Err(e) => Err(e),
         },
-        _ => Err(Error::io(path, "unsupported image type (use .png, .exr or .safetensors)")),
+        _ => Err(Error::io(
+            path,
+            "unsupported image type (use .png, .exr or .safetensors)",
+        )),
     }
 }

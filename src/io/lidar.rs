@@ -37,13 +37,20 @@ pub fn parse_velodyne_bin(bytes: &[u8], path: &Path) -> Result<Vec<Point>> {
     }
     Ok(bytes
         .chunks_exact(16)
-        .map(|r| std::array::from_fn(|i| f32::from_le_bytes([r[4 * i], r[4 * i + 1], r[4 * i + 2], r[4 * i + 3]])))
+        .map(|r| {
+            std::array::from_fn(|i| {
+                f32::from_le_bytes([r[4 * i], r[4 * i + 1], r[4 * i + 2], r[4 * i + 3]])
+            })
+        })
         .collect())
 }
 
 /// Encodes points as a `.bin` scan.
 pub fn velodyne_bin_bytes(points: &[Point]) -> Vec<u8> {
-    points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect()
+    points
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect()
 }
 
 /// What happened to the points of a projection.
@@ -83,7 +90,12 @@ pub fn project_point(m: &Mat34, x: [f64; 3], w: usize, h: usize) -> Option<(usiz
 
 /// Projects points (`[x, y, z]` in the frame `m` expects) into a `w × h` sparse depth map
 /// `[1, 1, h, w]` (metres, 0 = no point), nearest point per pixel.
-pub fn project_points<I: IntoIterator<Item = [f64; 3]>>(points: I, m: &Mat34, w: usize, h: usize) -> (Tensor, ProjectStats) {
+pub fn project_points<I: IntoIterator<Item = [f64; 3]>>(
+    points: I,
+    m: &Mat34,
+    w: usize,
+    h: usize,
+) -> (Tensor, ProjectStats) {
     let mut depth = vec![f64::INFINITY; w * h];
     let mut stats = ProjectStats::default();
     for x in points {
@@ -103,11 +115,27 @@ pub fn project_points<I: IntoIterator<Item = [f64; 3]>>(points: I, m: &Mat34, w:
         }
     }
     stats.pixels = depth.iter().filter(|d| d.is_finite()).count();
-    let data = depth.into_iter().map(|d| if d.is_finite() { d as f32 } else { 0.0 }).collect();
-    (Tensor { shape: vec![1, 1, h, w], data }, stats)
+    let data = depth
+        .into_iter()
+        .map(|d| if d.is_finite() { d as f32 } else { 0.0 })
+        .collect();
+    (
+        Tensor {
+            shape: vec![1, 1, h, w],
+            data,
+        },
+        stats,
+    )
 }
 
 /// Projects a scan (LiDAR frame) with `m` = [`crate::io::calib::Calibration::projection`].
 pub fn project_scan(points: &[Point], m: &Mat34, w: usize, h: usize) -> (Tensor, ProjectStats) {
-    project_points(points.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]), m, w, h)
+    project_points(
+        points
+            .iter()
+            .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]),
+        m,
+        w,
+        h,
+    )
 }

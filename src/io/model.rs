@@ -15,15 +15,20 @@ pub fn read_graph(path: &Path) -> Result<Graph> {
 
 /// Parses model-file bytes; `label` names the source in errors.
 pub fn graph_from_bytes(bytes: &[u8], label: &str) -> Result<Graph> {
-    let file_err = |msg: String| Error::ModelFile { path: label.to_string(), msg };
-    let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| file_err(format!("not a readable safetensors file ({e})")))?;
+    let file_err = |msg: String| Error::ModelFile {
+        path: label.to_string(),
+        msg,
+    };
+    let (_, meta) = SafeTensors::read_metadata(bytes)
+        .map_err(|e| file_err(format!("not a readable safetensors file ({e})")))?;
     let text = meta
         .metadata()
         .as_ref()
         .and_then(|m| m.get(METADATA_KEY))
         .ok_or_else(|| file_err(format!("no '{METADATA_KEY}' entry in the metadata: not a depthc model file (convert checkpoints with weights-format/convert.py)")))?
         .clone();
-    let tensors = SafeTensors::deserialize(bytes).map_err(|e| file_err(format!("tensor data unreadable ({e})")))?;
+    let tensors = SafeTensors::deserialize(bytes)
+        .map_err(|e| file_err(format!("tensor data unreadable ({e})")))?;
     let mut graph = Graph::from_json(&text)?;
     let mut other_dtypes: HashMap<String, Dtype> = HashMap::new();
     for (name, view) in tensors.tensors() {
@@ -31,13 +36,27 @@ pub fn graph_from_bytes(bytes: &[u8], label: &str) -> Result<Graph> {
             other_dtypes.insert(name, view.dtype());
             continue;
         }
-        let data: Vec<f32> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-        graph.params.insert(name, ParamTensor { shape: view.shape().to_vec(), data });
+        let data: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        graph.params.insert(
+            name,
+            ParamTensor {
+                shape: view.shape().to_vec(),
+                data,
+            },
+        );
     }
     for node in &graph.nodes {
         for (role, t) in &node.params {
             if let Some(dt) = other_dtypes.get(t) {
-                return Err(Error::graph_tensor(Some(&node.name), t, format!("parameter '{role}' is {dt:?}; version 1 reads F32 only")));
+                return Err(Error::graph_tensor(
+                    Some(&node.name),
+                    t,
+                    format!("parameter '{role}' is {dt:?}; version 1 reads F32 only"),
+                ));
             }
         }
     }

@@ -20,11 +20,36 @@ const SEPARATOR_GREY: u8 = 96;
 /// The Turbo colormap (Mikhail, Google AI, 2019) at `x` in 0–1 (clamped), as 8-bit RGB, through
 /// its published degree-5 polynomial approximation (Ruofei Du).
 pub fn turbo(x: f32) -> [u8; 3] {
-    let x = if x.is_finite() { x.clamp(0.0, 1.0) as f64 } else { 0.0 };
+    let x = if x.is_finite() {
+        x.clamp(0.0, 1.0) as f64
+    } else {
+        0.0
+    };
     let poly = |c: [f64; 6]| c.iter().rev().fold(0.0, |acc, &k| acc * x + k);
-    let r = poly([0.13572138, 4.61539260, -42.66032258, 132.13108234, -152.94239396, 59.28637943]);
-    let g = poly([0.09140261, 2.19418839, 4.84296658, -14.18503333, 4.27729857, 2.82956604]);
-    let b = poly([0.10667330, 12.64194608, -60.58204836, 110.36276771, -89.90310912, 27.34824973]);
+    let r = poly([
+        0.13572138,
+        4.61539260,
+        -42.66032258,
+        132.13108234,
+        -152.94239396,
+        59.28637943,
+    ]);
+    let g = poly([
+        0.09140261,
+        2.19418839,
+        4.84296658,
+        -14.18503333,
+        4.27729857,
+        2.82956604,
+    ]);
+    let b = poly([
+        0.10667330,
+        12.64194608,
+        -60.58204836,
+        110.36276771,
+        -89.90310912,
+        27.34824973,
+    ]);
     let q = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     [q(r), q(g), q(b)]
 }
@@ -33,11 +58,17 @@ pub fn turbo(x: f32) -> [u8; 3] {
 const LUT_SIZE: usize = 1024;
 
 fn turbo_lut() -> Vec<[u8; 3]> {
-    (0..LUT_SIZE).map(|i| turbo(i as f32 / (LUT_SIZE - 1) as f32)).collect()
+    (0..LUT_SIZE)
+        .map(|i| turbo(i as f32 / (LUT_SIZE - 1) as f32))
+        .collect()
 }
 
 fn lut_colour(lut: &[[u8; 3]], x: f32) -> [u8; 3] {
-    let x = if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 };
+    let x = if x.is_finite() {
+        x.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     lut[(x * (LUT_SIZE - 1) as f32).round() as usize]
 }
 
@@ -50,12 +81,18 @@ fn valid(d: f32) -> bool {
 pub fn dilate_sparse(depth: &[f32], h: usize, w: usize, radius: usize) -> Vec<f32> {
     // Separable min over valid pixels: rows, then columns. Empty = +inf during the passes.
     let big = f32::INFINITY;
-    let src: Vec<f32> = depth.iter().map(|&d| if valid(d) { d } else { big }).collect();
+    let src: Vec<f32> = depth
+        .iter()
+        .map(|&d| if valid(d) { d } else { big })
+        .collect();
     let mut rows = vec![big; h * w];
     for y in 0..h {
         for x in 0..w {
             let (a, b) = (x.saturating_sub(radius), (x + radius).min(w - 1));
-            rows[y * w + x] = src[y * w + a..=y * w + b].iter().copied().fold(big, f32::min);
+            rows[y * w + x] = src[y * w + a..=y * w + b]
+                .iter()
+                .copied()
+                .fold(big, f32::min);
         }
     }
     let mut out = vec![0f32; h * w];
@@ -64,7 +101,13 @@ pub fn dilate_sparse(depth: &[f32], h: usize, w: usize, radius: usize) -> Vec<f3
         for x in 0..w {
             let own = depth[y * w + x];
             let m = (a..=b).map(|yy| rows[yy * w + x]).fold(big, f32::min);
-            out[y * w + x] = if valid(own) { own } else if m.is_finite() { m } else { 0.0 };
+            out[y * w + x] = if valid(own) {
+                own
+            } else if m.is_finite() {
+                m
+            } else {
+                0.0
+            };
         }
     }
     out
@@ -84,34 +127,66 @@ fn quantile(values: &[f32], q: f64) -> Option<f32> {
 fn hw(t: &Tensor, what: &str) -> Result<(usize, usize)> {
     match t.shape.as_slice() {
         [1, 1, h, w] => Ok((*h, *w)),
-        s => Err(Error::input(what, format!("a preview needs one depth map [1, 1, H, W], got {s:?}"))),
+        s => Err(Error::input(
+            what,
+            format!("a preview needs one depth map [1, 1, H, W], got {s:?}"),
+        )),
     }
 }
 
 /// Builds the preview strip as an RGB image (`w` × (2 or 3 panels + separators)). `gt` adds the
 /// error panel; all maps must have the same size.
-pub fn preview_strip(sparse: &Tensor, pred: &Tensor, gt: Option<&Tensor>) -> Result<image::RgbImage> {
+pub fn preview_strip(
+    sparse: &Tensor,
+    pred: &Tensor,
+    gt: Option<&Tensor>,
+) -> Result<image::RgbImage> {
     let (h, w) = hw(pred, "completed depth")?;
     for (t, what) in [(Some(sparse), "sparse input"), (gt, "ground truth")] {
         if let Some(t) = t {
             if hw(t, what)? != (h, w) {
-                return Err(Error::input(what, format!("is {:?}, the completed depth [1, 1, {h}, {w}]", t.shape)));
+                return Err(Error::input(
+                    what,
+                    format!("is {:?}, the completed depth [1, 1, {h}, {w}]", t.shape),
+                ));
             }
         }
     }
-    let far = quantile(&pred.data, 0.99).or_else(|| quantile(&sparse.data, 0.99)).unwrap_or(1.0).max(1e-3);
+    let far = quantile(&pred.data, 0.99)
+        .or_else(|| quantile(&sparse.data, 0.99))
+        .unwrap_or(1.0)
+        .max(1e-3);
     let lut = turbo_lut();
     let colour = |x: f32| lut_colour(&lut, x);
-    let depth_colour = |d: f32| if valid(d) { colour(1.0 - d / far) } else { [0, 0, 0] };
+    let depth_colour = |d: f32| {
+        if valid(d) {
+            colour(1.0 - d / far)
+        } else {
+            [0, 0, 0]
+        }
+    };
     let radius = (w.max(h) / 600).max(1);
     let sparse_big = dilate_sparse(&sparse.data, h, w, radius);
-    let mut panels: Vec<Vec<[u8; 3]>> = vec![sparse_big.iter().map(|&d| depth_colour(d)).collect(), pred.data.iter().map(|&d| depth_colour(d)).collect()];
+    let mut panels: Vec<Vec<[u8; 3]>> = vec![
+        sparse_big.iter().map(|&d| depth_colour(d)).collect(),
+        pred.data.iter().map(|&d| depth_colour(d)).collect(),
+    ];
     if let Some(g) = gt {
         panels.push(
             pred.data
                 .iter()
                 .zip(&g.data)
-                .map(|(&p, &g)| if valid(g) { colour(if valid(p) { (p - g).abs() / ERROR_SCALE_M } else { 1.0 }) } else { [0, 0, 0] })
+                .map(|(&p, &g)| {
+                    if valid(g) {
+                        colour(if valid(p) {
+                            (p - g).abs() / ERROR_SCALE_M
+                        } else {
+                            1.0
+                        })
+                    } else {
+                        [0, 0, 0]
+                    }
+                })
                 .collect(),
         );
     }
@@ -123,14 +198,16 @@ pub fn preview_strip(sparse: &Tensor, pred: &Tensor, gt: Option<&Tensor>) -> Res
             dst.copy_from_slice(c);
         }
     }
-    image::RgbImage::from_raw(w as u32, total_h as u32, raw).ok_or_else(|| Error::input("preview", "image buffer size mismatch"))
+    image::RgbImage::from_raw(w as u32, total_h as u32, raw)
+        .ok_or_else(|| Error::input("preview", "image buffer size mismatch"))
 }
 
 /// [`preview_strip`] encoded as PNG bytes.
 pub fn preview_png(sparse: &Tensor, pred: &Tensor, gt: Option<&Tensor>) -> Result<Vec<u8>> {
     let img = preview_strip(sparse, pred, gt)?;
     let mut bytes = Cursor::new(Vec::new());
-    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| Error::input("preview", format!("cannot encode PNG: {e}")))?;
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::input("preview", format!("cannot encode PNG: {e}")))?;
     Ok(bytes.into_inner())
 }
 
@@ -165,11 +242,26 @@ mod tests {
     fn preview_strip_stacks_panels() {
         let t = |v: f32| Tensor::new(vec![1, 1, 6, 8], vec![v; 48]).unwrap();
         let img = preview_strip(&t(0.0), &t(10.0), Some(&t(10.0))).unwrap();
-        assert_eq!((img.width(), img.height()), (8, 3 * 6 + 2 * SEPARATOR_ROWS as u32));
-        assert_eq!(img.get_pixel(0, 0).0, [0, 0, 0], "empty sparse input is black");
+        assert_eq!(
+            (img.width(), img.height()),
+            (8, 3 * 6 + 2 * SEPARATOR_ROWS as u32)
+        );
+        assert_eq!(
+            img.get_pixel(0, 0).0,
+            [0, 0, 0],
+            "empty sparse input is black"
+        );
         assert_eq!(img.get_pixel(0, 6).0, [SEPARATOR_GREY; 3]);
-        assert_eq!(img.get_pixel(0, 2 * 6 + 2 * SEPARATOR_ROWS as u32).0, turbo(0.0), "zero error");
-        assert_eq!(img.get_pixel(7, 6 + SEPARATOR_ROWS as u32).0, turbo(0.0), "the far end of the depth scale");
+        assert_eq!(
+            img.get_pixel(0, 2 * 6 + 2 * SEPARATOR_ROWS as u32).0,
+            turbo(0.0),
+            "zero error"
+        );
+        assert_eq!(
+            img.get_pixel(7, 6 + SEPARATOR_ROWS as u32).0,
+            turbo(0.0),
+            "the far end of the depth scale"
+        );
         assert!(preview_strip(&t(0.0), &t(1.0), Some(&Tensor::zeros(vec![1, 1, 2, 2]))).is_err());
     }
 }

@@ -19,14 +19,23 @@ pub const BUILTINS: &[(&str, &str)] = &[
     // fill_in_fast(max_depth=100, extrapolate=False, blur_type='bilateral')
     ("ipbasic-fast", include_str!("ipbasic_fast.json")),
     // fill_in_fast(max_depth=100, extrapolate=True, blur_type='gaussian'): the paper's KITTI setup
-    ("ipbasic-gaussian-extrapolate", include_str!("ipbasic_gaussian_extrapolate.json")),
+    (
+        "ipbasic-gaussian-extrapolate",
+        include_str!("ipbasic_gaussian_extrapolate.json"),
+    ),
     // fill_in_multiscale(max_depth=100, extrapolate=False, blur_type='bilateral')
-    ("ipbasic-multiscale", include_str!("ipbasic_multiscale.json")),
+    (
+        "ipbasic-multiscale",
+        include_str!("ipbasic_multiscale.json"),
+    ),
 ];
 
 /// The graph of a built-in model.
 pub fn builtin_graph(name: &str) -> Option<Result<Graph>> {
-    BUILTINS.iter().find(|(n, _)| *n == name).map(|(_, json)| Graph::from_json(json))
+    BUILTINS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, json)| Graph::from_json(json))
 }
 
 /// Loads `name_or_path`: a built-in model name, or a model file.
@@ -37,7 +46,13 @@ pub fn resolve(ctx: &Arc<Context>, name_or_path: &str) -> Result<Model> {
     let path = Path::new(name_or_path);
     if !path.exists() {
         let names: Vec<&str> = BUILTINS.iter().map(|(n, _)| *n).collect();
-        return Err(Error::io(path, format!("no such model file, and not a built-in model (built-ins: {})", names.join(", "))));
+        return Err(Error::io(
+            path,
+            format!(
+                "no such model file, and not a built-in model (built-ins: {})",
+                names.join(", ")
+            ),
+        ));
     }
     Model::load(ctx, path)
 }

@@ -14,7 +14,11 @@ pub struct Attrs<'a> {
 
 impl<'a> Attrs<'a> {
     pub fn new(node: &'a str, map: &'a Map<String, Value>) -> Self {
-        Attrs { node, map, used: RefCell::new(HashSet::new()) }
+        Attrs {
+            node,
+            map,
+            used: RefCell::new(HashSet::new()),
+        }
     }
 
     fn get(&self, key: &'static str) -> Option<&'a Value> {
@@ -23,7 +27,10 @@ impl<'a> Attrs<'a> {
     }
 
     fn bad(&self, key: &str, want: &str, v: &Value) -> Error {
-        Error::graph(self.node, format!("attribute '{key}' must be {want}, got {v}"))
+        Error::graph(
+            self.node,
+            format!("attribute '{key}' must be {want}, got {v}"),
+        )
     }
 
     pub fn has(&self, key: &'static str) -> bool {
@@ -33,14 +40,20 @@ impl<'a> Attrs<'a> {
     pub fn usize(&self, key: &'static str, default: usize) -> Result<usize> {
         match self.get(key) {
             None => Ok(default),
-            Some(v) => v.as_u64().map(|x| x as usize).ok_or_else(|| self.bad(key, "a non-negative integer", v)),
+            Some(v) => v
+                .as_u64()
+                .map(|x| x as usize)
+                .ok_or_else(|| self.bad(key, "a non-negative integer", v)),
         }
     }
 
     pub fn f32(&self, key: &'static str, default: f32) -> Result<f32> {
         match self.get(key) {
             None => Ok(default),
-            Some(v) => v.as_f64().map(|x| x as f32).ok_or_else(|| self.bad(key, "a number", v)),
+            Some(v) => v
+                .as_f64()
+                .map(|x| x as f32)
+                .ok_or_else(|| self.bad(key, "a number", v)),
         }
     }
 
@@ -52,7 +65,12 @@ impl<'a> Attrs<'a> {
     }
 
     /// A string from `allowed`.
-    pub fn choice(&self, key: &'static str, allowed: &[&'static str], default: &'static str) -> Result<&'static str> {
+    pub fn choice(
+        &self,
+        key: &'static str,
+        allowed: &[&'static str],
+        default: &'static str,
+    ) -> Result<&'static str> {
         match self.get(key) {
             None => Ok(default),
             Some(v) => v
@@ -66,10 +84,17 @@ impl<'a> Attrs<'a> {
     pub fn usizes(&self, key: &'static str, n: usize, default: &[usize]) -> Result<Vec<usize>> {
         match self.get(key) {
             None => Ok(default.to_vec()),
-            Some(Value::Number(x)) if x.as_u64().is_some() => Ok(vec![x.as_u64().unwrap_or(0) as usize; n]),
-            Some(v @ Value::Array(a)) if a.len() == n => {
-                a.iter().map(|x| x.as_u64().map(|x| x as usize).ok_or_else(|| self.bad(key, &format!("{n} non-negative integers"), v))).collect()
+            Some(Value::Number(x)) if x.as_u64().is_some() => {
+                Ok(vec![x.as_u64().unwrap_or(0) as usize; n])
             }
+            Some(v @ Value::Array(a)) if a.len() == n => a
+                .iter()
+                .map(|x| {
+                    x.as_u64()
+                        .map(|x| x as usize)
+                        .ok_or_else(|| self.bad(key, &format!("{n} non-negative integers"), v))
+                })
+                .collect(),
             Some(v) => Err(self.bad(key, &format!("{n} non-negative integers"), v)),
         }
     }
@@ -78,7 +103,10 @@ impl<'a> Attrs<'a> {
     pub fn pair(&self, key: &'static str, default: usize, min: usize) -> Result<[usize; 2]> {
         let v = self.usizes(key, 2, &[default, default])?;
         if v[0] < min || v[1] < min {
-            return Err(Error::graph(self.node, format!("attribute '{key}' must be at least {min}, got {v:?}")));
+            return Err(Error::graph(
+                self.node,
+                format!("attribute '{key}' must be at least {min}, got {v:?}"),
+            ));
         }
         Ok([v[0], v[1]])
     }
@@ -86,15 +114,22 @@ impl<'a> Attrs<'a> {
     /// Fails if the node has attributes nothing asked for.
     pub fn finish(self, op: &str) -> Result<()> {
         let used = self.used.borrow();
-        let mut unknown: Vec<&String> = self.map.keys().filter(|k| !used.contains(k.as_str())).collect();
+        let mut unknown: Vec<&String> = self
+            .map
+            .keys()
+            .filter(|k| !used.contains(k.as_str()))
+            .collect();
         unknown.sort();
         match unknown.first() {
             None => Ok(()),
-            Some(k) => Err(Error::graph(self.node, format!("{op}: unknown attribute '{k}' (known: {:?})", {
-                let mut u: Vec<&&str> = used.iter().collect();
-                u.sort();
-                u
-            }))),
+            Some(k) => Err(Error::graph(
+                self.node,
+                format!("{op}: unknown attribute '{k}' (known: {:?})", {
+                    let mut u: Vec<&&str> = used.iter().collect();
+                    u.sort();
+                    u
+                }),
+            )),
         }
     }
 }

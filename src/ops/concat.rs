@@ -26,7 +26,10 @@ impl Op for Concat {
         for (i, s) in inputs.iter().enumerate() {
             let [ni, ci, hi, wi] = nchw(s, &format!("input {i}"))?;
             if (ni, hi, wi) != (n, h, w) {
-                return Err(format!("input {i} is {s:?} but input 0 is {:?}: N, H and W must agree", inputs[0]));
+                return Err(format!(
+                    "input {i} is {s:?} but input 0 is {:?}: N, H and W must agree",
+                    inputs[0]
+                ));
             }
             c += ci;
         }
@@ -68,7 +71,10 @@ mod tests {
         let mut rng = Rng::fresh("concat_matches_reference");
         let (n, h, w) = (2, 3, 5);
         let chans = [1, 2, 5];
-        let ins: Vec<Tensor> = chans.iter().map(|&c| Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, -1.0, 1.0)).unwrap()).collect();
+        let ins: Vec<Tensor> = chans
+            .iter()
+            .map(|&c| Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, -1.0, 1.0)).unwrap())
+            .collect();
         let got = run_op("concat", json!({"axis": 1}), &[], &ins, 1).unwrap();
         let mut want = Vec::new();
         for b in 0..n {

@@ -99,7 +99,11 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let padding = attrs.pair("padding", 0, 0)?;
     let dilation = attrs.pair("dilation", 1, 1)?;
     let groups = attrs.usize("groups", 1)?;
-    let activation = attrs.choice("activation", &["none", "relu", "sigmoid", "softplus"], "none")?;
+    let activation = attrs.choice(
+        "activation",
+        &["none", "relu", "sigmoid", "softplus"],
+        "none",
+    )?;
     let beta = attrs.f32("softplus_beta", 1.0)?;
     let threshold = attrs.f32("softplus_threshold", 20.0)?;
     attrs.finish("conv2d")?;
@@ -110,17 +114,33 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         return Err(ctx.err("softplus_beta must not be 0"));
     }
 
-    let w = ctx.param_shaped("weight", &[None, None, None, None])?.ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
+    let w = ctx
+        .param_shaped("weight", &[None, None, None, None])?
+        .ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
     let [o, cg, kh, kw] = [w.shape[0], w.shape[1], w.shape[2], w.shape[3]];
     let weight_err = |msg: String| {
-        let name = ctx.node.params.get("weight").map(String::as_str).unwrap_or("weight");
-        Error::graph_tensor(Some(&ctx.node.name), name, format!("conv2d: parameter 'weight' {msg}"))
+        let name = ctx
+            .node
+            .params
+            .get("weight")
+            .map(String::as_str)
+            .unwrap_or("weight");
+        Error::graph_tensor(
+            Some(&ctx.node.name),
+            name,
+            format!("conv2d: parameter 'weight' {msg}"),
+        )
     };
     if o == 0 || cg == 0 || kh == 0 || kw == 0 {
-        return Err(weight_err(format!("has shape {:?}; every dim must be at least 1", w.shape)));
+        return Err(weight_err(format!(
+            "has shape {:?}; every dim must be at least 1",
+            w.shape
+        )));
     }
     if o % groups != 0 {
-        return Err(weight_err(format!("has {o} output channels, not divisible by groups = {groups}")));
+        return Err(weight_err(format!(
+            "has {o} output channels, not divisible by groups = {groups}"
+        )));
     }
     let bias = ctx.param_shaped("bias", &[Some(o)])?;
     let og = o / groups;
@@ -132,7 +152,9 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ov = 1;
     }
     if kh * kw * ov > CHUNK_VEC4 {
-        return Err(weight_err(format!("kernel {kh}x{kw} is too large (at most {CHUNK_VEC4} taps)")));
+        return Err(weight_err(format!(
+            "kernel {kh}x{kw} is too large (at most {CHUNK_VEC4} taps)"
+        )));
     }
     let ot = 4 * ov;
     let tpg = og.div_ceil(ot);
@@ -186,11 +208,24 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             ("WG", WG as f64),
         ]
     };
-    let entry = if registers { "conv2d_f32" } else { "conv2d_direct_f32" };
-    let kernel = Tiling { kernel: ctx.kernel(FAMILY, WGSL, entry, &constants(0, 1))?, rt: 1 };
+    let entry = if registers {
+        "conv2d_f32"
+    } else {
+        "conv2d_direct_f32"
+    };
+    let kernel = Tiling {
+        kernel: ctx.kernel(FAMILY, WGSL, entry, &constants(0, 1))?,
+        rt: 1,
+    };
     let kernel_x4 = match (x4, r2) {
-        (true, true) => Some(Tiling { kernel: ctx.kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?, rt: 2 }),
-        (true, false) => Some(Tiling { kernel: ctx.kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?, rt: 1 }),
+        (true, true) => Some(Tiling {
+            kernel: ctx.kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?,
+            rt: 2,
+        }),
+        (true, false) => Some(Tiling {
+            kernel: ctx.kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?,
+            rt: 1,
+        }),
         _ => None,
     };
     Ok(Box::new(Conv2d {
@@ -215,17 +250,31 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 /// Re-lays the weights `[O, cg, kh, kw]` out into 64 KiB uniform chunks: whole channel tiles
 /// while they fit, else one tile and a range of its input channels. Within a chunk:
 /// `[tile][ci][ky][kx][OT]`, zero past the group's channels.
-fn upload_chunks(ctx: &BuildCtx, w: &ParamTensor, groups: usize, tpg: usize, ov: usize) -> Result<Vec<Chunk>> {
+fn upload_chunks(
+    ctx: &BuildCtx,
+    w: &ParamTensor,
+    groups: usize,
+    tpg: usize,
+    ov: usize,
+) -> Result<Vec<Chunk>> {
     let [o, cg, kh, kw] = [w.shape[0], w.shape[1], w.shape[2], w.shape[3]];
     let (og, ot, taps) = (o / groups, 4 * ov, kh * kw);
     let per_ci = taps * ov;
-    let (tiles_per_chunk, cic) = if cg * per_ci <= CHUNK_VEC4 { (CHUNK_VEC4 / (cg * per_ci), cg) } else { (1, CHUNK_VEC4 / per_ci) };
+    let (tiles_per_chunk, cic) = if cg * per_ci <= CHUNK_VEC4 {
+        (CHUNK_VEC4 / (cg * per_ci), cg)
+    } else {
+        (1, CHUNK_VEC4 / per_ci)
+    };
     let total_tiles = groups * tpg;
     // As many chunks as needed, balanced.
     let tiles_per_chunk = total_tiles.div_ceil(total_tiles.div_ceil(tiles_per_chunk));
     let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
     if limit < (CHUNK_VEC4 * 16) as u64 {
-        return Err(Error::Limit { what: format!("uniform buffer for the weights of '{}'", ctx.node.name), needed: (CHUNK_VEC4 * 16) as u64, limit });
+        return Err(Error::Limit {
+            what: format!("uniform buffer for the weights of '{}'", ctx.node.name),
+            needed: (CHUNK_VEC4 * 16) as u64,
+            limit,
+        });
     }
     let mut chunks = Vec::new();
     for ct0 in (0..total_tiles).step_by(tiles_per_chunk) {
@@ -251,8 +300,16 @@ fn upload_chunks(ctx: &BuildCtx, w: &ParamTensor, groups: usize, tpg: usize, ov:
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
-            ctx.gpu.queue.write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
-            chunks.push(Chunk { buffer: Arc::new(buffer), ct0, tiles, ci0, cic: cn });
+            ctx.gpu
+                .queue
+                .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
+            chunks.push(Chunk {
+                buffer: Arc::new(buffer),
+                ct0,
+                tiles,
+                ci0,
+                cic: cn,
+            });
         }
     }
     Ok(chunks)
@@ -260,8 +317,22 @@ fn upload_chunks(ctx: &BuildCtx, w: &ParamTensor, groups: usize, tpg: usize, ov:
 
 impl Conv2d {
     fn out_hw(&self, h: usize, w: usize) -> std::result::Result<[usize; 2], String> {
-        let ho = window_out(h, self.k[0], self.stride[0], self.padding[0], self.dilation[0]).map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(w, self.k[1], self.stride[1], self.padding[1], self.dilation[1]).map_err(|e| format!("along W: {e}"))?;
+        let ho = window_out(
+            h,
+            self.k[0],
+            self.stride[0],
+            self.padding[0],
+            self.dilation[0],
+        )
+        .map_err(|e| format!("along H: {e}"))?;
+        let wo = window_out(
+            w,
+            self.k[1],
+            self.stride[1],
+            self.padding[1],
+            self.dilation[1],
+        )
+        .map_err(|e| format!("along W: {e}"))?;
         Ok([ho, wo])
     }
 }
@@ -332,7 +403,12 @@ impl Op for Conv2d {
                 Step::Dispatch {
                     kernel: tiling.kernel.clone(),
                     uniform,
-                    binds: vec![Bind::Input(0), Bind::Param(ch.buffer.clone()), Bind::Param(self.bias.clone()), Bind::Output(0)],
+                    binds: vec![
+                        Bind::Input(0),
+                        Bind::Param(ch.buffer.clone()),
+                        Bind::Param(self.bias.clone()),
+                        Bind::Output(0),
+                    ],
                     workgroups: [gx as u32, ch.tiles as u32, (n * zsplit) as u32],
                 }
             })
@@ -397,7 +473,9 @@ mod tests {
         let [n, c, h, wd] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
         let (o, cg, kh, kw) = (cs.o, c / cs.groups, cs.k[0], cs.k[1]);
         let og = o / cs.groups;
-        let out = |size: usize, a: usize| (size + 2 * cs.padding[a] - cs.dilation[a] * (cs.k[a] - 1) - 1) / cs.stride[a] + 1;
+        let out = |size: usize, a: usize| {
+            (size + 2 * cs.padding[a] - cs.dilation[a] * (cs.k[a] - 1) - 1) / cs.stride[a] + 1
+        };
         let (ho, wo) = (out(h, 0), out(wd, 1));
         let mut y = Tensor::zeros(vec![n, o, ho, wo]);
         for b_ in 0..n {
@@ -408,16 +486,20 @@ mod tests {
                         let mut s = b.map_or(0.0, |b| b.data[oc] as f64);
                         for ci in 0..cg {
                             for ky in 0..kh {
-                                let iy = (oy * cs.stride[0] + ky * cs.dilation[0]) as isize - cs.padding[0] as isize;
+                                let iy = (oy * cs.stride[0] + ky * cs.dilation[0]) as isize
+                                    - cs.padding[0] as isize;
                                 if iy < 0 || iy >= h as isize {
                                     continue;
                                 }
                                 for kx in 0..kw {
-                                    let ix = (ox * cs.stride[1] + kx * cs.dilation[1]) as isize - cs.padding[1] as isize;
+                                    let ix = (ox * cs.stride[1] + kx * cs.dilation[1]) as isize
+                                        - cs.padding[1] as isize;
                                     if ix < 0 || ix >= wd as isize {
                                         continue;
                                     }
-                                    let xv = x.data[((b_ * c + g * cg + ci) * h + iy as usize) * wd + ix as usize] as f64;
+                                    let xv = x.data[((b_ * c + g * cg + ci) * h + iy as usize) * wd
+                                        + ix as usize]
+                                        as f64;
                                     let wv = w.data[((oc * cg + ci) * kh + ky) * kw + kx] as f64;
                                     s += xv * wv;
                                 }
@@ -452,15 +534,27 @@ mod tests {
         let cg = cs.c / cs.groups;
         let fan_in = (cg * cs.k[0] * cs.k[1]) as f32;
         let bound = 1.0 / fan_in.sqrt();
-        let w = ParamTensor { shape: vec![cs.o, cg, cs.k[0], cs.k[1]], data: rng.vec(cs.o * cg * cs.k[0] * cs.k[1], -bound, bound) };
-        let b = cs.bias.then(|| ParamTensor { shape: vec![cs.o], data: rng.vec(cs.o, -0.5, 0.5) });
+        let w = ParamTensor {
+            shape: vec![cs.o, cg, cs.k[0], cs.k[1]],
+            data: rng.vec(cs.o * cg * cs.k[0] * cs.k[1], -bound, bound),
+        };
+        let b = cs.bias.then(|| ParamTensor {
+            shape: vec![cs.o],
+            data: rng.vec(cs.o, -0.5, 0.5),
+        });
         (w, b)
     }
 
     /// Runs `cs` on random inputs in ±`x_range` at its width and, when that is not a multiple
     /// of 4, at the next multiple of 4 too (the vec4 kernels); returns the worst relative L2
     /// error after asserting it is within `tol`. `inspect` sees each reference output.
-    fn check_with(cs: &Case, rng: &mut Rng, x_range: f32, tol: f64, inspect: &mut dyn FnMut(&Tensor)) -> f64 {
+    fn check_with(
+        cs: &Case,
+        rng: &mut Rng,
+        x_range: f32,
+        tol: f64,
+        inspect: &mut dyn FnMut(&Tensor),
+    ) -> f64 {
         let (w, b) = params_of(cs, rng);
         let mut params = vec![("weight", w.clone())];
         if let Some(b) = &b {
@@ -472,13 +566,38 @@ mod tests {
             widths.push(cs.w.next_multiple_of(4));
         }
         for wd in widths {
-            let cs = Case { w: wd, ..cs.clone() };
-            let x = Tensor::new(vec![cs.n, cs.c, cs.h, cs.w], rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range)).unwrap();
+            let cs = Case {
+                w: wd,
+                ..cs.clone()
+            };
+            let x = Tensor::new(
+                vec![cs.n, cs.c, cs.h, cs.w],
+                rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range),
+            )
+            .unwrap();
             let label = format!(
                 "N{} C{} {}x{} O{} k{:?} s{:?} p{:?} d{:?} g{} bias {} {}",
-                cs.n, cs.c, cs.h, cs.w, cs.o, cs.k, cs.stride, cs.padding, cs.dilation, cs.groups, cs.bias, cs.act
+                cs.n,
+                cs.c,
+                cs.h,
+                cs.w,
+                cs.o,
+                cs.k,
+                cs.stride,
+                cs.padding,
+                cs.dilation,
+                cs.groups,
+                cs.bias,
+                cs.act
             );
-            let got = run_op("conv2d", attrs_of(&cs), &params, std::slice::from_ref(&x), 1).unwrap_or_else(|e| panic!("{label}: {e}"));
+            let got = run_op(
+                "conv2d",
+                attrs_of(&cs),
+                &params,
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap_or_else(|e| panic!("{label}: {e}"));
             let want = reference(&cs, &x, &w, b.as_ref());
             inspect(&want);
             assert_close(&label, &got[0], &want, tol);
@@ -496,7 +615,10 @@ mod tests {
         for cs in cases {
             worst = worst.max(check(cs, rng, 1e-5));
         }
-        eprintln!("{test}: {} cases, worst relative L2 error {worst:.2e}", cases.len());
+        eprintln!(
+            "{test}: {} cases, worst relative L2 error {worst:.2e}",
+            cases.len()
+        );
     }
 
     /// Kernel sizes 1 to 7 and channel counts 1 to 33 both ways, batch 2, with and without bias.
@@ -551,7 +673,11 @@ mod tests {
         cs.dilation = [2, 1];
         cs.padding = [2, 1];
         cases.push(cs);
-        check_all("conv2d_strided_dilated_padded_match_reference", &cases, &mut rng);
+        check_all(
+            "conv2d_strided_dilated_padded_match_reference",
+            &cases,
+            &mut rng,
+        );
     }
 
     /// Groups 2 (several channel tiles per group) and depthwise; 1x1 inputs, outputs narrower
@@ -601,14 +727,23 @@ mod tests {
         cs.dilation = [1, 16];
         cs.padding = [1, 16];
         cases.push(cs);
-        check_all("conv2d_groups_and_odd_shapes_match_reference", &cases, &mut rng);
+        check_all(
+            "conv2d_groups_and_odd_shapes_match_reference",
+            &cases,
+            &mut rng,
+        );
     }
 
     #[test]
     fn conv2d_activations_match_reference() {
         let mut rng = Rng::fresh("conv2d_activations_match_reference");
         let mut worst = 0f64;
-        for (act, beta, threshold) in [("relu", 1.0, 20.0), ("sigmoid", 1.0, 20.0), ("softplus", 1.0, 2.0), ("softplus", 10.0, 20.0)] {
+        for (act, beta, threshold) in [
+            ("relu", 1.0, 20.0),
+            ("sigmoid", 1.0, 20.0),
+            ("softplus", 1.0, 2.0),
+            ("softplus", 10.0, 20.0),
+        ] {
             let mut cs = case(2, 5, 7, 13, 9, 3);
             cs.padding = [1, 1];
             cs.act = act;
@@ -660,24 +795,48 @@ mod tests {
             let mut cs = case(1, c, 12, w, o, 3);
             cs.padding = [1, 1];
             cs.bias = false;
-            let mut wt = ParamTensor { shape: vec![o, c, 3, 3], data: rng.vec(o * c * 9, 0.5, 1.0) };
+            let mut wt = ParamTensor {
+                shape: vec![o, c, 3, 3],
+                data: rng.vec(o * c * 9, 0.5, 1.0),
+            };
             for (i, v) in wt.data.iter_mut().enumerate() {
                 if (i / 9) % c >= c / 2 {
                     *v = -*v;
                 }
             }
             let x = Tensor::new(vec![1, c, 12, w], rng.vec(c * 12 * w, 0.5, 1.5)).unwrap();
-            let got = run_op("conv2d", attrs_of(&cs), &[("weight", wt.clone())], std::slice::from_ref(&x), 1).unwrap();
+            let got = run_op(
+                "conv2d",
+                attrs_of(&cs),
+                &[("weight", wt.clone())],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
             let want = reference(&cs, &x, &wt, None);
             // The rms error in units of f32::EPSILON x the mean sum of the products' magnitudes
             // (x > 0): about 0.5 summing per channel, 1.4 with one running sum.
-            let wabs = ParamTensor { shape: wt.shape.clone(), data: wt.data.iter().map(|v| v.abs()).collect() };
+            let wabs = ParamTensor {
+                shape: wt.shape.clone(),
+                data: wt.data.iter().map(|v| v.abs()).collect(),
+            };
             let mags = reference(&cs, &x, &wabs, None);
             let n = want.data.len() as f64;
-            let rms = (got[0].data.iter().zip(&want.data).map(|(&g, &r)| (g as f64 - r as f64).powi(2)).sum::<f64>() / n).sqrt();
+            let rms = (got[0]
+                .data
+                .iter()
+                .zip(&want.data)
+                .map(|(&g, &r)| (g as f64 - r as f64).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt();
             let unit = mags.data.iter().map(|&v| v as f64).sum::<f64>() / n * f32::EPSILON as f64;
             eprintln!("conv2d_cancelling_channel_sums_stay_precise W {w}: rms error {rms:.3e} = {:.2} units", rms / unit);
-            assert!(rms / unit < 0.8, "W {w}: rms error {rms:.3e} is {:.2} x eps x mean sum |w x| (want < 0.8)", rms / unit);
+            assert!(
+                rms / unit < 0.8,
+                "W {w}: rms error {rms:.3e} is {:.2} x eps x mean sum |w x| (want < 0.8)",
+                rms / unit
+            );
         }
     }
 
@@ -686,21 +845,61 @@ mod tests {
         let mut rng = Rng::fresh("conv2d_rejects_wrong_weight_shape");
         let x = Tensor::new(vec![1, 4, 5, 5], rng.vec(100, -1.0, 1.0)).unwrap();
         // Input channels do not match the weight's.
-        let w = ParamTensor { shape: vec![2, 3, 3, 3], data: vec![0.1; 54] };
-        let e = run_op("conv2d", json!({}), &[("weight", w)], std::slice::from_ref(&x), 1).expect_err("channel mismatch accepted");
+        let w = ParamTensor {
+            shape: vec![2, 3, 3, 3],
+            data: vec![0.1; 54],
+        };
+        let e = run_op(
+            "conv2d",
+            json!({}),
+            &[("weight", w)],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("channel mismatch accepted");
         assert!(e.to_string().contains("weight"), "{e}");
         // Not 4-D.
-        let w = ParamTensor { shape: vec![2, 4, 3], data: vec![0.1; 24] };
-        let e = run_op("conv2d", json!({}), &[("weight", w)], std::slice::from_ref(&x), 1).expect_err("3-D weight accepted");
+        let w = ParamTensor {
+            shape: vec![2, 4, 3],
+            data: vec![0.1; 24],
+        };
+        let e = run_op(
+            "conv2d",
+            json!({}),
+            &[("weight", w)],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("3-D weight accepted");
         assert!(e.to_string().contains("weight"), "{e}");
         // Bias of the wrong length.
-        let w = ParamTensor { shape: vec![2, 4, 3, 3], data: vec![0.1; 72] };
-        let b = ParamTensor { shape: vec![3], data: vec![0.0; 3] };
-        let e = run_op("conv2d", json!({}), &[("weight", w.clone()), ("bias", b)], std::slice::from_ref(&x), 1).expect_err("bad bias accepted");
+        let w = ParamTensor {
+            shape: vec![2, 4, 3, 3],
+            data: vec![0.1; 72],
+        };
+        let b = ParamTensor {
+            shape: vec![3],
+            data: vec![0.0; 3],
+        };
+        let e = run_op(
+            "conv2d",
+            json!({}),
+            &[("weight", w.clone()), ("bias", b)],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("bad bias accepted");
         assert!(e.to_string().contains("bias"), "{e}");
         // Window larger than the padded input.
         let x = Tensor::new(vec![1, 4, 2, 5], rng.vec(40, -1.0, 1.0)).unwrap();
-        let e = run_op("conv2d", json!({}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("window larger than input accepted");
+        let e = run_op(
+            "conv2d",
+            json!({}),
+            &[("weight", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("window larger than input accepted");
         assert!(e.to_string().contains("window"), "{e}");
         // Input not 4-D.
         let mut g = testing::one_node_graph("conv2d", 1, 1, json!({}), &[("weight", w)]);
@@ -713,23 +912,85 @@ mod tests {
     #[test]
     fn conv2d_rejects_bad_attributes() {
         let x = Tensor::new(vec![1, 4, 5, 5], vec![0.5; 100]).unwrap();
-        let w = ParamTensor { shape: vec![2, 4, 3, 3], data: vec![0.1; 72] };
-        let e = run_op("conv2d", json!({"kernel_size": [3, 3]}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown attribute accepted");
+        let w = ParamTensor {
+            shape: vec![2, 4, 3, 3],
+            data: vec![0.1; 72],
+        };
+        let e = run_op(
+            "conv2d",
+            json!({"kernel_size": [3, 3]}),
+            &[("weight", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("unknown attribute accepted");
         assert!(e.to_string().contains("kernel_size"), "{e}");
-        let e = run_op("conv2d", json!({"activation": "tanh"}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown activation accepted");
+        let e = run_op(
+            "conv2d",
+            json!({"activation": "tanh"}),
+            &[("weight", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("unknown activation accepted");
         assert!(e.to_string().contains("activation"), "{e}");
-        let e = run_op("conv2d", json!({"stride": [0, 1]}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("stride 0 accepted");
+        let e = run_op(
+            "conv2d",
+            json!({"stride": [0, 1]}),
+            &[("weight", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("stride 0 accepted");
         assert!(e.to_string().contains("stride"), "{e}");
         // Groups not dividing the output channels (3 of 2) or the input channels (4 of 3).
-        let e = run_op("conv2d", json!({"groups": 3}), &[("weight", ParamTensor { shape: vec![2, 1, 3, 3], data: vec![0.1; 18] })], std::slice::from_ref(&x), 1)
-            .expect_err("groups not dividing O accepted");
+        let e = run_op(
+            "conv2d",
+            json!({"groups": 3}),
+            &[(
+                "weight",
+                ParamTensor {
+                    shape: vec![2, 1, 3, 3],
+                    data: vec![0.1; 18],
+                },
+            )],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("groups not dividing O accepted");
         assert!(e.to_string().contains("groups"), "{e}");
-        let e = run_op("conv2d", json!({"groups": 3}), &[("weight", ParamTensor { shape: vec![3, 1, 3, 3], data: vec![0.1; 27] })], std::slice::from_ref(&x), 1)
-            .expect_err("groups not dividing C accepted");
+        let e = run_op(
+            "conv2d",
+            json!({"groups": 3}),
+            &[(
+                "weight",
+                ParamTensor {
+                    shape: vec![3, 1, 3, 3],
+                    data: vec![0.1; 27],
+                },
+            )],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("groups not dividing C accepted");
         assert!(e.to_string().contains("groups"), "{e}");
-        let e = run_op("conv2d", json!({"groups": 0}), &[("weight", w.clone())], std::slice::from_ref(&x), 1).expect_err("groups 0 accepted");
+        let e = run_op(
+            "conv2d",
+            json!({"groups": 0}),
+            &[("weight", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("groups 0 accepted");
         assert!(e.to_string().contains("groups"), "{e}");
-        let e = run_op("conv2d", json!({}), &[("weight", w.clone()), ("scale", w.clone())], std::slice::from_ref(&x), 1).expect_err("unknown param accepted");
+        let e = run_op(
+            "conv2d",
+            json!({}),
+            &[("weight", w.clone()), ("scale", w.clone())],
+            std::slice::from_ref(&x),
+            1,
+        )
+        .expect_err("unknown param accepted");
         assert!(e.to_string().contains("scale"), "{e}");
     }
 
@@ -743,37 +1004,96 @@ mod tests {
         let (w, b) = params_of(&cs, &mut rng);
         let b = b.unwrap();
         let o = cs.o;
-        let p = |rng: &mut Rng, lo, hi| ParamTensor { shape: vec![o], data: rng.vec(o, lo, hi) };
-        let (gamma, beta, mean, var) = (p(&mut rng, 0.5, 2.0), p(&mut rng, -1.0, 1.0), p(&mut rng, -1.0, 1.0), p(&mut rng, 0.1, 3.0));
+        let p = |rng: &mut Rng, lo, hi| ParamTensor {
+            shape: vec![o],
+            data: rng.vec(o, lo, hi),
+        };
+        let (gamma, beta, mean, var) = (
+            p(&mut rng, 0.5, 2.0),
+            p(&mut rng, -1.0, 1.0),
+            p(&mut rng, -1.0, 1.0),
+            p(&mut rng, 0.1, 3.0),
+        );
         let sym = |s: &str| Dim::Sym(s.into());
-        let vi = |name: &str| ValueInfo { name: name.into(), dtype: "f32".into(), shape: vec![sym("N"), sym(&format!("{name}_c")), sym(&format!("{name}_h")), sym(&format!("{name}_w"))] };
-        let node = |name: &str, op: &str, i: &str, o: &str, attrs: serde_json::Value, params: &[(&str, &str)]| NodeSpec {
+        let vi = |name: &str| ValueInfo {
+            name: name.into(),
+            dtype: "f32".into(),
+            shape: vec![
+                sym("N"),
+                sym(&format!("{name}_c")),
+                sym(&format!("{name}_h")),
+                sym(&format!("{name}_w")),
+            ],
+        };
+        let node = |name: &str,
+                    op: &str,
+                    i: &str,
+                    o: &str,
+                    attrs: serde_json::Value,
+                    params: &[(&str, &str)]| NodeSpec {
             name: name.into(),
             op: op.into(),
             inputs: vec![i.into()],
             outputs: vec![o.into()],
             attrs: attrs.as_object().cloned().unwrap_or_default(),
-            params: params.iter().map(|(r, t)| (r.to_string(), t.to_string())).collect(),
+            params: params
+                .iter()
+                .map(|(r, t)| (r.to_string(), t.to_string()))
+                .collect(),
         };
         let graph = Graph {
             provenance: serde_json::Value::Null,
             inputs: vec![vi("x")],
             outputs: vec![vi("y")],
             nodes: vec![
-                node("conv", "conv2d", "x", "t0", json!({"padding": [1, 1]}), &[("weight", "conv.w"), ("bias", "conv.b")]),
-                node("bn", "batch_norm", "t0", "t1", json!({}), &[("weight", "bn.g"), ("bias", "bn.b"), ("running_mean", "bn.m"), ("running_var", "bn.v")]),
+                node(
+                    "conv",
+                    "conv2d",
+                    "x",
+                    "t0",
+                    json!({"padding": [1, 1]}),
+                    &[("weight", "conv.w"), ("bias", "conv.b")],
+                ),
+                node(
+                    "bn",
+                    "batch_norm",
+                    "t0",
+                    "t1",
+                    json!({}),
+                    &[
+                        ("weight", "bn.g"),
+                        ("bias", "bn.b"),
+                        ("running_mean", "bn.m"),
+                        ("running_var", "bn.v"),
+                    ],
+                ),
                 node("act", "relu", "t1", "y", json!({}), &[]),
             ],
-            params: [("conv.w", w.clone()), ("conv.b", b.clone()), ("bn.g", gamma.clone()), ("bn.b", beta.clone()), ("bn.m", mean.clone()), ("bn.v", var.clone())]
-                .into_iter()
-                .map(|(n, t)| (n.to_string(), t))
-                .collect(),
+            params: [
+                ("conv.w", w.clone()),
+                ("conv.b", b.clone()),
+                ("bn.g", gamma.clone()),
+                ("bn.b", beta.clone()),
+                ("bn.m", mean.clone()),
+                ("bn.v", var.clone()),
+            ]
+            .into_iter()
+            .map(|(n, t)| (n.to_string(), t))
+            .collect(),
         };
         let model = Model::from_graph(&testing::gpu(), graph.clone(), "t").unwrap();
-        assert_eq!(model.nodes.len(), 1, "conv2d -> batch_norm -> relu should fold into one node");
+        assert_eq!(
+            model.nodes.len(),
+            1,
+            "conv2d -> batch_norm -> relu should fold into one node"
+        );
         assert_eq!(model.nodes[0].op_name, "conv2d");
 
-        let x = Tensor::new(vec![cs.n, cs.c, cs.h, cs.w], rng.vec(cs.n * cs.c * cs.h * cs.w, -1.0, 1.0)).unwrap();
+        let x = Tensor::new(
+            vec![cs.n, cs.c, cs.h, cs.w],
+            rng.vec(cs.n * cs.c * cs.h * cs.w, -1.0, 1.0),
+        )
+        .unwrap();
         let got = testing::run_graph(graph, std::slice::from_ref(&x)).unwrap();
         let mut want = reference(&cs, &x, &w, Some(&b));
         let plane = want.shape[2] * want.shape[3];
@@ -788,8 +1108,17 @@ mod tests {
     #[test]
     fn conv2d_flops() {
         let x = Tensor::new(vec![2, 4, 5, 5], vec![0.5; 200]).unwrap();
-        let w = ParamTensor { shape: vec![6, 2, 3, 3], data: vec![0.1; 108] };
-        let g = testing::one_node_graph("conv2d", 1, 1, json!({"groups": 2, "padding": [1, 1]}), &[("weight", w)]);
+        let w = ParamTensor {
+            shape: vec![6, 2, 3, 3],
+            data: vec![0.1; 108],
+        };
+        let g = testing::one_node_graph(
+            "conv2d",
+            1,
+            1,
+            json!({"groups": 2, "padding": [1, 1]}),
+            &[("weight", w)],
+        );
         let model = Model::from_graph(&testing::gpu(), g, "t").unwrap();
         let f = model.flops(&[("in0".into(), x.shape.clone())]).unwrap();
         assert_eq!(f, 2 * 2 * 6 * 25 * 2 * 9);

@@ -38,7 +38,11 @@ pub fn build_invert_valid(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let threshold = finite(ctx, "threshold", attrs.f32("threshold", 0.1)?)?;
     let max = finite(ctx, "max", attrs.f32("max", 100.0)?)?;
     attrs.finish("invert_valid")?;
-    Ok(Box::new(InvertValid { kernel: ctx.kernel(FAMILY, WGSL, "invert_valid_f32", &[])?, threshold, max }))
+    Ok(Box::new(InvertValid {
+        kernel: ctx.kernel(FAMILY, WGSL, "invert_valid_f32", &[])?,
+        threshold,
+        max,
+    }))
 }
 
 impl Op for InvertValid {
@@ -92,7 +96,10 @@ impl Op for Select {
         const NAMES: [&str; 4] = ["x", "y", "cond", "mask"];
         for (k, s) in inputs.iter().enumerate().skip(1) {
             if *s != inputs[0] {
-                return Err(format!("{} {s:?} must have the shape of x {:?}", NAMES[k], inputs[0]));
+                return Err(format!(
+                    "{} {s:?} must have the shape of x {:?}",
+                    NAMES[k], inputs[0]
+                ));
             }
         }
         Ok(vec![inputs[0].clone()])
@@ -102,11 +109,24 @@ impl Op for Select {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let n = numel(&inputs[0]);
-        let cond = if self.n_inputs >= 3 { Bind::Input(2) } else { Bind::Input(0) };
-        let mask = if self.n_inputs == 4 { Bind::Input(3) } else { Bind::Input(0) };
+        let cond = if self.n_inputs >= 3 {
+            Bind::Input(2)
+        } else {
+            Bind::Input(0)
+        };
+        let mask = if self.n_inputs == 4 {
+            Bind::Input(3)
+        } else {
+            Bind::Input(0)
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, self.replace_valid as u32, fbits(self.threshold), (self.n_inputs == 4) as u32],
+            uniform: vec![
+                n as u32,
+                self.replace_valid as u32,
+                fbits(self.threshold),
+                (self.n_inputs == 4) as u32,
+            ],
             binds: vec![Bind::Input(0), Bind::Input(1), cond, mask, Bind::Output(0)],
             workgroups: grid_1d(n, WG),
         }]
@@ -132,7 +152,11 @@ pub fn build_column_fill_up(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let threshold = finite(ctx, "threshold", attrs.f32("threshold", 0.1)?)?;
     let mode = attrs.choice("mode", &["value", "mask"], "value")?;
     attrs.finish("column_fill_up")?;
-    Ok(Box::new(ColumnFillUp { kernel: ctx.kernel(FAMILY, WGSL, "column_fill_up_f32", &[])?, mask: mode == "mask", threshold }))
+    Ok(Box::new(ColumnFillUp {
+        kernel: ctx.kernel(FAMILY, WGSL, "column_fill_up_f32", &[])?,
+        mask: mode == "mask",
+        threshold,
+    }))
 }
 
 impl Op for ColumnFillUp {
@@ -148,7 +172,16 @@ impl Op for ColumnFillUp {
         let columns = n * c * w;
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![columns as u32, h as u32, w as u32, self.mask as u32, fbits(self.threshold), 0, 0, 0],
+            uniform: vec![
+                columns as u32,
+                h as u32,
+                w as u32,
+                self.mask as u32,
+                fbits(self.threshold),
+                0,
+                0,
+                0,
+            ],
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(columns, WG_COLS),
         }]
@@ -170,8 +203,18 @@ mod tests {
 
     fn exact(case: &str, got: &Tensor, want: &Tensor) {
         assert_eq!(got.shape, want.shape, "{case}: shape");
-        let bad = got.data.iter().zip(&want.data).position(|(a, b)| a.to_bits() != b.to_bits());
-        assert!(bad.is_none(), "{case}: first mismatch at {} (got {}, want {})", bad.unwrap(), got.data[bad.unwrap()], want.data[bad.unwrap()]);
+        let bad = got
+            .data
+            .iter()
+            .zip(&want.data)
+            .position(|(a, b)| a.to_bits() != b.to_bits());
+        assert!(
+            bad.is_none(),
+            "{case}: first mismatch at {} (got {}, want {})",
+            bad.unwrap(),
+            got.data[bad.unwrap()],
+            want.data[bad.unwrap()]
+        );
     }
 
     #[test]
@@ -179,10 +222,31 @@ mod tests {
         let mut rng = Rng::fresh("invert_valid_matches_reference");
         for shape in SHAPES {
             let x = sparse(&mut rng, &shape, 0.5);
-            for (attrs, thr, max) in [(json!({}), 0.1f32, 100.0f32), (json!({"threshold": 20.0, "max": 80.0}), 20.0, 80.0)] {
-                let got = run_op("invert_valid", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                let want = Tensor::new(x.shape.clone(), x.data.iter().map(|&v| if v > thr { max - v } else { v }).collect()).unwrap();
-                exact(&format!("invert_valid {attrs} on {shape:?}"), &got[0], &want);
+            for (attrs, thr, max) in [
+                (json!({}), 0.1f32, 100.0f32),
+                (json!({"threshold": 20.0, "max": 80.0}), 20.0, 80.0),
+            ] {
+                let got = run_op(
+                    "invert_valid",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
+                let want = Tensor::new(
+                    x.shape.clone(),
+                    x.data
+                        .iter()
+                        .map(|&v| if v > thr { max - v } else { v })
+                        .collect(),
+                )
+                .unwrap();
+                exact(
+                    &format!("invert_valid {attrs} on {shape:?}"),
+                    &got[0],
+                    &want,
+                );
             }
         }
     }
@@ -195,15 +259,30 @@ mod tests {
             let y = sparse(&mut rng, &shape, 0.9);
             let cond = sparse(&mut rng, &shape, 0.5);
             let n: usize = shape.iter().product();
-            let mask = Tensor::new(shape.to_vec(), (0..n).map(|_| (rng.uniform() < 0.5) as u8 as f32).collect()).unwrap();
+            let mask = Tensor::new(
+                shape.to_vec(),
+                (0..n).map(|_| (rng.uniform() < 0.5) as u8 as f32).collect(),
+            )
+            .unwrap();
             for mode in ["fill_empty", "replace_valid"] {
                 for k in 2..=4 {
                     let inputs = [x.clone(), y.clone(), cond.clone(), mask.clone()];
-                    let got = run_op("select", json!({"mode": mode, "threshold": 0.5}), &[], &inputs[..k], 1).unwrap();
+                    let got = run_op(
+                        "select",
+                        json!({"mode": mode, "threshold": 0.5}),
+                        &[],
+                        &inputs[..k],
+                        1,
+                    )
+                    .unwrap();
                     let c = if k >= 3 { &cond } else { &x };
                     let want: Vec<f32> = (0..n)
                         .map(|i| {
-                            let test = if mode == "fill_empty" { c.data[i] < 0.5 } else { c.data[i] > 0.5 };
+                            let test = if mode == "fill_empty" {
+                                c.data[i] < 0.5
+                            } else {
+                                c.data[i] > 0.5
+                            };
                             if test && (k < 4 || mask.data[i] != 0.0) {
                                 y.data[i]
                             } else {
@@ -211,7 +290,11 @@ mod tests {
                             }
                         })
                         .collect();
-                    exact(&format!("select {mode} with {k} inputs on {shape:?}"), &got[0], &Tensor::new(shape.to_vec(), want).unwrap());
+                    exact(
+                        &format!("select {mode} with {k} inputs on {shape:?}"),
+                        &got[0],
+                        &Tensor::new(shape.to_vec(), want).unwrap(),
+                    );
                 }
             }
         }
@@ -249,9 +332,24 @@ mod tests {
             // Sparse enough that some columns are empty; negative values below the threshold too.
             let n: usize = shape.iter().product();
             let x = Tensor::new(shape.to_vec(), rng.sparse(n, 0.15, -1.0, 50.0)).unwrap();
-            for (attrs, thr, mask) in [(json!({}), 0.1, false), (json!({"mode": "mask"}), 0.1, true), (json!({"threshold": 10.0}), 10.0, false)] {
-                let got = run_op("column_fill_up", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                exact(&format!("column_fill_up {attrs} on {shape:?}"), &got[0], &column_ref(&x, thr, mask));
+            for (attrs, thr, mask) in [
+                (json!({}), 0.1, false),
+                (json!({"mode": "mask"}), 0.1, true),
+                (json!({"threshold": 10.0}), 10.0, false),
+            ] {
+                let got = run_op(
+                    "column_fill_up",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
+                exact(
+                    &format!("column_fill_up {attrs} on {shape:?}"),
+                    &got[0],
+                    &column_ref(&x, thr, mask),
+                );
             }
         }
     }
@@ -261,25 +359,54 @@ mod tests {
         let x = Tensor::zeros(vec![1, 1, 4, 4]);
         let bad = [
             ("invert_valid", json!({"max": "far"}), "max"),
-            ("invert_valid", json!({"maximum": 100.0}), "unknown attribute"),
+            (
+                "invert_valid",
+                json!({"maximum": 100.0}),
+                "unknown attribute",
+            ),
             ("select", json!({"mode": "fill"}), "mode"),
             ("select", json!({"threshold": true}), "threshold"),
             ("column_fill_up", json!({"mode": "down"}), "mode"),
             ("column_fill_up", json!({"value": 1.0}), "unknown attribute"),
         ];
         for (op, attrs, want) in bad {
-            let inputs = if op == "select" { vec![x.clone(), x.clone()] } else { vec![x.clone()] };
-            let e = run_op(op, attrs.clone(), &[], &inputs, 1).err().unwrap_or_else(|| panic!("{op} {attrs} accepted"));
-            assert!(e.to_string().contains(want), "{op} {attrs}: '{e}' does not mention '{want}'");
+            let inputs = if op == "select" {
+                vec![x.clone(), x.clone()]
+            } else {
+                vec![x.clone()]
+            };
+            let e = run_op(op, attrs.clone(), &[], &inputs, 1)
+                .err()
+                .unwrap_or_else(|| panic!("{op} {attrs} accepted"));
+            assert!(
+                e.to_string().contains(want),
+                "{op} {attrs}: '{e}' does not mention '{want}'"
+            );
         }
-        let e = run_op("select", json!({}), &[], std::slice::from_ref(&x), 1).expect_err("select with one input accepted");
+        let e = run_op("select", json!({}), &[], std::slice::from_ref(&x), 1)
+            .expect_err("select with one input accepted");
         assert!(e.to_string().contains("inputs"), "{e}");
-        let e = run_op("select", json!({}), &[], &[x.clone(), x.clone(), x.clone(), x.clone(), x.clone()], 1).expect_err("select with five inputs accepted");
+        let e = run_op(
+            "select",
+            json!({}),
+            &[],
+            &[x.clone(), x.clone(), x.clone(), x.clone(), x.clone()],
+            1,
+        )
+        .expect_err("select with five inputs accepted");
         assert!(e.to_string().contains("inputs"), "{e}");
         let small = Tensor::zeros(vec![1, 1, 4, 3]);
-        let e = run_op("select", json!({}), &[], &[x.clone(), small.clone()], 1).expect_err("select of mismatched shapes accepted");
+        let e = run_op("select", json!({}), &[], &[x.clone(), small.clone()], 1)
+            .expect_err("select of mismatched shapes accepted");
         assert!(e.to_string().contains("shape of x"), "{e}");
-        let e = run_op("select", json!({}), &[], &[x.clone(), x.clone(), x.clone(), small], 1).expect_err("mask of another shape accepted");
+        let e = run_op(
+            "select",
+            json!({}),
+            &[],
+            &[x.clone(), x.clone(), x.clone(), small],
+            1,
+        )
+        .expect_err("mask of another shape accepted");
         assert!(e.to_string().contains("mask"), "{e}");
     }
 }

@@ -82,7 +82,11 @@ fn broadcast_strides(shape: &[usize], out: &[usize]) -> [u32; 4] {
     let mut strides = [0u32; 4];
     let mut acc = 1usize;
     for i in (0..shape.len()).rev() {
-        strides[pad + i] = if shape[i] == 1 && out[i] != 1 { 0 } else { acc as u32 };
+        strides[pad + i] = if shape[i] == 1 && out[i] != 1 {
+            0
+        } else {
+            acc as u32
+        };
         acc *= shape[i];
     }
     strides
@@ -92,7 +96,9 @@ impl Op for Binary {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let (a, b) = (&inputs[0], &inputs[1]);
         if a.len() != b.len() || a.is_empty() || a.len() > 4 {
-            return Err(format!("operands must have the same rank (1 to 4), got {a:?} and {b:?}"));
+            return Err(format!(
+                "operands must have the same rank (1 to 4), got {a:?} and {b:?}"
+            ));
         }
         let mut out = Vec::with_capacity(a.len());
         for (i, (&x, &y)) in a.iter().zip(b.iter()).enumerate() {
@@ -142,14 +148,28 @@ pub fn build_batch_norm(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let eps = attrs.f32("eps", 1e-5)? as f64;
     attrs.finish("batch_norm")?;
-    let (_, gamma) = ctx.param("weight").ok_or_else(|| ctx.err("missing weight"))?;
+    let (_, gamma) = ctx
+        .param("weight")
+        .ok_or_else(|| ctx.err("missing weight"))?;
     let c = gamma.data.len();
     let get = |role: &str| -> Result<Vec<f32>> {
-        Ok(ctx.param_shaped(role, &[Some(c)])?.map(|p| p.data.clone()).unwrap_or_default())
+        Ok(ctx
+            .param_shaped(role, &[Some(c)])?
+            .map(|p| p.data.clone())
+            .unwrap_or_default())
     };
-    let (gamma, beta, mean, var) = (get("weight")?, get("bias")?, get("running_mean")?, get("running_var")?);
-    let scale: Vec<f32> = (0..c).map(|i| (gamma[i] as f64 / (var[i] as f64 + eps).sqrt()) as f32).collect();
-    let shift: Vec<f32> = (0..c).map(|i| (beta[i] as f64 - mean[i] as f64 * scale[i] as f64) as f32).collect();
+    let (gamma, beta, mean, var) = (
+        get("weight")?,
+        get("bias")?,
+        get("running_mean")?,
+        get("running_var")?,
+    );
+    let scale: Vec<f32> = (0..c)
+        .map(|i| (gamma[i] as f64 / (var[i] as f64 + eps).sqrt()) as f32)
+        .collect();
+    let shift: Vec<f32> = (0..c)
+        .map(|i| (beta[i] as f64 - mean[i] as f64 * scale[i] as f64) as f32)
+        .collect();
     Ok(Box::new(ChannelAffine {
         kernel: ctx.kernel(FAMILY, WGSL, "channel_affine_f32", &[])?,
         channels: c,
@@ -176,7 +196,12 @@ impl Op for ChannelAffine {
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
             uniform: vec![n as u32, self.channels as u32, plane.max(1) as u32, 0],
-            binds: vec![Bind::Input(0), Bind::Param(self.scale.clone()), Bind::Param(self.shift.clone()), Bind::Output(0)],
+            binds: vec![
+                Bind::Input(0),
+                Bind::Param(self.scale.clone()),
+                Bind::Param(self.shift.clone()),
+                Bind::Output(0),
+            ],
             workgroups: grid_1d(n, 256),
         }]
     }
@@ -205,11 +230,31 @@ mod tests {
         let x = Tensor::new(shape.clone(), rng.vec(2 * 3 * 7 * 13, -4.0, 4.0)).unwrap();
         let cases: Vec<(&str, serde_json::Value, Box<dyn Fn(f32) -> f32>)> = vec![
             ("relu", json!({}), Box::new(|v: f32| v.max(0.0))),
-            ("sigmoid", json!({}), Box::new(|v: f32| (1.0 / (1.0 + (-(v as f64)).exp())) as f32)),
-            ("softplus", json!({"beta": 10.0, "threshold": 20.0}), Box::new(|v| softplus_ref(v, 10.0, 20.0))),
-            ("softplus", json!({}), Box::new(|v| softplus_ref(v, 1.0, 20.0))),
-            ("greater", json!({"value": 0.5}), Box::new(|v| if v > 0.5 { 1.0 } else { 0.0 })),
-            ("scale", json!({"factor": 0.25, "offset": -1.0}), Box::new(|v| v * 0.25 - 1.0)),
+            (
+                "sigmoid",
+                json!({}),
+                Box::new(|v: f32| (1.0 / (1.0 + (-(v as f64)).exp())) as f32),
+            ),
+            (
+                "softplus",
+                json!({"beta": 10.0, "threshold": 20.0}),
+                Box::new(|v| softplus_ref(v, 10.0, 20.0)),
+            ),
+            (
+                "softplus",
+                json!({}),
+                Box::new(|v| softplus_ref(v, 1.0, 20.0)),
+            ),
+            (
+                "greater",
+                json!({"value": 0.5}),
+                Box::new(|v| if v > 0.5 { 1.0 } else { 0.0 }),
+            ),
+            (
+                "scale",
+                json!({"factor": 0.25, "offset": -1.0}),
+                Box::new(|v| v * 0.25 - 1.0),
+            ),
         ];
         for (op, attrs, f) in cases {
             let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
@@ -223,13 +268,19 @@ mod tests {
         let mut rng = Rng::fresh("binary_broadcast_matches_reference");
         let a = Tensor::new(vec![2, 5, 3, 7], rng.vec(210, -2.0, 2.0)).unwrap();
         let b = Tensor::new(vec![2, 1, 3, 7], rng.vec(42, 0.5, 2.0)).unwrap();
-        for (op, f) in [("add", (|x, y| x + y) as fn(f32, f32) -> f32), ("sub", |x, y| x - y), ("mul", |x, y| x * y), ("div", |x, y| x / y)] {
+        for (op, f) in [
+            ("add", (|x, y| x + y) as fn(f32, f32) -> f32),
+            ("sub", |x, y| x - y),
+            ("mul", |x, y| x * y),
+            ("div", |x, y| x / y),
+        ] {
             let got = run_op(op, json!({}), &[], &[a.clone(), b.clone()], 1).unwrap();
             let mut want = Tensor::zeros(vec![2, 5, 3, 7]);
             for n in 0..2 {
                 for c in 0..5 {
                     for p in 0..21 {
-                        want.data[(n * 5 + c) * 21 + p] = f(a.data[(n * 5 + c) * 21 + p], b.data[n * 21 + p]);
+                        want.data[(n * 5 + c) * 21 + p] =
+                            f(a.data[(n * 5 + c) * 21 + p], b.data[n * 21 + p]);
                     }
                 }
             }
@@ -241,14 +292,36 @@ mod tests {
     fn standalone_batch_norm_matches_reference() {
         let mut rng = Rng::fresh("standalone_batch_norm_matches_reference");
         let c = 5;
-        let p = |rng: &mut Rng, lo, hi| ParamTensor { shape: vec![c], data: rng.vec(c, lo, hi) };
-        let (g, b, m, v) = (p(&mut rng, 0.5, 2.0), p(&mut rng, -1.0, 1.0), p(&mut rng, -1.0, 1.0), p(&mut rng, 0.1, 3.0));
+        let p = |rng: &mut Rng, lo, hi| ParamTensor {
+            shape: vec![c],
+            data: rng.vec(c, lo, hi),
+        };
+        let (g, b, m, v) = (
+            p(&mut rng, 0.5, 2.0),
+            p(&mut rng, -1.0, 1.0),
+            p(&mut rng, -1.0, 1.0),
+            p(&mut rng, 0.1, 3.0),
+        );
         let x = Tensor::new(vec![2, c, 3, 5], rng.vec(2 * c * 15, -3.0, 3.0)).unwrap();
-        let got = run_op("batch_norm", json!({}), &[("weight", g.clone()), ("bias", b.clone()), ("running_mean", m.clone()), ("running_var", v.clone())], &[x.clone()], 1).unwrap();
+        let got = run_op(
+            "batch_norm",
+            json!({}),
+            &[
+                ("weight", g.clone()),
+                ("bias", b.clone()),
+                ("running_mean", m.clone()),
+                ("running_var", v.clone()),
+            ],
+            &[x.clone()],
+            1,
+        )
+        .unwrap();
         let mut want = x.clone();
         for (i, w) in want.data.iter_mut().enumerate() {
             let ch = (i / 15) % c;
-            *w = ((x.data[i] as f64 - m.data[ch] as f64) / (v.data[ch] as f64 + 1e-5).sqrt() * g.data[ch] as f64 + b.data[ch] as f64) as f32;
+            *w = ((x.data[i] as f64 - m.data[ch] as f64) / (v.data[ch] as f64 + 1e-5).sqrt()
+                * g.data[ch] as f64
+                + b.data[ch] as f64) as f32;
         }
         assert_close("batch_norm", &got[0], &want, 1e-6);
     }

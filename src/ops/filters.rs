@@ -31,12 +31,18 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let ksize = attrs.usize("ksize", 5)?;
     attrs.finish("median_blur")?;
-    let entry = match ksize {
-        3 => "median_blur3_f32",
-        5 => "median_blur5_f32",
-        _ => return Err(ctx.err(format!("ksize must be 3 or 5 (the sizes OpenCV supports for float images), got {ksize}"))),
-    };
-    Ok(Box::new(Median { kernel: ctx.kernel(FAMILY, WGSL, entry, &[])?, ksize }))
+    let entry =
+        match ksize {
+            3 => "median_blur3_f32",
+            5 => "median_blur5_f32",
+            _ => return Err(ctx.err(format!(
+                "ksize must be 3 or 5 (the sizes OpenCV supports for float images), got {ksize}"
+            ))),
+        };
+    Ok(Box::new(Median {
+        kernel: ctx.kernel(FAMILY, WGSL, entry, &[])?,
+        ksize,
+    }))
 }
 
 impl Op for Median {
@@ -67,11 +73,27 @@ pub fn gaussian_kernel(n: usize, sigma: f64) -> Vec<f32> {
         &[1.0],
         &[0.25, 0.5, 0.25],
         &[0.0625, 0.25, 0.375, 0.25, 0.0625],
-        &[0.03125, 0.109375, 0.21875, 0.28125, 0.21875, 0.109375, 0.03125],
-        &[4.0 / 256.0, 13.0 / 256.0, 30.0 / 256.0, 51.0 / 256.0, 60.0 / 256.0, 51.0 / 256.0, 30.0 / 256.0, 13.0 / 256.0, 4.0 / 256.0],
+        &[
+            0.03125, 0.109375, 0.21875, 0.28125, 0.21875, 0.109375, 0.03125,
+        ],
+        &[
+            4.0 / 256.0,
+            13.0 / 256.0,
+            30.0 / 256.0,
+            51.0 / 256.0,
+            60.0 / 256.0,
+            51.0 / 256.0,
+            30.0 / 256.0,
+            13.0 / 256.0,
+            4.0 / 256.0,
+        ],
     ];
     let fixed = (n % 2 == 1 && n <= 9 && sigma <= 0.0).then(|| SMALL[n / 2]);
-    let sigma = if sigma > 0.0 { sigma } else { ((n as f64 - 1.0) * 0.5 - 1.0) * 0.3 + 0.8 };
+    let sigma = if sigma > 0.0 {
+        sigma
+    } else {
+        ((n as f64 - 1.0) * 0.5 - 1.0) * 0.3 + 0.8
+    };
     let scale2 = -0.5 / (sigma * sigma);
     let raw: Vec<f32> = (0..n)
         .map(|i| {
@@ -99,15 +121,26 @@ pub fn build_gaussian_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let sigma = attrs.f32("sigma", 0.0)?;
     attrs.finish("gaussian_blur")?;
     if ksize[0] % 2 == 0 || ksize[1] % 2 == 0 || ksize[0] > 255 || ksize[1] > 255 {
-        return Err(ctx.err(format!("ksize must be odd and at most 255 along each axis, got {ksize:?}")));
+        return Err(ctx.err(format!(
+            "ksize must be odd and at most 255 along each axis, got {ksize:?}"
+        )));
     }
     if !(sigma >= 0.0 && sigma.is_finite()) {
-        return Err(ctx.err(format!("sigma must be a finite number >= 0 (0: from ksize), got {sigma}")));
+        return Err(ctx.err(format!(
+            "sigma must be a finite number >= 0 (0: from ksize), got {sigma}"
+        )));
     }
     let mut w = gaussian_kernel(ksize[0], sigma as f64);
     w.extend(gaussian_kernel(ksize[1], sigma as f64));
-    let radii = [("GB_RH", (ksize[0] / 2) as f64), ("GB_RW", (ksize[1] / 2) as f64)];
-    Ok(Box::new(Gaussian { kernel: ctx.kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?, weights: ctx.upload("weights", &w)?, ksize }))
+    let radii = [
+        ("GB_RH", (ksize[0] / 2) as f64),
+        ("GB_RW", (ksize[1] / 2) as f64),
+    ];
+    Ok(Box::new(Gaussian {
+        kernel: ctx.kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?,
+        weights: ctx.upload("weights", &w)?,
+        ksize,
+    }))
 }
 
 impl Op for Gaussian {
@@ -122,7 +155,11 @@ impl Op for Gaussian {
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
             uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
-            binds: vec![Bind::Input(0), Bind::Param(self.weights.clone()), Bind::Output(0)],
+            binds: vec![
+                Bind::Input(0),
+                Bind::Param(self.weights.clone()),
+                Bind::Output(0),
+            ],
             workgroups: grid_rows(&inputs[0]),
         }]
     }
@@ -182,7 +219,14 @@ pub fn build_bilateral_filter(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         table[(dy + r) as usize * side + (dx + r) as usize] = w;
     }
     let color_coeff = (-0.5 / (sigma_color as f64 * sigma_color as f64)) as f32;
-    let kernel = |multi: bool| ctx.kernel(FAMILY, WGSL, "bilateral_filter_f32", &[("BF_R", r as f64), ("BF_MULTI", multi as u8 as f64)]);
+    let kernel = |multi: bool| {
+        ctx.kernel(
+            FAMILY,
+            WGSL,
+            "bilateral_filter_f32",
+            &[("BF_R", r as f64), ("BF_MULTI", multi as u8 as f64)],
+        )
+    };
     Ok(Box::new(Bilateral {
         kernel: kernel(false)?,
         kernel_multi: kernel(true)?,
@@ -203,9 +247,26 @@ impl Op for Bilateral {
         let x = &inputs[0];
         let total = numel(x);
         vec![Step::Dispatch {
-            kernel: if x[1] > 1 { self.kernel_multi.clone() } else { self.kernel.clone() },
-            uniform: vec![total as u32, x[1] as u32, x[2] as u32, x[3] as u32, fbits(self.color_coeff), 0, 0, 0],
-            binds: vec![Bind::Input(0), Bind::Param(self.space.clone()), Bind::Output(0)],
+            kernel: if x[1] > 1 {
+                self.kernel_multi.clone()
+            } else {
+                self.kernel.clone()
+            },
+            uniform: vec![
+                total as u32,
+                x[1] as u32,
+                x[2] as u32,
+                x[3] as u32,
+                fbits(self.color_coeff),
+                0,
+                0,
+                0,
+            ],
+            binds: vec![
+                Bind::Input(0),
+                Bind::Param(self.space.clone()),
+                Bind::Output(0),
+            ],
             workgroups: grid_rows(x),
         }]
     }
@@ -218,7 +279,13 @@ mod tests {
     use crate::testing::{assert_close, run_op, Rng};
     use serde_json::json;
 
-    const SHAPES: [[usize; 4]; 5] = [[2, 1, 9, 13], [1, 3, 7, 5], [2, 3, 1, 11], [1, 1, 11, 1], [1, 1, 2, 3]];
+    const SHAPES: [[usize; 4]; 5] = [
+        [2, 1, 9, 13],
+        [1, 3, 7, 5],
+        [2, 3, 1, 11],
+        [1, 1, 11, 1],
+        [1, 1, 2, 3],
+    ];
 
     /// OpenCV's borderInterpolate for BORDER_REFLECT_101.
     fn reflect101(mut p: i64, n: i64) -> usize {
@@ -275,7 +342,13 @@ mod tests {
             let mut acc = 0f64;
             for dy in -rh..=rh {
                 for dx in -rw..=rw {
-                    let v = at(x, n, c, reflect101(i as i64 + dy, h), reflect101(j as i64 + dx, w));
+                    let v = at(
+                        x,
+                        n,
+                        c,
+                        reflect101(i as i64 + dy, h),
+                        reflect101(j as i64 + dx, w),
+                    );
                     acc += ky[(dy + rh) as usize] as f64 * kx[(dx + rw) as usize] as f64 * v;
                 }
             }
@@ -294,8 +367,11 @@ mod tests {
                         continue;
                     }
                     let (yy, xx) = (reflect101(i as i64 + dy, h), reflect101(j as i64 + dx, w));
-                    let dist: f64 = (0..cs).map(|cc| (at(x, n, cc, yy, xx) - at(x, n, cc, i, j)).abs()).sum();
-                    let wt = (-((dy * dy + dx * dx) as f64) / (2.0 * ss * ss)).exp() * (-dist * dist / (2.0 * sc * sc)).exp();
+                    let dist: f64 = (0..cs)
+                        .map(|cc| (at(x, n, cc, yy, xx) - at(x, n, cc, i, j)).abs())
+                        .sum();
+                    let wt = (-((dy * dy + dx * dx) as f64) / (2.0 * ss * ss)).exp()
+                        * (-dist * dist / (2.0 * sc * sc)).exp();
                     sum += wt * at(x, n, c, yy, xx);
                     wsum += wt;
                 }
@@ -316,7 +392,14 @@ mod tests {
         for shape in SHAPES {
             let x = input(&mut rng, &shape);
             for k in [3, 5] {
-                let got = run_op("median_blur", json!({"ksize": k}), &[], std::slice::from_ref(&x), 1).unwrap();
+                let got = run_op(
+                    "median_blur",
+                    json!({"ksize": k}),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
                 let want = median_ref(&x, k);
                 // A median is one of the inputs: exact.
                 assert_eq!(got[0].data, want.data, "median_blur {k} on {shape:?}");
@@ -330,15 +413,28 @@ mod tests {
 
     #[test]
     fn gaussian_kernel_matches_opencv() {
-        assert_eq!(gaussian_kernel(5, 0.0), vec![0.0625, 0.25, 0.375, 0.25, 0.0625]);
+        assert_eq!(
+            gaussian_kernel(5, 0.0),
+            vec![0.0625, 0.25, 0.375, 0.25, 0.0625]
+        );
         assert_eq!(gaussian_kernel(1, 0.0), vec![1.0]);
         // cv2.getGaussianKernel(9, 0): OpenCV's table [4, 13, 30, 51, 60, ...] / 256.
-        assert_eq!(gaussian_kernel(9, 0.0)[..5], [0.015625, 0.05078125, 0.1171875, 0.19921875, 0.234375]);
+        assert_eq!(
+            gaussian_kernel(9, 0.0)[..5],
+            [0.015625, 0.05078125, 0.1171875, 0.19921875, 0.234375]
+        );
         // cv2.getGaussianKernel(5, 2.0) and (11, 0) (sigma 0.15 * 11 + 0.35 = 2.0).
         let k = gaussian_kernel(5, 2.0);
-        assert!((k[0] - 0.152_469_14).abs() < 1e-7 && (k[2] - 0.251_379_13).abs() < 1e-7, "{k:?}");
+        assert!(
+            (k[0] - 0.152_469_14).abs() < 1e-7 && (k[2] - 0.251_379_13).abs() < 1e-7,
+            "{k:?}"
+        );
         let k = gaussian_kernel(11, 0.0);
-        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6 && (k[5] - gaussian_kernel(11, 2.0)[5]).abs() < 1e-7, "{k:?}");
+        assert!(
+            (k.iter().sum::<f32>() - 1.0).abs() < 1e-6
+                && (k[5] - gaussian_kernel(11, 2.0)[5]).abs() < 1e-7,
+            "{k:?}"
+        );
     }
 
     #[test]
@@ -348,25 +444,61 @@ mod tests {
             let x = input(&mut rng, &shape);
             for (attrs, ky, kx) in [
                 (json!({}), gaussian_kernel(5, 0.0), gaussian_kernel(5, 0.0)),
-                (json!({"ksize": [3, 7], "sigma": 1.3}), gaussian_kernel(3, 1.3), gaussian_kernel(7, 1.3)),
-                (json!({"ksize": [9, 1]}), gaussian_kernel(9, 0.0), gaussian_kernel(1, 0.0)),
+                (
+                    json!({"ksize": [3, 7], "sigma": 1.3}),
+                    gaussian_kernel(3, 1.3),
+                    gaussian_kernel(7, 1.3),
+                ),
+                (
+                    json!({"ksize": [9, 1]}),
+                    gaussian_kernel(9, 0.0),
+                    gaussian_kernel(1, 0.0),
+                ),
             ] {
-                let got = run_op("gaussian_blur", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                assert_close(&format!("gaussian_blur {attrs} on {shape:?}"), &got[0], &gaussian_ref(&x, &ky, &kx), 1e-6);
+                let got = run_op(
+                    "gaussian_blur",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
+                assert_close(
+                    &format!("gaussian_blur {attrs} on {shape:?}"),
+                    &got[0],
+                    &gaussian_ref(&x, &ky, &kx),
+                    1e-6,
+                );
             }
         }
     }
 
     #[test]
     fn bilateral_filter_matches_reference() {
-        assert_eq!(bilateral_taps(2, 2.0).len(), 13, "OpenCV's d=5 window has 13 taps");
+        assert_eq!(
+            bilateral_taps(2, 2.0).len(),
+            13,
+            "OpenCV's d=5 window has 13 taps"
+        );
         let mut rng = Rng::fresh("bilateral_filter_matches_reference");
         for shape in SHAPES {
             let x = input(&mut rng, &shape);
             for (d, sc, ss) in [(5, 1.5, 2.0), (3, 0.5, 1.0), (7, 4.0, 3.0)] {
                 let attrs = json!({"diameter": d, "sigma_color": sc, "sigma_space": ss});
-                let got = run_op("bilateral_filter", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                assert_close(&format!("bilateral_filter {attrs} on {shape:?}"), &got[0], &bilateral_ref(&x, d, sc, ss), 1e-6);
+                let got = run_op(
+                    "bilateral_filter",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
+                assert_close(
+                    &format!("bilateral_filter {attrs} on {shape:?}"),
+                    &got[0],
+                    &bilateral_ref(&x, d, sc, ss),
+                    1e-6,
+                );
             }
         }
     }
@@ -384,19 +516,40 @@ mod tests {
             ("gaussian_blur", json!({"sigma": "wide"}), "sigma"),
             ("bilateral_filter", json!({"diameter": 4}), "odd"),
             ("bilateral_filter", json!({"diameter": 1}), "odd"),
-            ("bilateral_filter", json!({"sigma_color": 0.0}), "sigma_color"),
-            ("bilateral_filter", json!({"sigma_space": -2.0}), "sigma_space"),
-            ("bilateral_filter", json!({"sigma": 1.0}), "unknown attribute"),
+            (
+                "bilateral_filter",
+                json!({"sigma_color": 0.0}),
+                "sigma_color",
+            ),
+            (
+                "bilateral_filter",
+                json!({"sigma_space": -2.0}),
+                "sigma_space",
+            ),
+            (
+                "bilateral_filter",
+                json!({"sigma": 1.0}),
+                "unknown attribute",
+            ),
         ];
         for (op, attrs, want) in bad {
-            let e = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).err().unwrap_or_else(|| panic!("{op} {attrs} accepted"));
-            assert!(e.to_string().contains(want), "{op} {attrs}: '{e}' does not mention '{want}'");
+            let e = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1)
+                .err()
+                .unwrap_or_else(|| panic!("{op} {attrs} accepted"));
+            assert!(
+                e.to_string().contains(want),
+                "{op} {attrs}: '{e}' does not mention '{want}'"
+            );
         }
         let tall = Tensor::zeros(vec![1, 1, 65536, 1]);
         for op in ["median_blur", "gaussian_blur", "bilateral_filter", "dilate"] {
-            let e = run_op(op, json!({}), &[], &[x.clone(), x.clone()], 1).err().unwrap_or_else(|| panic!("{op}: two inputs accepted"));
+            let e = run_op(op, json!({}), &[], &[x.clone(), x.clone()], 1)
+                .err()
+                .unwrap_or_else(|| panic!("{op}: two inputs accepted"));
             assert!(e.to_string().contains("inputs"), "{op}: {e}");
-            let e = run_op(op, json!({}), &[], std::slice::from_ref(&tall), 1).err().unwrap_or_else(|| panic!("{op}: 65536 rows accepted"));
+            let e = run_op(op, json!({}), &[], std::slice::from_ref(&tall), 1)
+                .err()
+                .unwrap_or_else(|| panic!("{op}: 65536 rows accepted"));
             assert!(e.to_string().contains("65535 rows"), "{op}: {e}");
         }
     }

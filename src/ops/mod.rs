@@ -41,9 +41,20 @@ pub enum Bind {
 /// One unit of GPU work recorded for a node.
 pub enum Step {
     /// A compute dispatch. `uniform` (u32 words; f32 as bits) is bound at binding 0 when non-empty.
-    Dispatch { kernel: Arc<Kernel>, uniform: Vec<u32>, binds: Vec<Bind>, workgroups: [u32; 3] },
+    Dispatch {
+        kernel: Arc<Kernel>,
+        uniform: Vec<u32>,
+        binds: Vec<Bind>,
+        workgroups: [u32; 3],
+    },
     /// A buffer-to-buffer copy, in bytes.
-    Copy { src: Bind, src_offset: u64, dst: Bind, dst_offset: u64, size: u64 },
+    Copy {
+        src: Bind,
+        src_offset: u64,
+        dst: Bind,
+        dst_offset: u64,
+        size: u64,
+    },
 }
 
 /// An op instance built from one node.
@@ -91,12 +102,22 @@ impl<'a> BuildCtx<'a> {
     }
 
     /// Fails unless the node has `n` inputs (or a count in `range`) and `m` outputs.
-    pub fn expect_arity(&self, inputs: std::ops::RangeInclusive<usize>, outputs: usize) -> Result<()> {
+    pub fn expect_arity(
+        &self,
+        inputs: std::ops::RangeInclusive<usize>,
+        outputs: usize,
+    ) -> Result<()> {
         if !inputs.contains(&self.node.inputs.len()) {
-            return Err(self.err(format!("takes {inputs:?} inputs, got {}", self.node.inputs.len())));
+            return Err(self.err(format!(
+                "takes {inputs:?} inputs, got {}",
+                self.node.inputs.len()
+            )));
         }
         if self.node.outputs.len() != outputs {
-            return Err(self.err(format!("has {outputs} outputs, got {}", self.node.outputs.len())));
+            return Err(self.err(format!(
+                "has {outputs} outputs, got {}",
+                self.node.outputs.len()
+            )));
         }
         Ok(())
     }
@@ -108,15 +129,32 @@ impl<'a> BuildCtx<'a> {
     }
 
     /// The parameter for `role`, checked against `shape` (`None` entries match any size).
-    pub fn param_shaped(&self, role: &str, shape: &[Option<usize>]) -> Result<Option<&'a ParamTensor>> {
-        let Some((name, p)) = self.param(role) else { return Ok(None) };
-        let ok = p.shape.len() == shape.len() && p.shape.iter().zip(shape).all(|(a, b)| b.is_none_or(|b| *a == b));
+    pub fn param_shaped(
+        &self,
+        role: &str,
+        shape: &[Option<usize>],
+    ) -> Result<Option<&'a ParamTensor>> {
+        let Some((name, p)) = self.param(role) else {
+            return Ok(None);
+        };
+        let ok = p.shape.len() == shape.len()
+            && p.shape
+                .iter()
+                .zip(shape)
+                .all(|(a, b)| b.is_none_or(|b| *a == b));
         if !ok {
-            let want: Vec<String> = shape.iter().map(|d| d.map_or("?".into(), |d| d.to_string())).collect();
+            let want: Vec<String> = shape
+                .iter()
+                .map(|d| d.map_or("?".into(), |d| d.to_string()))
+                .collect();
             return Err(Error::graph_tensor(
                 Some(&self.node.name),
                 name,
-                format!("parameter '{role}' has shape {:?}, expected [{}]", p.shape, want.join(", ")),
+                format!(
+                    "parameter '{role}' has shape {:?}, expected [{}]",
+                    p.shape,
+                    want.join(", ")
+                ),
             ));
         }
         Ok(Some(p))
@@ -128,8 +166,16 @@ impl<'a> BuildCtx<'a> {
     }
 
     /// A kernel of shader family `family` (source `wgsl`), entry point `entry`.
-    pub fn kernel(&self, family: &'static str, wgsl: &'static str, entry: &'static str, constants: &[(&str, f64)]) -> Result<Arc<Kernel>> {
-        self.gpu.pipelines.get(self.gpu, family, wgsl, entry, constants)
+    pub fn kernel(
+        &self,
+        family: &'static str,
+        wgsl: &'static str,
+        entry: &'static str,
+        constants: &[(&str, f64)],
+    ) -> Result<Arc<Kernel>> {
+        self.gpu
+            .pipelines
+            .get(self.gpu, family, wgsl, entry, constants)
     }
 }
 
@@ -137,7 +183,11 @@ pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc
     let bytes = (data.len().max(1) * 4) as u64;
     let limit = gpu.limits.max_storage_buffer_binding_size as u64;
     if bytes > limit {
-        return Err(Error::Limit { what: format!("parameter buffer {label}"), needed: bytes, limit });
+        return Err(Error::Limit {
+            what: format!("parameter buffer {label}"),
+            needed: bytes,
+            limit,
+        });
     }
     let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
@@ -193,7 +243,10 @@ pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         Some((_, f)) => f(ctx),
         None => {
             let known: Vec<&str> = REGISTRY.iter().map(|(n, _)| *n).collect();
-            Err(Error::graph(&ctx.node.name, format!("unknown op '{}' (known: {})", ctx.node.op, known.join(", "))))
+            Err(Error::graph(
+                &ctx.node.name,
+                format!("unknown op '{}' (known: {})", ctx.node.op, known.join(", ")),
+            ))
         }
     }
 }
@@ -222,7 +275,13 @@ pub fn nchw(s: &Shape, what: &str) -> std::result::Result<[usize; 4], String> {
 }
 
 /// Output size of a sliding window along one axis (PyTorch floor rule), or an error.
-pub fn window_out(size: usize, k: usize, s: usize, p: usize, d: usize) -> std::result::Result<usize, String> {
+pub fn window_out(
+    size: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    d: usize,
+) -> std::result::Result<usize, String> {
     let span = d * (k - 1) + 1;
     let padded = size + 2 * p;
     if padded < span {

@@ -29,7 +29,9 @@ const MAX_SIDE: usize = 255;
 pub(crate) fn check_rows_grid(s: &Shape) -> std::result::Result<[usize; 4], String> {
     let [n, c, h, w] = nchw(s, "input")?;
     if h > 65535 || n * c > 65535 {
-        return Err(format!("input {s:?}: at most 65535 rows and 65535 planes (N·C) are supported"));
+        return Err(format!(
+            "input {s:?}: at most 65535 rows and 65535 planes (N·C) are supported"
+        ));
     }
     Ok([n, c, h, w])
 }
@@ -37,7 +39,11 @@ pub(crate) fn check_rows_grid(s: &Shape) -> std::result::Result<[usize; 4], Stri
 /// Workgroups for the row-grid kernels: 64 pixels of one row per group,
 /// `[ceil(W / 64), H, N·C]`; kernels read x = `wid.x * 64 + lid`, y = `wid.y`, plane = `wid.z`.
 pub(crate) fn grid_rows(s: &Shape) -> [u32; 3] {
-    [s[3].div_ceil(64).max(1) as u32, s[2].max(1) as u32, (s[0] * s[1]).max(1) as u32]
+    [
+        s[3].div_ceil(64).max(1) as u32,
+        s[2].max(1) as u32,
+        (s[0] * s[1]).max(1) as u32,
+    ]
 }
 
 /// A structuring element: `kh × kw` booleans, both sides odd, anchor at the centre.
@@ -51,7 +57,9 @@ pub struct Footprint {
 impl Footprint {
     fn from_fn(kh: usize, kw: usize, f: impl Fn(i64, i64) -> bool) -> Footprint {
         let (rh, rw) = ((kh / 2) as i64, (kw / 2) as i64);
-        let cells = (0..kh * kw).map(|k| f((k / kw) as i64 - rh, (k % kw) as i64 - rw)).collect();
+        let cells = (0..kh * kw)
+            .map(|k| f((k / kw) as i64 - rh, (k % kw) as i64 - rw))
+            .collect();
         Footprint { kh, kw, cells }
     }
 
@@ -61,9 +69,13 @@ impl Footprint {
         let (rh, rw) = ((kh / 2) as i64, (kw / 2) as i64);
         match name {
             "full" => Ok(Footprint::from_fn(kh, kw, |_, _| true)),
-            "diamond" => Ok(Footprint::from_fn(kh, kw, |i, j| i.abs() * rw + j.abs() * rh <= rh * rw)),
+            "diamond" => Ok(Footprint::from_fn(kh, kw, |i, j| {
+                i.abs() * rw + j.abs() * rh <= rh * rw
+            })),
             "cross" => Ok(Footprint::from_fn(kh, kw, |i, j| i == 0 || j == 0)),
-            _ => Err(format!("unknown footprint shape '{name}' (known: full, diamond, cross)")),
+            _ => Err(format!(
+                "unknown footprint shape '{name}' (known: full, diamond, cross)"
+            )),
         }
     }
 
@@ -74,13 +86,20 @@ impl Footprint {
         let mut cells = Vec::with_capacity(kh * kw);
         for (i, r) in rows.iter().enumerate() {
             if r.len() != kw {
-                return Err(format!("footprint row {i} has {} columns, row 0 has {kw}", r.len()));
+                return Err(format!(
+                    "footprint row {i} has {} columns, row 0 has {kw}",
+                    r.len()
+                ));
             }
             for ch in r.chars() {
                 cells.push(match ch {
                     '0' => false,
                     '1' => true,
-                    _ => return Err(format!("footprint row {i} ({r:?}) may only hold '0' and '1'")),
+                    _ => {
+                        return Err(format!(
+                            "footprint row {i} ({r:?}) may only hold '0' and '1'"
+                        ))
+                    }
                 });
             }
         }
@@ -89,10 +108,16 @@ impl Footprint {
 
     fn check(&self) -> std::result::Result<(), String> {
         if self.kh == 0 || self.kw == 0 || self.kh % 2 == 0 || self.kw % 2 == 0 {
-            return Err(format!("footprint must have odd height and width (anchor at the centre), got {}x{}", self.kh, self.kw));
+            return Err(format!(
+                "footprint must have odd height and width (anchor at the centre), got {}x{}",
+                self.kh, self.kw
+            ));
         }
         if self.kh > MAX_SIDE || self.kw > MAX_SIDE {
-            return Err(format!("footprint {}x{} is larger than {MAX_SIDE}x{MAX_SIDE}", self.kh, self.kw));
+            return Err(format!(
+                "footprint {}x{} is larger than {MAX_SIDE}x{MAX_SIDE}",
+                self.kh, self.kw
+            ));
         }
         if !self.cells.iter().any(|&c| c) {
             return Err("footprint has no element set".into());
@@ -110,7 +135,9 @@ impl Footprint {
         let mut spans = Vec::new();
         for i in 0..self.kh {
             let row = &self.cells[i * self.kw..(i + 1) * self.kw];
-            let Some(first) = row.iter().position(|&c| c) else { continue };
+            let Some(first) = row.iter().position(|&c| c) else {
+                continue;
+            };
             let last = row.iter().rposition(|&c| c).unwrap_or(first);
             if row[first..=last].iter().any(|&c| !c) {
                 return None;
@@ -123,7 +150,10 @@ impl Footprint {
     /// `(dy, dx)` of every set element, row-major.
     pub fn offsets(&self) -> Vec<(i32, i32)> {
         let (rh, rw) = ((self.kh / 2) as i32, (self.kw / 2) as i32);
-        (0..self.kh * self.kw).filter(|&k| self.cells[k]).map(|k| ((k / self.kw) as i32 - rh, (k % self.kw) as i32 - rw)).collect()
+        (0..self.kh * self.kw)
+            .filter(|&k| self.cells[k])
+            .map(|k| ((k / self.kw) as i32 - rh, (k % self.kw) as i32 - rw))
+            .collect()
     }
 }
 
@@ -135,7 +165,12 @@ fn parse_footprint(ctx: &BuildCtx, attrs: &super::Attrs) -> Result<Footprint> {
     let has_size = attrs.has("size");
     let fp = match ctx.node.attrs.get("footprint") {
         None | Some(Value::String(_)) => {
-            let name = ctx.node.attrs.get("footprint").and_then(Value::as_str).unwrap_or("full");
+            let name = ctx
+                .node
+                .attrs
+                .get("footprint")
+                .and_then(Value::as_str)
+                .unwrap_or("full");
             let size = attrs.usizes("size", 2, &[3, 3])?;
             Footprint::named(name, size[0], size[1]).map_err(|e| ctx.err(e))?
         }
@@ -144,10 +179,16 @@ fn parse_footprint(ctx: &BuildCtx, attrs: &super::Attrs) -> Result<Footprint> {
                 return Err(ctx.err("attribute 'size' only goes with a named footprint shape, not with explicit rows"));
             }
             let rows: Option<Vec<&str>> = rows.iter().map(Value::as_str).collect();
-            let rows = rows.ok_or_else(|| ctx.err("attribute 'footprint' rows must be strings of '0' and '1'"))?;
+            let rows = rows.ok_or_else(|| {
+                ctx.err("attribute 'footprint' rows must be strings of '0' and '1'")
+            })?;
             Footprint::from_rows(&rows).map_err(|e| ctx.err(e))?
         }
-        Some(v) => return Err(ctx.err(format!("attribute 'footprint' must be a shape name or a list of row strings, got {v}"))),
+        Some(v) => {
+            return Err(ctx.err(format!(
+                "attribute 'footprint' must be a shape name or a list of row strings, got {v}"
+            )))
+        }
     };
     fp.check().map_err(|e| ctx.err(e))?;
     Ok(fp)
@@ -156,12 +197,27 @@ fn parse_footprint(ctx: &BuildCtx, attrs: &super::Attrs) -> Result<Footprint> {
 enum Plan {
     /// Row pass (the span kernel with the single run `[-rw, rw]`, input → output), then the
     /// column pass of radius `rh` in place.
-    Separable { rows: Arc<Kernel>, cols: Arc<Kernel>, rw: usize, rh: usize },
+    Separable {
+        rows: Arc<Kernel>,
+        cols: Arc<Kernel>,
+        rw: usize,
+        rh: usize,
+    },
     /// Footprints whose rows are single runs (diamond, cross, ...), at most `MAX_SPANS` rows:
     /// one pass, the runs in the uniform.
-    Spans { kernel: Arc<Kernel>, spans: Vec<[i32; 3]>, rw: usize },
+    Spans {
+        kernel: Arc<Kernel>,
+        spans: Vec<[i32; 3]>,
+        rw: usize,
+    },
     /// Any footprint: one pass over the offset list.
-    Direct { kernel: Arc<Kernel>, offsets: Arc<wgpu::Buffer>, count: usize, rh: usize, rw: usize },
+    Direct {
+        kernel: Arc<Kernel>,
+        offsets: Arc<wgpu::Buffer>,
+        count: usize,
+        rh: usize,
+        rw: usize,
+    },
 }
 
 struct Morph {
@@ -188,24 +244,51 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             rh: fp.kh / 2,
         }
     } else if let Some(spans) = fp.row_spans().filter(|s| s.len() <= MAX_SPANS) {
-        Plan::Spans { kernel: ctx.kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?, spans, rw: fp.kw / 2 }
+        Plan::Spans {
+            kernel: ctx.kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
+            spans,
+            rw: fp.kw / 2,
+        }
     } else {
         let offs = fp.offsets();
-        let flat: Vec<f32> = offs.iter().flat_map(|&(dy, dx)| [f32::from_bits(dy as u32), f32::from_bits(dx as u32)]).collect();
-        Plan::Direct { kernel: ctx.kernel(FAMILY, WGSL, "morph_direct_f32", &consts)?, offsets: ctx.upload("offsets", &flat)?, count: offs.len(), rh: fp.kh / 2, rw: fp.kw / 2 }
+        let flat: Vec<f32> = offs
+            .iter()
+            .flat_map(|&(dy, dx)| [f32::from_bits(dy as u32), f32::from_bits(dx as u32)])
+            .collect();
+        Plan::Direct {
+            kernel: ctx.kernel(FAMILY, WGSL, "morph_direct_f32", &consts)?,
+            offsets: ctx.upload("offsets", &flat)?,
+            count: offs.len(),
+            rh: fp.kh / 2,
+            rw: fp.kw / 2,
+        }
     };
     Ok(Box::new(Morph { plan, taps }))
 }
 
 /// A dispatch of the span kernel: 4 pixels per invocation, 256 per workgroup.
 fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
-    let mut uniform = vec![numel(x) as u32, x[2] as u32, x[3] as u32, spans.len() as u32, 0, rw as u32, 0, 0];
+    let mut uniform = vec![
+        numel(x) as u32,
+        x[2] as u32,
+        x[3] as u32,
+        spans.len() as u32,
+        0,
+        rw as u32,
+        0,
+        0,
+    ];
     uniform.resize(8 + 4 * MAX_SPANS, 0);
     for (k, s) in spans.iter().enumerate() {
         uniform[8 + 4 * k..8 + 4 * k + 3].copy_from_slice(&[s[0] as u32, s[1] as u32, s[2] as u32]);
     }
     let [_, y, z] = grid_rows(x);
-    Step::Dispatch { kernel: kernel.clone(), uniform, binds: vec![Bind::Input(0), Bind::Output(0)], workgroups: [x[3].div_ceil(256).max(1) as u32, y, z] }
+    Step::Dispatch {
+        kernel: kernel.clone(),
+        uniform,
+        binds: vec![Bind::Input(0), Bind::Output(0)],
+        workgroups: [x[3].div_ceil(256).max(1) as u32, y, z],
+    }
 }
 
 impl Op for Morph {
@@ -220,10 +303,29 @@ impl Op for Morph {
         let x = &inputs[0];
         let [n, c, h, w] = [x[0], x[1], x[2], x[3]];
         match &self.plan {
-            Plan::Direct { kernel, offsets, count, rh, rw } => vec![Step::Dispatch {
+            Plan::Direct {
+                kernel,
+                offsets,
+                count,
+                rh,
+                rw,
+            } => vec![Step::Dispatch {
                 kernel: kernel.clone(),
-                uniform: vec![numel(x) as u32, h as u32, w as u32, *count as u32, *rh as u32, *rw as u32, 0, 0],
-                binds: vec![Bind::Input(0), Bind::Param(offsets.clone()), Bind::Output(0)],
+                uniform: vec![
+                    numel(x) as u32,
+                    h as u32,
+                    w as u32,
+                    *count as u32,
+                    *rh as u32,
+                    *rw as u32,
+                    0,
+                    0,
+                ],
+                binds: vec![
+                    Bind::Input(0),
+                    Bind::Param(offsets.clone()),
+                    Bind::Output(0),
+                ],
                 workgroups: grid_rows(x),
             }],
             Plan::Spans { kernel, spans, rw } => vec![spans_step(kernel, spans, *rw, x)],
@@ -259,7 +361,11 @@ mod tests {
         for p in 0..n * c {
             for i in 0..h as i64 {
                 for j in 0..w as i64 {
-                    let mut m = if max { f64::NEG_INFINITY } else { f64::INFINITY };
+                    let mut m = if max {
+                        f64::NEG_INFINITY
+                    } else {
+                        f64::INFINITY
+                    };
                     for &(dy, dx) in &offs {
                         let (yy, xx) = (i + dy as i64, j + dx as i64);
                         if yy < 0 || xx < 0 || yy >= h as i64 || xx >= w as i64 {
@@ -277,27 +383,77 @@ mod tests {
 
     fn exact(case: &str, got: &Tensor, want: &Tensor) {
         assert_eq!(got.shape, want.shape, "{case}: shape");
-        let bad = got.data.iter().zip(&want.data).position(|(a, b)| a.to_bits() != b.to_bits());
-        assert!(bad.is_none(), "{case}: first mismatch at {} (got {}, want {})", bad.unwrap(), got.data[bad.unwrap()], want.data[bad.unwrap()]);
+        let bad = got
+            .data
+            .iter()
+            .zip(&want.data)
+            .position(|(a, b)| a.to_bits() != b.to_bits());
+        assert!(
+            bad.is_none(),
+            "{case}: first mismatch at {} (got {}, want {})",
+            bad.unwrap(),
+            got.data[bad.unwrap()],
+            want.data[bad.unwrap()]
+        );
     }
 
     #[test]
     fn dilate_erode_match_reference() {
         let mut rng = Rng::fresh("dilate_erode_match_reference");
-        let shapes = [vec![2, 1, 9, 13], vec![1, 3, 7, 5], vec![2, 3, 1, 11], vec![1, 1, 11, 1], vec![1, 1, 71, 9], vec![1, 1, 3, 261]];
+        let shapes = [
+            vec![2, 1, 9, 13],
+            vec![1, 3, 7, 5],
+            vec![2, 3, 1, 11],
+            vec![1, 1, 11, 1],
+            vec![1, 1, 71, 9],
+            vec![1, 1, 3, 261],
+        ];
         let cases: Vec<(serde_json::Value, Footprint)> = vec![
-            (json!({"footprint": ["00100", "01110", "11111", "01110", "00100"]}), Footprint::named("diamond", 5, 5).unwrap()),
-            (json!({"footprint": "full", "size": 5}), Footprint::named("full", 5, 5).unwrap()),
-            (json!({"footprint": "full", "size": [7, 3]}), Footprint::named("full", 7, 3).unwrap()),
-            (json!({"footprint": "full", "size": [1, 5]}), Footprint::named("full", 1, 5).unwrap()),
-            (json!({"footprint": "full", "size": [3, 1]}), Footprint::named("full", 3, 1).unwrap()),
-            (json!({"footprint": "full", "size": 31}), Footprint::named("full", 31, 31).unwrap()),
-            (json!({"footprint": "full", "size": [67, 3]}), Footprint::named("full", 67, 3).unwrap()),
-            (json!({"footprint": "cross", "size": 7}), Footprint::named("cross", 7, 7).unwrap()),
-            (json!({"footprint": "diamond", "size": [3, 5]}), Footprint::named("diamond", 3, 5).unwrap()),
+            (
+                json!({"footprint": ["00100", "01110", "11111", "01110", "00100"]}),
+                Footprint::named("diamond", 5, 5).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": 5}),
+                Footprint::named("full", 5, 5).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": [7, 3]}),
+                Footprint::named("full", 7, 3).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": [1, 5]}),
+                Footprint::named("full", 1, 5).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": [3, 1]}),
+                Footprint::named("full", 3, 1).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": 31}),
+                Footprint::named("full", 31, 31).unwrap(),
+            ),
+            (
+                json!({"footprint": "full", "size": [67, 3]}),
+                Footprint::named("full", 67, 3).unwrap(),
+            ),
+            (
+                json!({"footprint": "cross", "size": 7}),
+                Footprint::named("cross", 7, 7).unwrap(),
+            ),
+            (
+                json!({"footprint": "diamond", "size": [3, 5]}),
+                Footprint::named("diamond", 3, 5).unwrap(),
+            ),
             // Rows that are not single runs, and more rows than the span kernel takes: offset list.
-            (json!({"footprint": ["010", "000", "101"]}), Footprint::from_rows(&["010", "000", "101"]).unwrap()),
-            (json!({"footprint": "cross", "size": [67, 3]}), Footprint::named("cross", 67, 3).unwrap()),
+            (
+                json!({"footprint": ["010", "000", "101"]}),
+                Footprint::from_rows(&["010", "000", "101"]).unwrap(),
+            ),
+            (
+                json!({"footprint": "cross", "size": [67, 3]}),
+                Footprint::named("cross", 67, 3).unwrap(),
+            ),
             (json!({}), Footprint::named("full", 3, 3).unwrap()),
         ];
         for shape in &shapes {
@@ -308,7 +464,11 @@ mod tests {
             for (attrs, fp) in &cases {
                 for (op, max) in [("dilate", true), ("erode", false)] {
                     let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                    exact(&format!("{op} {attrs} on {shape:?}"), &got[0], &morph_ref(&x, fp, max));
+                    exact(
+                        &format!("{op} {attrs} on {shape:?}"),
+                        &got[0],
+                        &morph_ref(&x, fp, max),
+                    );
                 }
             }
         }
@@ -317,9 +477,15 @@ mod tests {
     #[test]
     fn footprint_shapes_are_as_documented() {
         let d = Footprint::named("diamond", 5, 5).unwrap();
-        assert_eq!(d, Footprint::from_rows(&["00100", "01110", "11111", "01110", "00100"]).unwrap());
+        assert_eq!(
+            d,
+            Footprint::from_rows(&["00100", "01110", "11111", "01110", "00100"]).unwrap()
+        );
         let c = Footprint::named("cross", 5, 5).unwrap();
-        assert_eq!(c, Footprint::from_rows(&["00100", "00100", "11111", "00100", "00100"]).unwrap());
+        assert_eq!(
+            c,
+            Footprint::from_rows(&["00100", "00100", "11111", "00100", "00100"]).unwrap()
+        );
     }
 
     #[test]
@@ -327,7 +493,10 @@ mod tests {
         let x = Tensor::zeros(vec![1, 1, 4, 4]);
         let bad = [
             (json!({"footprint": "full", "size": 4}), "odd"),
-            (json!({"footprint": "disk", "size": 3}), "unknown footprint shape"),
+            (
+                json!({"footprint": "disk", "size": 3}),
+                "unknown footprint shape",
+            ),
             (json!({"footprint": ["0110", "1111"]}), "odd"),
             (json!({"footprint": ["101", "11"]}), "row 1"),
             (json!({"footprint": ["1x1"]}), "'0' and '1'"),
@@ -336,20 +505,30 @@ mod tests {
             (json!({"footprint": 3}), "shape name"),
             (json!({"footprint": "full", "size": [3, -1]}), "size"),
             (json!({"footprint": "full", "size": 301}), "larger"),
-            (json!({"footprint": "full", "radius": 3}), "unknown attribute"),
+            (
+                json!({"footprint": "full", "radius": 3}),
+                "unknown attribute",
+            ),
         ];
         for (attrs, want) in bad {
             for op in ["dilate", "erode"] {
-                let e = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).err().unwrap_or_else(|| panic!("{op} {attrs} accepted"));
-                assert!(e.to_string().contains(want), "{op} {attrs}: '{e}' does not mention '{want}'");
+                let e = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1)
+                    .err()
+                    .unwrap_or_else(|| panic!("{op} {attrs} accepted"));
+                assert!(
+                    e.to_string().contains(want),
+                    "{op} {attrs}: '{e}' does not mention '{want}'"
+                );
             }
         }
         // A 3-D input, through a graph that declares it so (run_op declares 4-D inputs).
         let mut g = crate::testing::one_node_graph("dilate", 1, 1, json!({}), &[]);
         g.inputs[0].shape.truncate(3);
-        let e = crate::testing::run_graph(g, &[Tensor::zeros(vec![4, 4, 4])]).expect_err("3-D input accepted");
+        let e = crate::testing::run_graph(g, &[Tensor::zeros(vec![4, 4, 4])])
+            .expect_err("3-D input accepted");
         assert!(e.to_string().contains("4-D"), "{e}");
-        let e = run_op("dilate", json!({}), &[], &[x.clone(), x], 1).expect_err("two inputs accepted");
+        let e =
+            run_op("dilate", json!({}), &[], &[x.clone(), x], 1).expect_err("two inputs accepted");
         assert!(e.to_string().contains("inputs"), "{e}");
     }
 }

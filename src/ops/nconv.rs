@@ -44,26 +44,53 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let eps = attrs.f32("eps", 1e-20)?;
     attrs.finish("nconv2d")?;
     if !eps.is_finite() || eps < 0.0 {
-        return Err(ctx.err(format!("eps must be a finite non-negative number, got {eps}")));
+        return Err(ctx.err(format!(
+            "eps must be a finite non-negative number, got {eps}"
+        )));
     }
 
-    let (wname, _) = ctx.param("weight").ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
-    let weight = ctx.param_shaped("weight", &[None, None, None, None])?.ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
-    let [o, c, kh, kw] = [weight.shape[0], weight.shape[1], weight.shape[2], weight.shape[3]];
+    let (wname, _) = ctx
+        .param("weight")
+        .ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
+    let weight = ctx
+        .param_shaped("weight", &[None, None, None, None])?
+        .ok_or_else(|| ctx.err("missing parameter 'weight'"))?;
+    let [o, c, kh, kw] = [
+        weight.shape[0],
+        weight.shape[1],
+        weight.shape[2],
+        weight.shape[3],
+    ];
     if o == 0 || c == 0 || kh == 0 || kw == 0 {
-        return Err(Error::graph_tensor(Some(&ctx.node.name), wname, format!("nconv2d weight has an empty dimension: {:?}", weight.shape)));
+        return Err(Error::graph_tensor(
+            Some(&ctx.node.name),
+            wname,
+            format!("nconv2d weight has an empty dimension: {:?}", weight.shape),
+        ));
     }
-    let bias = ctx.param_shaped("bias", &[Some(o)])?.ok_or_else(|| ctx.err("missing parameter 'bias'"))?;
+    let bias = ctx
+        .param_shaped("bias", &[Some(o)])?
+        .ok_or_else(|| ctx.err("missing parameter 'bias'"))?;
     if let Some(i) = weight.data.iter().position(|v| !v.is_finite() || *v < 0.0) {
         let idx = [i / (c * kh * kw), i / (kh * kw) % c, i / kw % kh, i % kw];
         return Err(Error::graph_tensor(
             Some(&ctx.node.name),
             wname,
-            format!("nconv2d weights must be non-negative and finite, but weight{idx:?} = {}", weight.data[i]),
+            format!(
+                "nconv2d weights must be non-negative and finite, but weight{idx:?} = {}",
+                weight.data[i]
+            ),
         ));
     }
     let per_o = c * kh * kw;
-    let sums: Vec<f32> = (0..o).map(|oc| weight.data[oc * per_o..(oc + 1) * per_o].iter().map(|&v| v as f64).sum::<f64>() as f32).collect();
+    let sums: Vec<f32> = (0..o)
+        .map(|oc| {
+            weight.data[oc * per_o..(oc + 1) * per_o]
+                .iter()
+                .map(|&v| v as f64)
+                .sum::<f64>() as f32
+        })
+        .collect();
     if let Some(oc) = sums.iter().position(|&s| s == 0.0) {
         return Err(Error::graph_tensor(
             Some(&ctx.node.name),
@@ -89,7 +116,8 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         for ci in 0..c {
             for ky in 0..kh {
                 for kx in 0..kw {
-                    wt[(((t * c + ci) * kh + ky) * kw + kx) * ot + j] = weight.data[((oc * c + ci) * kh + ky) * kw + kx];
+                    wt[(((t * c + ci) * kh + ky) * kw + kx) * ot + j] =
+                        weight.data[((oc * c + ci) * kh + ky) * kw + kx];
                 }
             }
         }
@@ -135,15 +163,39 @@ impl Op for NConv2d {
         let [n, c, h, w] = nchw(&inputs[0], "data x")?;
         nchw(&inputs[1], "confidence c")?;
         if inputs[0] != inputs[1] {
-            return Err(format!("data x {:?} and confidence c {:?} must have the same shape", inputs[0], inputs[1]));
+            return Err(format!(
+                "data x {:?} and confidence c {:?} must have the same shape",
+                inputs[0], inputs[1]
+            ));
         }
         if c != self.c {
-            return Err(format!("input has {c} channels but the weight expects {} (x is {:?})", self.c, inputs[0]));
+            return Err(format!(
+                "input has {c} channels but the weight expects {} (x is {:?})",
+                self.c, inputs[0]
+            ));
         }
-        let ho = window_out(h, self.k[0], self.stride[0], self.padding[0], self.dilation[0]).map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(w, self.k[1], self.stride[1], self.padding[1], self.dilation[1]).map_err(|e| format!("along W: {e}"))?;
+        let ho = window_out(
+            h,
+            self.k[0],
+            self.stride[0],
+            self.padding[0],
+            self.dilation[0],
+        )
+        .map_err(|e| format!("along H: {e}"))?;
+        let wo = window_out(
+            w,
+            self.k[1],
+            self.stride[1],
+            self.padding[1],
+            self.dilation[1],
+        )
+        .map_err(|e| format!("along W: {e}"))?;
         if n * self.o.div_ceil(self.ot) > 65535 {
-            return Err(format!("batch {n} is too large (at most {} for {} output channels)", 65535 / self.o.div_ceil(self.ot), self.o));
+            return Err(format!(
+                "batch {n} is too large (at most {} for {} output channels)",
+                65535 / self.o.div_ceil(self.ot),
+                self.o
+            ));
         }
         let out = vec![n, self.o, ho, wo];
         Ok(vec![out.clone(), out])
@@ -211,32 +263,46 @@ mod tests {
     }
 
     /// f64 reference of nconv2d: (x', c').
-    fn nconv_ref(x: &Tensor, c: &Tensor, w: &ParamTensor, b: &[f32], g: &Geometry) -> (Tensor, Tensor) {
+    fn nconv_ref(
+        x: &Tensor,
+        c: &Tensor,
+        w: &ParamTensor,
+        b: &[f32],
+        g: &Geometry,
+    ) -> (Tensor, Tensor) {
         let [n, ci_n, h, wd] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
         let [o_n, _, kh, kw] = [w.shape[0], w.shape[1], w.shape[2], w.shape[3]];
-        let out = |size: usize, k: usize, s: usize, p: usize, d: usize| (size + 2 * p - d * (k - 1) - 1) / s + 1;
+        let out = |size: usize, k: usize, s: usize, p: usize, d: usize| {
+            (size + 2 * p - d * (k - 1) - 1) / s + 1
+        };
         let ho = out(h, kh, g.stride[0], g.padding[0], g.dilation[0]);
         let wo = out(wd, kw, g.stride[1], g.padding[1], g.dilation[1]);
         let mut xo = Tensor::zeros(vec![n, o_n, ho, wo]);
         let mut co = Tensor::zeros(vec![n, o_n, ho, wo]);
         for bn in 0..n {
             for (o, &bo) in b.iter().enumerate() {
-                let wsum: f64 = w.data[o * ci_n * kh * kw..(o + 1) * ci_n * kh * kw].iter().map(|&v| v as f64).sum();
+                let wsum: f64 = w.data[o * ci_n * kh * kw..(o + 1) * ci_n * kh * kw]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum();
                 for oy in 0..ho {
                     for ox in 0..wo {
                         let (mut num, mut den) = (0f64, 0f64);
                         for ci in 0..ci_n {
                             for ky in 0..kh {
-                                let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize
+                                    - g.padding[0] as isize;
                                 if iy < 0 || iy >= h as isize {
                                     continue;
                                 }
                                 for kx in 0..kw {
-                                    let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize
+                                        - g.padding[1] as isize;
                                     if ix < 0 || ix >= wd as isize {
                                         continue;
                                     }
-                                    let idx = ((bn * ci_n + ci) * h + iy as usize) * wd + ix as usize;
+                                    let idx =
+                                        ((bn * ci_n + ci) * h + iy as usize) * wd + ix as usize;
                                     let wv = w.data[((o * ci_n + ci) * kh + ky) * kw + kx] as f64;
                                     num += x.data[idx] as f64 * c.data[idx] as f64 * wv;
                                     den += c.data[idx] as f64 * wv;
@@ -253,9 +319,21 @@ mod tests {
         (xo, co)
     }
 
-    fn params(rng: &mut Rng, o: usize, c: usize, kh: usize, kw: usize) -> (ParamTensor, ParamTensor) {
-        let w = ParamTensor { shape: vec![o, c, kh, kw], data: rng.vec(o * c * kh * kw, 0.0, 1.0) };
-        let b = ParamTensor { shape: vec![o], data: rng.vec(o, -1.0, 1.0) };
+    fn params(
+        rng: &mut Rng,
+        o: usize,
+        c: usize,
+        kh: usize,
+        kw: usize,
+    ) -> (ParamTensor, ParamTensor) {
+        let w = ParamTensor {
+            shape: vec![o, c, kh, kw],
+            data: rng.vec(o * c * kh * kw, 0.0, 1.0),
+        };
+        let b = ParamTensor {
+            shape: vec![o],
+            data: rng.vec(o, -1.0, 1.0),
+        };
         (w, b)
     }
 
@@ -263,7 +341,18 @@ mod tests {
     fn nconv2d_matches_reference() {
         let mut rng = Rng::fresh("nconv2d_matches_reference");
         // (n, c, o, h, w, kh, kw, stride, padding, dilation)
-        type Case = (usize, usize, usize, usize, usize, usize, usize, [usize; 2], [usize; 2], [usize; 2]);
+        type Case = (
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            usize,
+            [usize; 2],
+            [usize; 2],
+            [usize; 2],
+        );
         let cases: &[Case] = &[
             (2, 1, 2, 13, 17, 5, 5, [1, 1], [2, 2], [1, 1]),
             (2, 2, 2, 11, 19, 5, 5, [1, 1], [2, 2], [1, 1]),
@@ -282,13 +371,30 @@ mod tests {
             let (wt, b) = params(&mut rng, o, c, kh, kw);
             let x = Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, 0.0, 80.0)).unwrap();
             // Sparse confidence: many exact zeros, so den = 0 windows occur.
-            let cf = Tensor::new(vec![n, c, h, w], rng.sparse(n * c * h * w, 0.15, 0.0, 1.0)).unwrap();
+            let cf =
+                Tensor::new(vec![n, c, h, w], rng.sparse(n * c * h * w, 0.15, 0.0, 1.0)).unwrap();
             let attrs = json!({"stride": stride, "padding": padding, "dilation": dilation});
-            let got = run_op("nconv2d", attrs.clone(), &[("weight", wt.clone()), ("bias", b.clone())], &[x.clone(), cf.clone()], 2).unwrap();
-            let g = Geometry { stride, padding, dilation, eps: 1e-20f32 as f64 };
+            let got = run_op(
+                "nconv2d",
+                attrs.clone(),
+                &[("weight", wt.clone()), ("bias", b.clone())],
+                &[x.clone(), cf.clone()],
+                2,
+            )
+            .unwrap();
+            let g = Geometry {
+                stride,
+                padding,
+                dilation,
+                eps: 1e-20f32 as f64,
+            };
             let (want_x, want_c) = nconv_ref(&x, &cf, &wt, &b.data, &g);
             let case = format!("n{n} c{c} o{o} {h}x{w} k{kh}x{kw} {attrs}");
-            eprintln!("{case}: rel L2 x' {:.1e}, c' {:.1e}", rel_l2(&got[0].data, &want_x.data), rel_l2(&got[1].data, &want_c.data));
+            eprintln!(
+                "{case}: rel L2 x' {:.1e}, c' {:.1e}",
+                rel_l2(&got[0].data, &want_x.data),
+                rel_l2(&got[1].data, &want_c.data)
+            );
             assert_close(&format!("{case} x'"), &got[0], &want_x, 1e-5);
             assert_close(&format!("{case} c'"), &got[1], &want_c, 1e-5);
             // Where no confidence reaches a window, x' is exactly the bias and c' exactly 0.
@@ -310,14 +416,32 @@ mod tests {
         let (wt, b) = params(&mut rng, o, c, 5, 5);
         let x = Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, -5.0, 5.0)).unwrap();
         let cf = Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, 0.01, 1.0)).unwrap();
-        let got = run_op("nconv2d", json!({"padding": 2, "eps": 1e-3}), &[("weight", wt.clone()), ("bias", b.clone())], &[x.clone(), cf.clone()], 2).unwrap();
-        let g = Geometry { stride: [1, 1], padding: [2, 2], dilation: [1, 1], eps: 1e-3f32 as f64 };
+        let got = run_op(
+            "nconv2d",
+            json!({"padding": 2, "eps": 1e-3}),
+            &[("weight", wt.clone()), ("bias", b.clone())],
+            &[x.clone(), cf.clone()],
+            2,
+        )
+        .unwrap();
+        let g = Geometry {
+            stride: [1, 1],
+            padding: [2, 2],
+            dilation: [1, 1],
+            eps: 1e-3f32 as f64,
+        };
         let (want_x, want_c) = nconv_ref(&x, &cf, &wt, &b.data, &g);
         assert_close("x'", &got[0], &want_x, 1e-5);
         assert_close("c'", &got[1], &want_c, 1e-5);
     }
 
-    fn err_of(attrs: serde_json::Value, w: ParamTensor, b: ParamTensor, x_shape: &[usize], c_shape: &[usize]) -> String {
+    fn err_of(
+        attrs: serde_json::Value,
+        w: ParamTensor,
+        b: ParamTensor,
+        x_shape: &[usize],
+        c_shape: &[usize],
+    ) -> String {
         let x = Tensor::zeros(x_shape.to_vec());
         let c = Tensor::zeros(c_shape.to_vec());
         match run_op("nconv2d", attrs, &[("weight", w), ("bias", b)], &[x, c], 2) {
@@ -328,17 +452,32 @@ mod tests {
 
     #[test]
     fn nconv2d_rejects_negative_weight() {
-        let mut w = ParamTensor { shape: vec![2, 1, 3, 3], data: vec![0.5; 18] };
+        let mut w = ParamTensor {
+            shape: vec![2, 1, 3, 3],
+            data: vec![0.5; 18],
+        };
         w.data[13] = -0.1;
-        let b = ParamTensor { shape: vec![2], data: vec![0.0; 2] };
+        let b = ParamTensor {
+            shape: vec![2],
+            data: vec![0.0; 2],
+        };
         let e = err_of(json!({}), w, b, &[1, 1, 5, 5], &[1, 1, 5, 5]);
-        assert!(e.contains("non-negative") && e.contains("p.weight") && e.contains("[1, 0, 1, 1]"), "{e}");
+        assert!(
+            e.contains("non-negative") && e.contains("p.weight") && e.contains("[1, 0, 1, 1]"),
+            "{e}"
+        );
     }
 
     #[test]
     fn nconv2d_rejects_bad_shapes_and_attrs() {
-        let w = || ParamTensor { shape: vec![2, 3, 3, 3], data: vec![0.5; 54] };
-        let b = || ParamTensor { shape: vec![2], data: vec![0.0; 2] };
+        let w = || ParamTensor {
+            shape: vec![2, 3, 3, 3],
+            data: vec![0.5; 54],
+        };
+        let b = || ParamTensor {
+            shape: vec![2],
+            data: vec![0.0; 2],
+        };
         let e = err_of(json!({}), w(), b(), &[1, 3, 6, 6], &[1, 3, 6, 7]);
         assert!(e.contains("same shape"), "{e}");
         let e = err_of(json!({}), w(), b(), &[1, 2, 6, 6], &[1, 2, 6, 6]);
@@ -347,11 +486,29 @@ mod tests {
         assert!(e.contains("smaller than the window"), "{e}");
         let e = err_of(json!({"groups": 1}), w(), b(), &[1, 3, 6, 6], &[1, 3, 6, 6]);
         assert!(e.contains("unknown attribute 'groups'"), "{e}");
-        let e = err_of(json!({"stride": [0, 1]}), w(), b(), &[1, 3, 6, 6], &[1, 3, 6, 6]);
+        let e = err_of(
+            json!({"stride": [0, 1]}),
+            w(),
+            b(),
+            &[1, 3, 6, 6],
+            &[1, 3, 6, 6],
+        );
         assert!(e.contains("stride"), "{e}");
-        let e = err_of(json!({}), w(), ParamTensor { shape: vec![3], data: vec![0.0; 3] }, &[1, 3, 6, 6], &[1, 3, 6, 6]);
+        let e = err_of(
+            json!({}),
+            w(),
+            ParamTensor {
+                shape: vec![3],
+                data: vec![0.0; 3],
+            },
+            &[1, 3, 6, 6],
+            &[1, 3, 6, 6],
+        );
         assert!(e.contains("bias") && e.contains("[3]"), "{e}");
-        let zero = ParamTensor { shape: vec![2, 3, 3, 3], data: (0..54).map(|i| if i < 27 { 0.5 } else { 0.0 }).collect() };
+        let zero = ParamTensor {
+            shape: vec![2, 3, 3, 3],
+            data: (0..54).map(|i| if i < 27 { 0.5 } else { 0.0 }).collect(),
+        };
         let e = err_of(json!({}), zero, b(), &[1, 3, 6, 6], &[1, 3, 6, 6]);
         assert!(e.contains("all zero"), "{e}");
     }

@@ -28,20 +28,32 @@ impl Window {
         if s[0] == 0 || s[1] == 0 {
             return Err(ctx.err(format!("attribute 'stride' must be at least 1, got {s:?}")));
         }
-        let padding = if with_padding { attrs.pair("padding", 0, 0)? } else { [0, 0] };
+        let padding = if with_padding {
+            attrs.pair("padding", 0, 0)?
+        } else {
+            [0, 0]
+        };
         for axis in 0..2 {
             if padding[axis] > kernel[axis] / 2 {
-                return Err(ctx.err(format!("padding {padding:?} must be at most half the kernel {kernel:?}")));
+                return Err(ctx.err(format!(
+                    "padding {padding:?} must be at most half the kernel {kernel:?}"
+                )));
             }
         }
-        Ok(Window { kernel, stride: [s[0], s[1]], padding })
+        Ok(Window {
+            kernel,
+            stride: [s[0], s[1]],
+            padding,
+        })
     }
 
     /// Output `[N, C, Ho, Wo]` for an input `[N, C, H, W]`.
     fn out_shape(&self, x: &Shape, what: &str) -> std::result::Result<Shape, String> {
         let [n, c, h, w] = nchw(x, what)?;
-        let ho = window_out(h, self.kernel[0], self.stride[0], self.padding[0], 1).map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(w, self.kernel[1], self.stride[1], self.padding[1], 1).map_err(|e| format!("along W: {e}"))?;
+        let ho = window_out(h, self.kernel[0], self.stride[0], self.padding[0], 1)
+            .map_err(|e| format!("along H: {e}"))?;
+        let wo = window_out(w, self.kernel[1], self.stride[1], self.padding[1], 1)
+            .map_err(|e| format!("along W: {e}"))?;
         Ok(vec![n, c, ho, wo])
     }
 
@@ -91,7 +103,10 @@ impl Op for ConfMaxPool {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         nchw(&inputs[1], "confidence c")?;
         if inputs[0] != inputs[1] {
-            return Err(format!("data x {:?} and confidence c {:?} must have the same shape", inputs[0], inputs[1]));
+            return Err(format!(
+                "data x {:?} and confidence c {:?} must have the same shape",
+                inputs[0], inputs[1]
+            ));
         }
         let out = self.win.out_shape(&inputs[0], "data x")?;
         Ok(vec![out.clone(), out])
@@ -104,7 +119,12 @@ impl Op for ConfMaxPool {
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
             uniform,
-            binds: vec![Bind::Input(0), Bind::Input(1), Bind::Output(0), Bind::Output(1)],
+            binds: vec![
+                Bind::Input(0),
+                Bind::Input(1),
+                Bind::Output(0),
+                Bind::Output(1),
+            ],
             workgroups: grid_1d(total, WG),
         }]
     }
@@ -153,14 +173,26 @@ mod tests {
 
     /// PyTorch CPU max pooling with argmax: (value, flat index into the plane) per output.
     #[allow(clippy::too_many_arguments)]
-    fn pool_ref(plane: &[f32], h: usize, w: usize, k: [usize; 2], s: [usize; 2], p: [usize; 2], ho: usize, wo: usize) -> Vec<(f32, usize)> {
+    fn pool_ref(
+        plane: &[f32],
+        h: usize,
+        w: usize,
+        k: [usize; 2],
+        s: [usize; 2],
+        p: [usize; 2],
+        ho: usize,
+        wo: usize,
+    ) -> Vec<(f32, usize)> {
         let mut out = Vec::with_capacity(ho * wo);
         for oy in 0..ho {
             for ox in 0..wo {
                 let y0 = (oy * s[0]) as isize - p[0] as isize;
                 let x0 = (ox * s[1]) as isize - p[1] as isize;
                 let (ys, xs) = (y0.max(0) as usize, x0.max(0) as usize);
-                let (ye, xe) = (((y0 + k[0] as isize) as usize).min(h), ((x0 + k[1] as isize) as usize).min(w));
+                let (ye, xe) = (
+                    ((y0 + k[0] as isize) as usize).min(h),
+                    ((x0 + k[1] as isize) as usize).min(w),
+                );
                 let mut m = f32::NEG_INFINITY;
                 let mut best = ys * w + xs;
                 for y in ys..ye {
@@ -179,20 +211,39 @@ mod tests {
     }
 
     fn same_bits(a: &[f32], b: &[f32]) -> bool {
-        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
     }
 
     /// Confidences quantised to a few levels with many exact zeros, so ties and all-zero
     /// windows are common.
     fn tied_conf(rng: &mut Rng, n: usize) -> Vec<f32> {
-        (0..n).map(|_| if rng.uniform() < 0.6 { 0.0 } else { [0.25, 0.5, 1.0][rng.below(3)] }).collect()
+        (0..n)
+            .map(|_| {
+                if rng.uniform() < 0.6 {
+                    0.0
+                } else {
+                    [0.25, 0.5, 1.0][rng.below(3)]
+                }
+            })
+            .collect()
     }
 
     #[test]
     fn conf_max_pool2d_matches_reference() {
         let mut rng = Rng::fresh("conf_max_pool2d_matches_reference");
         // (n, c, h, w, kernel, stride attr, conf_scale)
-        type Case = (usize, usize, usize, usize, [usize; 2], Option<[usize; 2]>, f32);
+        type Case = (
+            usize,
+            usize,
+            usize,
+            usize,
+            [usize; 2],
+            Option<[usize; 2]>,
+            f32,
+        );
         let cases: &[Case] = &[
             (2, 1, 13, 17, [2, 2], None, 0.25),
             (2, 2, 13, 17, [2, 2], Some([2, 2]), 1.0),
@@ -211,11 +262,21 @@ mod tests {
             if let Some(s) = s {
                 attrs["stride"] = json!(s);
             }
-            let got = run_op("conf_max_pool2d", attrs.clone(), &[], &[x.clone(), cf.clone()], 2).unwrap();
+            let got = run_op(
+                "conf_max_pool2d",
+                attrs.clone(),
+                &[],
+                &[x.clone(), cf.clone()],
+                2,
+            )
+            .unwrap();
             let mut want_x = Vec::new();
             let mut want_c = Vec::new();
             for pl in 0..n * c {
-                let (xp, cp) = (&x.data[pl * h * w..(pl + 1) * h * w], &cf.data[pl * h * w..(pl + 1) * h * w]);
+                let (xp, cp) = (
+                    &x.data[pl * h * w..(pl + 1) * h * w],
+                    &cf.data[pl * h * w..(pl + 1) * h * w],
+                );
                 for (m, at) in pool_ref(cp, h, w, k, stride, [0, 0], ho, wo) {
                     want_x.push(xp[at]);
                     want_c.push(m * scale);
@@ -224,7 +285,10 @@ mod tests {
             let case = format!("n{n} c{c} {h}x{w} {attrs}");
             assert_eq!(got[0].shape, vec![n, c, ho, wo], "{case}");
             assert_eq!(got[1].shape, vec![n, c, ho, wo], "{case}");
-            assert!(same_bits(&got[0].data, &want_x), "{case}: x' differs (argmax / tie rule)");
+            assert!(
+                same_bits(&got[0].data, &want_x),
+                "{case}: x' differs (argmax / tie rule)"
+            );
             assert!(same_bits(&got[1].data, &want_c), "{case}: c' differs");
         }
     }
@@ -232,9 +296,32 @@ mod tests {
     #[test]
     fn conf_max_pool2d_ties_and_nan_follow_pytorch() {
         // One plane 2x6, kernel 2: windows [[0,0],[0,0]], [[.5,.5],[.5,.5]], [[NaN,1],[NaN,2]].
-        let c = vec![0.0, 0.0, 0.5, 0.5, f32::NAN, 1.0, 0.0, 0.0, 0.5, 0.5, f32::NAN, 2.0];
+        let c = vec![
+            0.0,
+            0.0,
+            0.5,
+            0.5,
+            f32::NAN,
+            1.0,
+            0.0,
+            0.0,
+            0.5,
+            0.5,
+            f32::NAN,
+            2.0,
+        ];
         let x: Vec<f32> = (0..12).map(|i| 10.0 + i as f32).collect();
-        let got = run_op("conf_max_pool2d", json!({"conf_scale": 0.25}), &[], &[Tensor::new(vec![1, 1, 2, 6], x).unwrap(), Tensor::new(vec![1, 1, 2, 6], c).unwrap()], 2).unwrap();
+        let got = run_op(
+            "conf_max_pool2d",
+            json!({"conf_scale": 0.25}),
+            &[],
+            &[
+                Tensor::new(vec![1, 1, 2, 6], x).unwrap(),
+                Tensor::new(vec![1, 1, 2, 6], c).unwrap(),
+            ],
+            2,
+        )
+        .unwrap();
         // All-zero window: top-left; equal values: first; NaN: the last NaN in scan order.
         assert_eq!(got[0].data, vec![10.0, 12.0, 20.0]);
         assert_eq!(&got[1].data[..2], &[0.0, 0.125]);
@@ -245,7 +332,15 @@ mod tests {
     fn max_pool2d_matches_reference() {
         let mut rng = Rng::fresh("max_pool2d_matches_reference");
         // (n, c, h, w, kernel, stride attr, padding)
-        type Case = (usize, usize, usize, usize, [usize; 2], Option<[usize; 2]>, [usize; 2]);
+        type Case = (
+            usize,
+            usize,
+            usize,
+            usize,
+            [usize; 2],
+            Option<[usize; 2]>,
+            [usize; 2],
+        );
         let cases: &[Case] = &[
             (2, 1, 13, 17, [2, 2], None, [0, 0]),
             (2, 3, 13, 17, [3, 3], Some([2, 2]), [1, 1]),
@@ -264,10 +359,30 @@ mod tests {
             if let Some(s) = s {
                 attrs["stride"] = json!(s);
             }
-            let got = run_op("max_pool2d", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+            let got = run_op(
+                "max_pool2d",
+                attrs.clone(),
+                &[],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
             let mut want = Vec::new();
             for pl in 0..n * c {
-                want.extend(pool_ref(&x.data[pl * h * w..(pl + 1) * h * w], h, w, k, stride, p, ho, wo).into_iter().map(|(m, _)| m));
+                want.extend(
+                    pool_ref(
+                        &x.data[pl * h * w..(pl + 1) * h * w],
+                        h,
+                        w,
+                        k,
+                        stride,
+                        p,
+                        ho,
+                        wo,
+                    )
+                    .into_iter()
+                    .map(|(m, _)| m),
+                );
             }
             let case = format!("n{n} c{c} {h}x{w} {attrs}");
             assert_eq!(got[0].shape, vec![n, c, ho, wo], "{case}");
@@ -285,21 +400,45 @@ mod tests {
 
     #[test]
     fn conf_max_pool2d_rejects_bad_shapes_and_attrs() {
-        let e = err("conf_max_pool2d", json!({}), &[&[1, 2, 6, 6], &[1, 2, 6, 5]]);
+        let e = err(
+            "conf_max_pool2d",
+            json!({}),
+            &[&[1, 2, 6, 6], &[1, 2, 6, 5]],
+        );
         assert!(e.contains("same shape"), "{e}");
-        let e = err("conf_max_pool2d", json!({"kernel": [4, 4]}), &[&[1, 1, 3, 8], &[1, 1, 3, 8]]);
+        let e = err(
+            "conf_max_pool2d",
+            json!({"kernel": [4, 4]}),
+            &[&[1, 1, 3, 8], &[1, 1, 3, 8]],
+        );
         assert!(e.contains("smaller than the window"), "{e}");
-        let e = err("conf_max_pool2d", json!({"padding": [1, 1]}), &[&[1, 1, 4, 4], &[1, 1, 4, 4]]);
+        let e = err(
+            "conf_max_pool2d",
+            json!({"padding": [1, 1]}),
+            &[&[1, 1, 4, 4], &[1, 1, 4, 4]],
+        );
         assert!(e.contains("unknown attribute 'padding'"), "{e}");
-        let e = err("conf_max_pool2d", json!({"stride": [0, 2]}), &[&[1, 1, 4, 4], &[1, 1, 4, 4]]);
+        let e = err(
+            "conf_max_pool2d",
+            json!({"stride": [0, 2]}),
+            &[&[1, 1, 4, 4], &[1, 1, 4, 4]],
+        );
         assert!(e.contains("stride"), "{e}");
-        let e = err("conf_max_pool2d", json!({"kernel": "2"}), &[&[1, 1, 4, 4], &[1, 1, 4, 4]]);
+        let e = err(
+            "conf_max_pool2d",
+            json!({"kernel": "2"}),
+            &[&[1, 1, 4, 4], &[1, 1, 4, 4]],
+        );
         assert!(e.contains("kernel"), "{e}");
     }
 
     #[test]
     fn max_pool2d_rejects_bad_shapes_and_attrs() {
-        let e = err("max_pool2d", json!({"kernel": [3, 3], "padding": [2, 1]}), &[&[1, 1, 8, 8]]);
+        let e = err(
+            "max_pool2d",
+            json!({"kernel": [3, 3], "padding": [2, 1]}),
+            &[&[1, 1, 8, 8]],
+        );
         assert!(e.contains("at most half"), "{e}");
         let e = err("max_pool2d", json!({"kernel": [5, 5]}), &[&[1, 1, 8, 4]]);
         assert!(e.contains("smaller than the window"), "{e}");

@@ -35,9 +35,17 @@ fn odd_kernel(ctx: &BuildCtx, what: &str, k: usize) -> Result<()> {
     Ok(())
 }
 
-fn same_plane(x: [usize; 4], y: [usize; 4], cy: usize, what: &str) -> std::result::Result<(), String> {
+fn same_plane(
+    x: [usize; 4],
+    y: [usize; 4],
+    cy: usize,
+    what: &str,
+) -> std::result::Result<(), String> {
     if y != [x[0], cy, x[2], x[3]] {
-        return Err(format!("{what} must be [{}, {cy}, {}, {}], got {y:?}", x[0], x[2], x[3]));
+        return Err(format!(
+            "{what} must be [{}, {cy}, {}, {}], got {y:?}",
+            x[0], x[2], x[3]
+        ));
     }
     Ok(())
 }
@@ -60,7 +68,11 @@ pub fn build_affinity_normalize(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(1..=3, 1)?;
     ctx.expect_params(&[], &["gamma"])?;
     let attrs = ctx.attrs();
-    let mode = attrs.choice("mode", &["abs_sum", "abs_sum_clamped", "tanh_const"], "abs_sum")?;
+    let mode = attrs.choice(
+        "mode",
+        &["abs_sum", "abs_sum_clamped", "tanh_const"],
+        "abs_sum",
+    )?;
     let k = attrs.usize("kernel", 3)?;
     let dil = attrs.usize("dilation", 1)?;
     let cnst = attrs.f32("constant", 1.0)?;
@@ -85,14 +97,25 @@ pub fn build_affinity_normalize(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         return Err(ctx.err("parameter 'gamma' is only used by mode abs_sum_clamped"));
     }
     let conf_code = ctx.node.inputs.len() - 1;
-    let consts = [("AFF_MODE", mode_code as f64), ("AFF_TANH", gamma.is_some() as u32 as f64), ("AFF_CONF", conf_code as f64)];
+    let consts = [
+        ("AFF_MODE", mode_code as f64),
+        ("AFF_TANH", gamma.is_some() as u32 as f64),
+        ("AFF_CONF", conf_code as f64),
+    ];
     let kernel = ctx.kernel(FAMILY, WGSL, "affinity_normalize_f32", &consts)?;
     let kernel4 = if conf_code == 0 && kernel_choice() != "scalar" {
         Some(ctx.kernel(FAMILY, WGSL, "affinity_normalize4_f32", &consts[..2])?)
     } else {
         None
     };
-    Ok(Box::new(AffinityNormalize { kernel, kernel4, k, dil, gamma: gamma.map_or(1.0, |g| g.data[0]), cnst }))
+    Ok(Box::new(AffinityNormalize {
+        kernel,
+        kernel4,
+        k,
+        dil,
+        gamma: gamma.map_or(1.0, |g| g.data[0]),
+        cnst,
+    }))
 }
 
 impl Op for AffinityNormalize {
@@ -100,7 +123,11 @@ impl Op for AffinityNormalize {
         let a = nchw(&inputs[0], "affinity")?;
         let kk = self.k * self.k;
         if a[1] != kk - 1 {
-            return Err(format!("affinity {a:?} must have k²−1 = {} channels for kernel {}", kk - 1, self.k));
+            return Err(format!(
+                "affinity {a:?} must have k²−1 = {} channels for kernel {}",
+                kk - 1,
+                self.k
+            ));
         }
         if let Some(c) = inputs.get(1) {
             same_plane(a, nchw(c, "confidence")?, 1, "confidence")?;
@@ -116,9 +143,25 @@ impl Op for AffinityNormalize {
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
         let px = n * h * w;
-        let uniform = |threads: usize| vec![threads as u32, h as u32, w as u32, self.k as u32, self.dil as u32, fbits(self.gamma), fbits(self.cnst), 0];
+        let uniform = |threads: usize| {
+            vec![
+                threads as u32,
+                h as u32,
+                w as u32,
+                self.k as u32,
+                self.dil as u32,
+                fbits(self.gamma),
+                fbits(self.cnst),
+                0,
+            ]
+        };
         if let Some(k4) = self.kernel4.as_ref().filter(|_| w % 4 == 0) {
-            return vec![Step::Dispatch { kernel: k4.clone(), uniform: uniform(px / 4), binds: vec![Bind::Input(0), Bind::Output(0)], workgroups: grid_1d(px / 4, WG) }];
+            return vec![Step::Dispatch {
+                kernel: k4.clone(),
+                uniform: uniform(px / 4),
+                binds: vec![Bind::Input(0), Bind::Output(0)],
+                workgroups: grid_1d(px / 4, WG),
+            }];
         }
         let binds = vec![
             Bind::Input(0),
@@ -126,7 +169,12 @@ impl Op for AffinityNormalize {
             Bind::Input(if inputs.len() > 2 { 2 } else { 0 }),
             Bind::Output(0),
         ];
-        vec![Step::Dispatch { kernel: self.kernel.clone(), uniform: uniform(px), binds, workgroups: grid_1d(px, WG) }]
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: uniform(px),
+            binds,
+            workgroups: grid_1d(px, WG),
+        }]
     }
 }
 
@@ -152,15 +200,28 @@ pub fn build_kernel_trans(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if dil == 0 {
         return Err(ctx.err("dilation must be at least 1"));
     }
-    let kernel4 = if kernel_choice() == "scalar" { None } else { Some(ctx.kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?) };
-    Ok(Box::new(KernelTrans { kernel: ctx.kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?, kernel4, k, dil }))
+    let kernel4 = if kernel_choice() == "scalar" {
+        None
+    } else {
+        Some(ctx.kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?)
+    };
+    Ok(Box::new(KernelTrans {
+        kernel: ctx.kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?,
+        kernel4,
+        k,
+        dil,
+    }))
 }
 
 impl Op for KernelTrans {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let g = nchw(&inputs[0], "guidance")?;
         if g[1] != self.k * self.k {
-            return Err(format!("guidance {g:?} must have k² = {} channels for kernel {}", self.k * self.k, self.k));
+            return Err(format!(
+                "guidance {g:?} must have k² = {} channels for kernel {}",
+                self.k * self.k,
+                self.k
+            ));
         }
         Ok(vec![inputs[0].clone()])
     }
@@ -173,7 +234,16 @@ impl Op for KernelTrans {
         };
         vec![Step::Dispatch {
             kernel,
-            uniform: vec![threads as u32, h as u32, w as u32, self.k as u32, self.dil as u32, 0, 0, 0],
+            uniform: vec![
+                threads as u32,
+                h as u32,
+                w as u32,
+                self.k as u32,
+                self.dil as u32,
+                0,
+                0,
+                0,
+            ],
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(threads, WG),
         }]
@@ -204,7 +274,9 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         _ => 1,
     };
     if !(1..=3).contains(&m) {
-        return Err(ctx.err(format!("attribute 'kernels' must list 1 to 3 kernel sizes, got {m}")));
+        return Err(ctx.err(format!(
+            "attribute 'kernels' must list 1 to 3 kernel sizes, got {m}"
+        )));
     }
     let kernels = attrs.usizes("kernels", m, &[3])?;
     let dil = attrs.usize("dilation", 1)?;
@@ -250,14 +322,26 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         None
     };
     let fused = if kernel_choice() == "fused" {
-        let fuse: usize = std::env::var("DEPTHC_PROPAGATION_FUSE").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
+        let fuse: usize = std::env::var("DEPTHC_PROPAGATION_FUSE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2)
+            .max(1);
         let rm = kernels.iter().max().copied().unwrap_or(3) / 2;
         let halo = fuse * rm * dil;
-        let tile = [[64, 16], [32, 16], [32, 8], [16, 8], [8, 8]].into_iter().find(|[tw, th]| m * (th + 2 * halo) * (tw + 2 * halo) <= 8192);
+        let tile = [[64, 16], [32, 16], [32, 8], [16, 8], [8, 8]]
+            .into_iter()
+            .find(|[tw, th]| m * (th + 2 * halo) * (tw + 2 * halo) <= 8192);
         match tile {
             Some([tw, th]) => {
                 let mut c = consts.to_vec();
-                c.extend([("DIL", dil as f64), ("FUSE", fuse as f64), ("TW", tw as f64), ("TH", th as f64), ("RM", rm as f64)]);
+                c.extend([
+                    ("DIL", dil as f64),
+                    ("FUSE", fuse as f64),
+                    ("TW", tw as f64),
+                    ("TH", th as f64),
+                    ("RM", rm as f64),
+                ]);
                 Some((ctx.kernel(FAMILY, WGSL, "cspnf_f32", &c)?, fuse, [tw, th]))
             }
             None => None,
@@ -265,7 +349,15 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     } else {
         None
     };
-    Ok(Box::new(Cspn { kernel, kernel4, fused, kernels, dil, iterations, reset }))
+    Ok(Box::new(Cspn {
+        kernel,
+        kernel4,
+        fused,
+        kernels,
+        dil,
+        iterations,
+        reset,
+    }))
 }
 
 impl Op for Cspn {
@@ -274,7 +366,12 @@ impl Op for Cspn {
         same_plane(x, x, 1, "depth")?;
         let m = self.kernels.len();
         for (j, &k) in self.kernels.iter().enumerate() {
-            same_plane(x, nchw(&inputs[1 + j], "guidance")?, k * k, &format!("guidance {} (kernel {k})", j + 1))?;
+            same_plane(
+                x,
+                nchw(&inputs[1 + j], "guidance")?,
+                k * k,
+                &format!("guidance {} (kernel {k})", j + 1),
+            )?;
         }
         let mut next = 1 + m;
         if m > 1 {
@@ -297,9 +394,17 @@ impl Op for Cspn {
         let px = n * h * w;
         let m = self.kernels.len();
         let g = |j: usize| Bind::Input(1 + j.min(m - 1));
-        let blend = if m > 1 { Bind::Input(1 + m) } else { Bind::Input(0) };
+        let blend = if m > 1 {
+            Bind::Input(1 + m)
+        } else {
+            Bind::Input(0)
+        };
         let base = 1 + m + usize::from(m > 1);
-        let (mask, sparse) = if self.reset { (Bind::Input(base), Bind::Input(base + 1)) } else { (Bind::Input(0), Bind::Input(0)) };
+        let (mask, sparse) = if self.reset {
+            (Bind::Input(base), Bind::Input(base + 1))
+        } else {
+            (Bind::Input(0), Bind::Input(0))
+        };
         let t = self.iterations;
         if let Some((kernel, fuse, [tw, th])) = &self.fused {
             let dispatches = t.div_ceil(*fuse);
@@ -323,7 +428,17 @@ impl Op for Cspn {
                             0,
                             0,
                         ],
-                        binds: vec![Bind::Input(0), g(0), g(1), g(2), blend.clone(), mask.clone(), sparse.clone(), Bind::Output(1), Bind::Output(0)],
+                        binds: vec![
+                            Bind::Input(0),
+                            g(0),
+                            g(1),
+                            g(2),
+                            blend.clone(),
+                            mask.clone(),
+                            sparse.clone(),
+                            Bind::Output(1),
+                            Bind::Output(0),
+                        ],
                         workgroups: [(tiles_x * tiles_y) as u32, n as u32, 1],
                     }
                 })
@@ -335,8 +450,16 @@ impl Op for Cspn {
                 let dst_off = (it % 2) * m;
                 let src_off = ((it + 1) % 2) * m;
                 let (kernel, threads, dims) = match vec4 {
-                    Some(k4) => (k4.clone(), px / 4, [px as u32 / 4, h as u32, w as u32 / 4, 0]),
-                    None => (self.kernel.clone(), px, [px as u32, h as u32, w as u32, self.dil as u32]),
+                    Some(k4) => (
+                        k4.clone(),
+                        px / 4,
+                        [px as u32 / 4, h as u32, w as u32 / 4, 0],
+                    ),
+                    None => (
+                        self.kernel.clone(),
+                        px,
+                        [px as u32, h as u32, w as u32, self.dil as u32],
+                    ),
                 };
                 Step::Dispatch {
                     kernel,
@@ -350,7 +473,17 @@ impl Op for Cspn {
                         src_off as u32,
                         dst_off as u32,
                     ],
-                    binds: vec![Bind::Input(0), g(0), g(1), g(2), blend.clone(), mask.clone(), sparse.clone(), Bind::Output(1), Bind::Output(0)],
+                    binds: vec![
+                        Bind::Input(0),
+                        g(0),
+                        g(1),
+                        g(2),
+                        blend.clone(),
+                        mask.clone(),
+                        sparse.clone(),
+                        Bind::Output(1),
+                        Bind::Output(0),
+                    ],
                     workgroups: grid_1d(threads, WG),
                 }
             })
@@ -391,8 +524,18 @@ pub fn build_nlspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let reset = ctx.node.inputs.len() == 4;
     let consts = [("NL_RESET", reset as u32 as f64)];
     let kernel = ctx.kernel(FAMILY, WGSL, "nlspn_f32", &consts)?;
-    let kernel4 = if kernel_choice() == "scalar" { None } else { Some(ctx.kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?) };
-    Ok(Box::new(Nlspn { kernel, kernel4, k, dil, iterations }))
+    let kernel4 = if kernel_choice() == "scalar" {
+        None
+    } else {
+        Some(ctx.kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?)
+    };
+    Ok(Box::new(Nlspn {
+        kernel,
+        kernel4,
+        k,
+        dil,
+        iterations,
+    }))
 }
 
 impl Op for Nlspn {
@@ -414,8 +557,18 @@ impl Op for Nlspn {
         let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
         let px = n * h * w;
         let t = self.iterations;
-        let dst = |it: usize| if (t - 1 - it) % 2 == 0 { Bind::Output(0) } else { Bind::Output(1) };
-        let sparse = if inputs.len() > 3 { Bind::Input(3) } else { Bind::Input(0) };
+        let dst = |it: usize| {
+            if (t - 1 - it) % 2 == 0 {
+                Bind::Output(0)
+            } else {
+                Bind::Output(1)
+            }
+        };
+        let sparse = if inputs.len() > 3 {
+            Bind::Input(3)
+        } else {
+            Bind::Input(0)
+        };
         let (kernel, threads) = match self.kernel4.as_ref().filter(|_| w % 4 == 0) {
             Some(k4) => (k4.clone(), px / 4),
             None => (self.kernel.clone(), px),
@@ -423,8 +576,23 @@ impl Op for Nlspn {
         (0..t)
             .map(|it| Step::Dispatch {
                 kernel: kernel.clone(),
-                uniform: vec![threads as u32, h as u32, w as u32, self.dil as u32, self.k as u32, (it == 0) as u32, (it + 1 == t) as u32, 0],
-                binds: vec![if it == 0 { Bind::Input(0) } else { dst(it - 1) }, Bind::Input(1), Bind::Input(2), sparse.clone(), dst(it)],
+                uniform: vec![
+                    threads as u32,
+                    h as u32,
+                    w as u32,
+                    self.dil as u32,
+                    self.k as u32,
+                    (it == 0) as u32,
+                    (it + 1 == t) as u32,
+                    0,
+                ],
+                binds: vec![
+                    if it == 0 { Bind::Input(0) } else { dst(it - 1) },
+                    Bind::Input(1),
+                    Bind::Input(2),
+                    sparse.clone(),
+                    dst(it),
+                ],
                 workgroups: grid_1d(threads, WG),
             })
             .collect()
@@ -449,7 +617,13 @@ mod tests {
 
     impl Img {
         fn of(t: &Tensor) -> Img {
-            Img { n: t.shape[0], c: t.shape[1], h: t.shape[2], w: t.shape[3], d: t.data.iter().map(|&v| v as f64).collect() }
+            Img {
+                n: t.shape[0],
+                c: t.shape[1],
+                h: t.shape[2],
+                w: t.shape[3],
+                d: t.data.iter().map(|&v| v as f64).collect(),
+            }
         }
         fn at(&self, b: usize, c: usize, y: i64, x: i64) -> f64 {
             if y < 0 || x < 0 || y >= self.h as i64 || x >= self.w as i64 {
@@ -467,7 +641,11 @@ mod tests {
                 + ly * lx * self.at(b, 0, y0 + 1, x0 + 1)
         }
         fn tensor(&self) -> Tensor {
-            Tensor::new(vec![self.n, self.c, self.h, self.w], self.d.iter().map(|&v| v as f32).collect()).unwrap()
+            Tensor::new(
+                vec![self.n, self.c, self.h, self.w],
+                self.d.iter().map(|&v| v as f32).collect(),
+            )
+            .unwrap()
         }
     }
 
@@ -478,11 +656,19 @@ mod tests {
 
     fn normalize_ref(a: &Img, k: usize, clamped: bool) -> Img {
         let kk = k * k;
-        let mut out = Img { n: a.n, c: kk, h: a.h, w: a.w, d: vec![0.0; a.n * kk * a.h * a.w] };
+        let mut out = Img {
+            n: a.n,
+            c: kk,
+            h: a.h,
+            w: a.w,
+            d: vec![0.0; a.n * kk * a.h * a.w],
+        };
         for b in 0..a.n {
             for y in 0..a.h {
                 for x in 0..a.w {
-                    let v: Vec<f64> = (0..kk - 1).map(|u| a.at(b, u, y as i64, x as i64)).collect();
+                    let v: Vec<f64> = (0..kk - 1)
+                        .map(|u| a.at(b, u, y as i64, x as i64))
+                        .collect();
                     let s: f64 = v.iter().map(|e| e.abs()).sum();
                     let den = if clamped { (s + 1e-4).max(1.0) } else { s };
                     let mut sum = 0.0;
@@ -498,8 +684,21 @@ mod tests {
         out
     }
 
-    fn cspn_ref(x: &Img, g: &Img, k: usize, dil: i64, iters: usize, reset: Option<(&Img, &Img)>) -> Img {
-        let mut d = Img { n: x.n, c: 1, h: x.h, w: x.w, d: x.d.clone() };
+    fn cspn_ref(
+        x: &Img,
+        g: &Img,
+        k: usize,
+        dil: i64,
+        iters: usize,
+        reset: Option<(&Img, &Img)>,
+    ) -> Img {
+        let mut d = Img {
+            n: x.n,
+            c: 1,
+            h: x.h,
+            w: x.w,
+            d: x.d.clone(),
+        };
         for _ in 0..iters {
             let mut next = d.d.clone();
             for b in 0..x.n {
@@ -508,7 +707,11 @@ mod tests {
                         let mut acc = 0.0;
                         for t in 0..k * k {
                             let (dy, dx) = tap(t, k);
-                            let v = if t == k * k / 2 { x.at(b, 0, y, xx) } else { d.at(b, 0, y + dil * dy, xx + dil * dx) };
+                            let v = if t == k * k / 2 {
+                                x.at(b, 0, y, xx)
+                            } else {
+                                d.at(b, 0, y + dil * dy, xx + dil * dx)
+                            };
                             acc += g.at(b, t, y, xx) * v;
                         }
                         if let Some((m, s)) = reset {
@@ -525,7 +728,13 @@ mod tests {
     }
 
     fn nlspn_ref(x: &Img, w: &Img, off: &Img, iters: usize, sparse: Option<&Img>) -> Img {
-        let mut d = Img { n: x.n, c: 1, h: x.h, w: x.w, d: x.d.clone() };
+        let mut d = Img {
+            n: x.n,
+            c: 1,
+            h: x.h,
+            w: x.w,
+            d: x.d.clone(),
+        };
         for _ in 0..iters {
             if let Some(s) = sparse {
                 for (v, &sv) in d.d.iter_mut().zip(&s.d) {
@@ -547,7 +756,8 @@ mod tests {
                                 let u = if t > 4 { t - 1 } else { t };
                                 (off.at(b, 2 * u, y, xx), off.at(b, 2 * u + 1, y, xx))
                             };
-                            acc += w.at(b, t, y, xx) * d.bilinear(b, (y + dy) as f64 + oy, (xx + dx) as f64 + ox);
+                            acc += w.at(b, t, y, xx)
+                                * d.bilinear(b, (y + dy) as f64 + oy, (xx + dx) as f64 + ox);
                         }
                         next[(b * x.h + y as usize) * x.w + xx as usize] = acc;
                     }
@@ -565,18 +775,44 @@ mod tests {
     #[test]
     fn affinity_normalize_matches_reference() {
         let mut rng = Rng::fresh("affinity_normalize_matches_reference");
-        for (k, clamped, n, h, w) in [(3, false, 2, 7, 13), (5, true, 1, 1, 9), (7, false, 1, 5, 3), (3, true, 2, 3, 1)] {
+        for (k, clamped, n, h, w) in [
+            (3, false, 2, 7, 13),
+            (5, true, 1, 1, 9),
+            (7, false, 1, 5, 3),
+            (3, true, 2, 3, 1),
+        ] {
             let a = rand(&mut rng, [n, k * k - 1, h, w], -1.0, 1.0);
-            let mode = if clamped { "abs_sum_clamped" } else { "abs_sum" };
-            let got = run_op("affinity_normalize", json!({"mode": mode, "kernel": k}), &[], std::slice::from_ref(&a), 1).unwrap();
-            assert_close(&format!("k{k} {mode}"), &got[0], &normalize_ref(&Img::of(&a), k, clamped).tensor(), 1e-6);
+            let mode = if clamped {
+                "abs_sum_clamped"
+            } else {
+                "abs_sum"
+            };
+            let got = run_op(
+                "affinity_normalize",
+                json!({"mode": mode, "kernel": k}),
+                &[],
+                std::slice::from_ref(&a),
+                1,
+            )
+            .unwrap();
+            assert_close(
+                &format!("k{k} {mode}"),
+                &got[0],
+                &normalize_ref(&Img::of(&a), k, clamped).tensor(),
+                1e-6,
+            );
         }
     }
 
     #[test]
     fn cspn_matches_reference() {
         let mut rng = Rng::fresh("cspn_matches_reference");
-        for (k, dil, iters, reset, n, h, w) in [(3, 1, 4, true, 2, 9, 13), (5, 2, 3, false, 1, 7, 5), (7, 2, 2, true, 1, 11, 1), (3, 1, 1, false, 1, 1, 1)] {
+        for (k, dil, iters, reset, n, h, w) in [
+            (3, 1, 4, true, 2, 9, 13),
+            (5, 2, 3, false, 1, 7, 5),
+            (7, 2, 2, true, 1, 11, 1),
+            (3, 1, 1, false, 1, 1, 1),
+        ] {
             let x = rand(&mut rng, [n, 1, h, w], 1.0, 10.0);
             let raw = rand(&mut rng, [n, k * k - 1, h, w], -1.0, 1.0);
             let g = normalize_ref(&Img::of(&raw), k, false).tensor();
@@ -586,10 +822,29 @@ mod tests {
             if reset {
                 inputs.extend([m.clone(), s.clone()]);
             }
-            let got = run_op("cspn", json!({"kernels": [k], "dilation": dil, "iterations": iters}), &[], &inputs, 2).unwrap();
+            let got = run_op(
+                "cspn",
+                json!({"kernels": [k], "dilation": dil, "iterations": iters}),
+                &[],
+                &inputs,
+                2,
+            )
+            .unwrap();
             let (mi, si) = (Img::of(&m), Img::of(&s));
-            let want = cspn_ref(&Img::of(&x), &Img::of(&g), k, dil, iters, reset.then_some((&mi, &si)));
-            assert_close(&format!("k{k} dil{dil} it{iters} reset {reset} {n}x{h}x{w}"), &got[0], &want.tensor(), 1e-5);
+            let want = cspn_ref(
+                &Img::of(&x),
+                &Img::of(&g),
+                k,
+                dil,
+                iters,
+                reset.then_some((&mi, &si)),
+            );
+            assert_close(
+                &format!("k{k} dil{dil} it{iters} reset {reset} {n}x{h}x{w}"),
+                &got[0],
+                &want.tensor(),
+                1e-5,
+            );
         }
     }
 
@@ -608,8 +863,19 @@ mod tests {
             }
             let got = run_op("nlspn", json!({"iterations": iters}), &[], &inputs, 2).unwrap();
             let si = Img::of(&s);
-            let want = nlspn_ref(&Img::of(&x), &Img::of(&wts), &Img::of(&off), iters, preserve.then_some(&si));
-            assert_close(&format!("it{iters} preserve {preserve} {n}x{h}x{w}"), &got[0], &want.tensor(), 1e-5);
+            let want = nlspn_ref(
+                &Img::of(&x),
+                &Img::of(&wts),
+                &Img::of(&off),
+                iters,
+                preserve.then_some(&si),
+            );
+            assert_close(
+                &format!("it{iters} preserve {preserve} {n}x{h}x{w}"),
+                &got[0],
+                &want.tensor(),
+                1e-5,
+            );
         }
     }
 
@@ -617,28 +883,119 @@ mod tests {
     fn propagation_rejects_bad_shapes_and_attributes() {
         let z = |s: [usize; 4]| Tensor::zeros(s.to_vec());
         let cases: Vec<(&str, serde_json::Value, Vec<Tensor>, usize, &str)> = vec![
-            ("affinity_normalize", json!({"kernel": 3}), vec![z([1, 9, 4, 4])], 1, "channels"),
-            ("affinity_normalize", json!({"kernel": 4}), vec![z([1, 15, 4, 4])], 1, "odd"),
-            ("affinity_normalize", json!({"mode": "softmax"}), vec![z([1, 8, 4, 4])], 1, "mode"),
-            ("affinity_normalize", json!({}), vec![z([1, 8, 4, 4]), z([1, 2, 4, 4])], 1, "confidence"),
-            ("affinity_normalize", json!({"bogus": 1}), vec![z([1, 8, 4, 4])], 1, "bogus"),
-            ("kernel_trans", json!({"kernel": 5}), vec![z([1, 9, 4, 4])], 1, "channels"),
-            ("cspn", json!({"kernels": [3]}), vec![z([1, 1, 4, 4]), z([1, 25, 4, 4])], 2, "guidance"),
-            ("cspn", json!({"kernels": [3, 5]}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 25, 4, 4])], 2, "inputs"),
-            ("cspn", json!({"kernels": [3], "iterations": 0}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4])], 2, "iterations"),
-            ("cspn", json!({"kernels": [3, 5, 7, 9]}), vec![z([1, 1, 4, 4])], 2, "kernels"),
-            ("cspn", json!({"kernels": [3]}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 5])], 2, "guidance"),
-            ("nlspn", json!({}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 8, 4, 4])], 2, "offset"),
-            ("nlspn", json!({}), vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 16, 4, 4])], 1, "outputs"),
+            (
+                "affinity_normalize",
+                json!({"kernel": 3}),
+                vec![z([1, 9, 4, 4])],
+                1,
+                "channels",
+            ),
+            (
+                "affinity_normalize",
+                json!({"kernel": 4}),
+                vec![z([1, 15, 4, 4])],
+                1,
+                "odd",
+            ),
+            (
+                "affinity_normalize",
+                json!({"mode": "softmax"}),
+                vec![z([1, 8, 4, 4])],
+                1,
+                "mode",
+            ),
+            (
+                "affinity_normalize",
+                json!({}),
+                vec![z([1, 8, 4, 4]), z([1, 2, 4, 4])],
+                1,
+                "confidence",
+            ),
+            (
+                "affinity_normalize",
+                json!({"bogus": 1}),
+                vec![z([1, 8, 4, 4])],
+                1,
+                "bogus",
+            ),
+            (
+                "kernel_trans",
+                json!({"kernel": 5}),
+                vec![z([1, 9, 4, 4])],
+                1,
+                "channels",
+            ),
+            (
+                "cspn",
+                json!({"kernels": [3]}),
+                vec![z([1, 1, 4, 4]), z([1, 25, 4, 4])],
+                2,
+                "guidance",
+            ),
+            (
+                "cspn",
+                json!({"kernels": [3, 5]}),
+                vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 25, 4, 4])],
+                2,
+                "inputs",
+            ),
+            (
+                "cspn",
+                json!({"kernels": [3], "iterations": 0}),
+                vec![z([1, 1, 4, 4]), z([1, 9, 4, 4])],
+                2,
+                "iterations",
+            ),
+            (
+                "cspn",
+                json!({"kernels": [3, 5, 7, 9]}),
+                vec![z([1, 1, 4, 4])],
+                2,
+                "kernels",
+            ),
+            (
+                "cspn",
+                json!({"kernels": [3]}),
+                vec![z([1, 1, 4, 4]), z([1, 9, 4, 5])],
+                2,
+                "guidance",
+            ),
+            (
+                "nlspn",
+                json!({}),
+                vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 8, 4, 4])],
+                2,
+                "offset",
+            ),
+            (
+                "nlspn",
+                json!({}),
+                vec![z([1, 1, 4, 4]), z([1, 9, 4, 4]), z([1, 16, 4, 4])],
+                1,
+                "outputs",
+            ),
         ];
         for (op, attrs, inputs, outs, word) in cases {
             match run_op(op, attrs.clone(), &[], &inputs, outs) {
                 Ok(_) => panic!("{op} {attrs}: accepted"),
-                Err(e) => assert!(e.to_string().contains(word), "{op} {attrs}: error '{e}' does not mention '{word}'"),
+                Err(e) => assert!(
+                    e.to_string().contains(word),
+                    "{op} {attrs}: error '{e}' does not mention '{word}'"
+                ),
             }
         }
-        let gamma = ParamTensor { shape: vec![1], data: vec![2.0] };
-        let e = run_op("affinity_normalize", json!({"mode": "abs_sum"}), &[("gamma", gamma)], &[z([1, 8, 4, 4])], 1).unwrap_err();
+        let gamma = ParamTensor {
+            shape: vec![1],
+            data: vec![2.0],
+        };
+        let e = run_op(
+            "affinity_normalize",
+            json!({"mode": "abs_sum"}),
+            &[("gamma", gamma)],
+            &[z([1, 8, 4, 4])],
+            1,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("gamma"), "{e}");
     }
 }

@@ -29,7 +29,9 @@ fn check_out(h: usize, w: usize) -> std::result::Result<(), String> {
         return Err(format!("output size {h}x{w} is empty"));
     }
     if h > MAX_SIDE || w > MAX_SIDE {
-        return Err(format!("output size {h}x{w} exceeds {MAX_SIDE} along an axis"));
+        return Err(format!(
+            "output size {h}x{w} exceeds {MAX_SIDE} along an axis"
+        ));
     }
     Ok(())
 }
@@ -55,8 +57,16 @@ pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(1..=2, 1)?;
     ctx.expect_params(&[], &[])?;
     let attrs = ctx.attrs();
-    let size = if attrs.has("size") { Some(attrs.pair("size", 1, 1)?) } else { None };
-    let scale = if attrs.has("scale") { Some(attrs.pair("scale", 1, 1)?) } else { None };
+    let size = if attrs.has("size") {
+        Some(attrs.pair("size", 1, 1)?)
+    } else {
+        None
+    };
+    let scale = if attrs.has("scale") {
+        Some(attrs.pair("scale", 1, 1)?)
+    } else {
+        None
+    };
     attrs.finish("upsample_nearest")?;
     let like = ctx.node.inputs.len() == 2;
     let rule = match (like, size, scale) {
@@ -101,7 +111,10 @@ impl Op for Nearest {
         check_out(oh, ow)?;
         // The kernel computes dst·in in u32.
         for (size, out) in [(h, oh), (w, ow)] {
-            if (out - 1).checked_mul(size).is_none_or(|p| p > u32::MAX as usize) {
+            if (out - 1)
+                .checked_mul(size)
+                .is_none_or(|p| p > u32::MAX as usize)
+            {
                 return Err(format!("resizing {size} to {out} is too large for the integer index rule ((out - 1)·in must fit in 32 bits)"));
             }
         }
@@ -140,7 +153,11 @@ pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let align_corners = attrs.bool("align_corners", false)?;
     attrs.finish("upsample_bilinear")?;
     let kernel = ctx.kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
-    Ok(Box::new(Bilinear { kernel, scale, align_corners }))
+    Ok(Box::new(Bilinear {
+        kernel,
+        scale,
+        align_corners,
+    }))
 }
 
 impl Bilinear {
@@ -181,10 +198,22 @@ impl Op for Bilinear {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         let n = numel(&outputs[0]);
-        let (rh, rw) = (self.ratio(h, oh, self.scale[0]), self.ratio(w, ow, self.scale[1]));
+        let (rh, rw) = (
+            self.ratio(h, oh, self.scale[0]),
+            self.ratio(w, ow, self.scale[1]),
+        );
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, h as u32, w as u32, oh as u32, ow as u32, fbits(rh), fbits(rw), self.align_corners as u32],
+            uniform: vec![
+                n as u32,
+                h as u32,
+                w as u32,
+                oh as u32,
+                ow as u32,
+                fbits(rh),
+                fbits(rw),
+                self.align_corners as u32,
+            ],
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, 256),
         }]
@@ -232,7 +261,11 @@ mod tests {
         };
         (0..out)
             .map(|d| {
-                let src = if align_corners { ratio * d as f32 } else { (ratio * (d as f32 + 0.5) - 0.5).max(0.0) };
+                let src = if align_corners {
+                    ratio * d as f32
+                } else {
+                    (ratio * (d as f32 + 0.5) - 0.5).max(0.0)
+                };
                 let i0 = (src.floor() as usize).min(size - 1);
                 let l1 = (src - i0 as f32).clamp(0.0, 1.0);
                 let i1 = if i0 < size - 1 { i0 + 1 } else { i0 };
@@ -243,7 +276,10 @@ mod tests {
 
     fn bilinear_ref(x: &Tensor, scale: [usize; 2], align_corners: bool) -> Tensor {
         let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
-        let (ah, aw) = (bilinear_axis(h, scale[0], align_corners), bilinear_axis(w, scale[1], align_corners));
+        let (ah, aw) = (
+            bilinear_axis(h, scale[0], align_corners),
+            bilinear_axis(w, scale[1], align_corners),
+        );
         let (oh, ow) = (ah.len(), aw.len());
         let mut y = Tensor::zeros(vec![n, c, oh, ow]);
         let at = |p: usize, i: usize, j: usize| x.data[(p * h + i) * w + j] as f64;
@@ -284,8 +320,14 @@ mod tests {
             }
             let got = run_op("upsample_nearest", attrs.clone(), &[], &ins, 1).unwrap();
             let want = nearest_ref(&x, oh, ow);
-            assert_eq!(got[0].shape, want.shape, "{shape:?} {attrs} like {like:?}: shape");
-            assert_eq!(got[0].data, want.data, "{shape:?} {attrs} like {like:?}: nearest is a gather, must be exact");
+            assert_eq!(
+                got[0].shape, want.shape,
+                "{shape:?} {attrs} like {like:?}: shape"
+            );
+            assert_eq!(
+                got[0].data, want.data,
+                "{shape:?} {attrs} like {like:?}: nearest is a gather, must be exact"
+            );
         }
     }
 
@@ -295,19 +337,45 @@ mod tests {
     /// (dst, PyTorch's index): we follow the SPEC there, one above PyTorch.
     #[test]
     fn upsample_nearest_matches_torch_indices() {
-        let runs = |counts: &[usize]| -> Vec<f32> { counts.iter().enumerate().flat_map(|(v, &k)| std::iter::repeat_n(v as f32, k)).collect() };
+        let runs = |counts: &[usize]| -> Vec<f32> {
+            counts
+                .iter()
+                .enumerate()
+                .flat_map(|(v, &k)| std::iter::repeat_n(v as f32, k))
+                .collect()
+        };
         #[rustfmt::skip]
         type Case = (usize, usize, Vec<f32>, Vec<(usize, f32)>);
         let cases: Vec<Case> = vec![
-            (5, 13, vec![0., 0., 0., 1., 1., 1., 2., 2., 3., 3., 3., 4., 4.], vec![]),
+            (
+                5,
+                13,
+                vec![0., 0., 0., 1., 1., 1., 2., 2., 3., 3., 3., 4., 4.],
+                vec![],
+            ),
             (57, 28, (0..28).map(|i| (2 * i) as f32).collect(), vec![]),
             (7, 3, vec![0., 2., 4.], vec![]),
             (13, 5, vec![0., 2., 5., 7., 10.], vec![]),
             (16, 7, vec![0., 2., 4., 6., 9., 11., 13.], vec![]),
-            (9, 19, vec![0., 0., 0., 1., 1., 2., 2., 3., 3., 4., 4., 5., 5., 6., 6., 7., 7., 8., 8.], vec![]),
+            (
+                9,
+                19,
+                vec![
+                    0., 0., 0., 1., 1., 2., 2., 3., 3., 4., 4., 5., 5., 6., 6., 7., 7., 8., 8.,
+                ],
+                vec![],
+            ),
             (2, 82, runs(&[42, 40]), vec![(41, 0.)]),
             (3, 123, runs(&[42, 41, 40]), vec![(41, 0.), (82, 1.)]),
-            (26, 22, vec![0., 1., 2., 3., 4., 5., 7., 8., 9., 10., 11., 12., 14., 15., 16., 17., 18., 20., 21., 22., 23., 24.], vec![(11, 12.)]),
+            (
+                26,
+                22,
+                vec![
+                    0., 1., 2., 3., 4., 5., 7., 8., 9., 10., 11., 12., 14., 15., 16., 17., 18.,
+                    20., 21., 22., 23., 24.,
+                ],
+                vec![(11, 12.)],
+            ),
         ];
         for (size, out, torch, differs) in cases {
             let mut want = torch.clone();
@@ -315,7 +383,9 @@ mod tests {
                 assert_eq!(torch[d], t, "{size} -> {out}: table");
                 want[d] = t + 1.0;
             }
-            let exact: Vec<f32> = (0..out).map(|d| nearest_index(d, size, out) as f32).collect();
+            let exact: Vec<f32> = (0..out)
+                .map(|d| nearest_index(d, size, out) as f32)
+                .collect();
             assert_eq!(exact, want, "{size} -> {out}: reference vs torch table");
             let data: Vec<f32> = (0..size).map(|v| v as f32).collect();
             // Along W and along H.
@@ -346,7 +416,14 @@ mod tests {
                 if let Some(s) = scale {
                     attrs["scale"] = json!(s);
                 }
-                let got = run_op("upsample_bilinear", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+                let got = run_op(
+                    "upsample_bilinear",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
                 let want = bilinear_ref(&x, scale.unwrap_or([2, 2]), align_corners);
                 assert_close(&format!("bilinear {shape:?} {attrs}"), &got[0], &want, 1e-6);
             }
@@ -378,11 +455,27 @@ mod tests {
         ];
         for (align_corners, scale, want) in cases {
             let attrs = json!({"scale": scale, "align_corners": align_corners});
-            let got = run_op("upsample_bilinear", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-            let want = Tensor::new(vec![1, 1, 2 * scale[0], 3 * scale[1]], want.iter().map(|&v| v as f32).collect()).unwrap();
+            let got = run_op(
+                "upsample_bilinear",
+                attrs.clone(),
+                &[],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
+            let want = Tensor::new(
+                vec![1, 1, 2 * scale[0], 3 * scale[1]],
+                want.iter().map(|&v| v as f32).collect(),
+            )
+            .unwrap();
             assert_close(&format!("torch {attrs}"), &got[0], &want, 1e-6);
             // Our own reference agrees with torch as well.
-            assert_close(&format!("reference vs torch {attrs}"), &bilinear_ref(&x, scale, align_corners), &want, 1e-6);
+            assert_close(
+                &format!("reference vs torch {attrs}"),
+                &bilinear_ref(&x, scale, align_corners),
+                &want,
+                1e-6,
+            );
         }
     }
 
@@ -392,7 +485,10 @@ mod tests {
             Err(e) => {
                 let msg = e.to_string();
                 for w in words {
-                    assert!(msg.contains(w), "{op} {attrs}: error {msg:?} does not mention {w:?}");
+                    assert!(
+                        msg.contains(w),
+                        "{op} {attrs}: error {msg:?} does not mention {w:?}"
+                    );
                 }
             }
         }
@@ -402,7 +498,9 @@ mod tests {
     fn run_any_rank(op: &str, attrs: Value, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> {
         let mut g = one_node_graph(op, inputs.len(), 1, attrs, &[]);
         for (i, (decl, t)) in g.inputs.iter_mut().zip(inputs).enumerate() {
-            decl.shape = (0..t.shape.len()).map(|d| Dim::Sym(format!("r{i}d{d}"))).collect();
+            decl.shape = (0..t.shape.len())
+                .map(|d| Dim::Sym(format!("r{i}d{d}")))
+                .collect();
         }
         run_graph(g, inputs)
     }
@@ -411,15 +509,33 @@ mod tests {
     fn upsample_rejects_non_4d_inputs() {
         let x = Tensor::zeros(vec![1, 2, 3, 4]);
         for (op, attrs, ins, what) in [
-            ("upsample_nearest", json!({}), vec![x.clone(), Tensor::zeros(vec![6, 8, 1])], "like"),
-            ("upsample_nearest", json!({"scale": 2}), vec![Tensor::zeros(vec![2, 3, 4])], "x"),
-            ("upsample_bilinear", json!({}), vec![Tensor::zeros(vec![2, 3, 4])], "x"),
+            (
+                "upsample_nearest",
+                json!({}),
+                vec![x.clone(), Tensor::zeros(vec![6, 8, 1])],
+                "like",
+            ),
+            (
+                "upsample_nearest",
+                json!({"scale": 2}),
+                vec![Tensor::zeros(vec![2, 3, 4])],
+                "x",
+            ),
+            (
+                "upsample_bilinear",
+                json!({}),
+                vec![Tensor::zeros(vec![2, 3, 4])],
+                "x",
+            ),
         ] {
             match run_any_rank(op, attrs.clone(), &ins) {
                 Ok(_) => panic!("{op} {attrs}: a non-4-D input was accepted"),
                 Err(e) => {
                     let msg = e.to_string();
-                    assert!(msg.contains(&format!("input {what} must be 4-D")), "{op} {attrs}: error {msg:?}");
+                    assert!(
+                        msg.contains(&format!("input {what} must be 4-D")),
+                        "{op} {attrs}: error {msg:?}"
+                    );
                 }
             }
         }
@@ -429,28 +545,93 @@ mod tests {
     fn upsample_nearest_rejects_missing_or_conflicting_size() {
         let x = Tensor::zeros(vec![1, 2, 3, 4]);
         let like = Tensor::zeros(vec![1, 2, 6, 8]);
-        expect_err("upsample_nearest", json!({}), std::slice::from_ref(&x), &["no output size"]);
-        expect_err("upsample_nearest", json!({"size": [6, 8]}), &[x.clone(), like.clone()], &["like", "size", "exactly one"]);
-        expect_err("upsample_nearest", json!({"scale": [2, 2]}), &[x.clone(), like.clone()], &["like", "scale", "exactly one"]);
-        expect_err("upsample_nearest", json!({"size": [6, 8], "scale": [2, 2]}), std::slice::from_ref(&x), &["size", "scale", "exactly one"]);
-        expect_err("upsample_nearest", json!({"size": [0, 8]}), std::slice::from_ref(&x), &["size"]);
-        expect_err("upsample_nearest", json!({"scale": [1.5, 2]}), std::slice::from_ref(&x), &["scale"]);
-        expect_err("upsample_nearest", json!({"size": [1, 70000]}), &[Tensor::zeros(vec![1, 1, 1, 70000])], &["too large"]);
+        expect_err(
+            "upsample_nearest",
+            json!({}),
+            std::slice::from_ref(&x),
+            &["no output size"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"size": [6, 8]}),
+            &[x.clone(), like.clone()],
+            &["like", "size", "exactly one"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"scale": [2, 2]}),
+            &[x.clone(), like.clone()],
+            &["like", "scale", "exactly one"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"size": [6, 8], "scale": [2, 2]}),
+            std::slice::from_ref(&x),
+            &["size", "scale", "exactly one"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"size": [0, 8]}),
+            std::slice::from_ref(&x),
+            &["size"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"scale": [1.5, 2]}),
+            std::slice::from_ref(&x),
+            &["scale"],
+        );
+        expect_err(
+            "upsample_nearest",
+            json!({"size": [1, 70000]}),
+            &[Tensor::zeros(vec![1, 1, 1, 70000])],
+            &["too large"],
+        );
     }
 
     #[test]
     fn upsample_rejects_unknown_attribute() {
         let x = Tensor::zeros(vec![1, 2, 3, 4]);
-        expect_err("upsample_nearest", json!({"scale": [2, 2], "mode": "nearest"}), std::slice::from_ref(&x), &["unknown attribute 'mode'"]);
-        expect_err("upsample_bilinear", json!({"scale_factor": 2}), std::slice::from_ref(&x), &["unknown attribute 'scale_factor'"]);
+        expect_err(
+            "upsample_nearest",
+            json!({"scale": [2, 2], "mode": "nearest"}),
+            std::slice::from_ref(&x),
+            &["unknown attribute 'mode'"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({"scale_factor": 2}),
+            std::slice::from_ref(&x),
+            &["unknown attribute 'scale_factor'"],
+        );
     }
 
     #[test]
     fn upsample_bilinear_rejects_bad_attributes_and_inputs() {
         let x = Tensor::zeros(vec![1, 2, 3, 4]);
-        expect_err("upsample_bilinear", json!({"scale": [0, 2]}), std::slice::from_ref(&x), &["scale"]);
-        expect_err("upsample_bilinear", json!({"scale": [2.5, 2]}), std::slice::from_ref(&x), &["scale"]);
-        expect_err("upsample_bilinear", json!({"align_corners": 1}), std::slice::from_ref(&x), &["align_corners"]);
-        expect_err("upsample_bilinear", json!({}), &[x.clone(), x.clone()], &["inputs"]);
+        expect_err(
+            "upsample_bilinear",
+            json!({"scale": [0, 2]}),
+            std::slice::from_ref(&x),
+            &["scale"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({"scale": [2.5, 2]}),
+            std::slice::from_ref(&x),
+            &["scale"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({"align_corners": 1}),
+            std::slice::from_ref(&x),
+            &["align_corners"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({}),
+            &[x.clone(), x.clone()],
+            &["inputs"],
+        );
     }
 }

@@ -12,7 +12,10 @@ pub fn repo() -> PathBuf {
 /// `../shared` beside the repository. Tests that need it fail loudly when it is missing.
 pub fn shared() -> PathBuf {
     let p = repo().join("../shared");
-    assert!(p.join("README.md").exists(), "../shared is missing: these tests read real data and golden outputs from it");
+    assert!(
+        p.join("README.md").exists(),
+        "../shared is missing: these tests read real data and golden outputs from it"
+    );
     p
 }
 
@@ -35,7 +38,8 @@ pub fn converted_model(checkpoint: &str) -> PathBuf {
     let dst = out_dir.join(format!("{stem}.safetensors"));
     let script = repo().join("weights-format/convert.py");
     let fresh = dst.exists()
-        && std::fs::metadata(&dst).and_then(|m| m.modified()).ok() >= std::fs::metadata(&script).and_then(|m| m.modified()).ok();
+        && std::fs::metadata(&dst).and_then(|m| m.modified()).ok()
+            >= std::fs::metadata(&script).and_then(|m| m.modified()).ok();
     if !fresh {
         let tmp = out_dir.join(format!("{stem}.{}.tmp.safetensors", std::process::id()));
         let out = std::process::Command::new("python3")
@@ -45,7 +49,12 @@ pub fn converted_model(checkpoint: &str) -> PathBuf {
             .arg(&tmp)
             .output()
             .expect("run python3 weights-format/convert.py (is python3 installed?)");
-        assert!(out.status.success(), "convert.py {checkpoint} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "convert.py {checkpoint} failed:\n{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
         std::fs::rename(&tmp, &dst).expect("move converted model into place");
     }
     dst

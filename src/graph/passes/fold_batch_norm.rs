@@ -18,19 +18,42 @@ pub fn fold_batch_norm(graph: &mut Graph) -> Result<()> {
         let bn = graph.nodes[bi].clone();
         let conv = graph.nodes[ci].clone();
         let param = |node: &crate::graph::NodeSpec, role: &str| -> Result<ParamTensor> {
-            let name = node.params.get(role).ok_or_else(|| Error::graph(&node.name, format!("missing parameter '{role}'")))?;
-            graph.params.get(name).cloned().ok_or_else(|| Error::graph_tensor(Some(&node.name), name, "parameter tensor not in file"))
+            let name = node
+                .params
+                .get(role)
+                .ok_or_else(|| Error::graph(&node.name, format!("missing parameter '{role}'")))?;
+            graph.params.get(name).cloned().ok_or_else(|| {
+                Error::graph_tensor(Some(&node.name), name, "parameter tensor not in file")
+            })
         };
         let eps = match bn.attrs.get("eps") {
             None => 1e-5,
-            Some(v) => v.as_f64().ok_or_else(|| Error::graph(&bn.name, "attribute 'eps' must be a number"))?,
+            Some(v) => v
+                .as_f64()
+                .ok_or_else(|| Error::graph(&bn.name, "attribute 'eps' must be a number"))?,
         };
         let w = param(&conv, "weight")?;
-        let (gamma, beta, mean, var) = (param(&bn, "weight")?, param(&bn, "bias")?, param(&bn, "running_mean")?, param(&bn, "running_var")?);
+        let (gamma, beta, mean, var) = (
+            param(&bn, "weight")?,
+            param(&bn, "bias")?,
+            param(&bn, "running_mean")?,
+            param(&bn, "running_var")?,
+        );
         let out_ch = w.shape.first().copied().unwrap_or(0);
-        for (role, p) in [("weight", &gamma), ("bias", &beta), ("running_mean", &mean), ("running_var", &var)] {
+        for (role, p) in [
+            ("weight", &gamma),
+            ("bias", &beta),
+            ("running_mean", &mean),
+            ("running_var", &var),
+        ] {
             if p.shape != [out_ch] {
-                return Err(Error::graph(&bn.name, format!("parameter '{role}' has shape {:?}, expected [{out_ch}] (channels of '{}')", p.shape, conv.name)));
+                return Err(Error::graph(
+                    &bn.name,
+                    format!(
+                        "parameter '{role}' has shape {:?}, expected [{out_ch}] (channels of '{}')",
+                        p.shape, conv.name
+                    ),
+                ));
             }
         }
         let bias = match conv.params.get("bias") {
@@ -38,7 +61,14 @@ pub fn fold_batch_norm(graph: &mut Graph) -> Result<()> {
             None => vec![0.0; out_ch],
         };
         if bias.len() != out_ch || out_ch == 0 || w.data.len() % out_ch != 0 {
-            return Err(Error::graph(&conv.name, format!("weight {:?} and bias [{}] do not agree", w.shape, bias.len())));
+            return Err(Error::graph(
+                &conv.name,
+                format!(
+                    "weight {:?} and bias [{}] do not agree",
+                    w.shape,
+                    bias.len()
+                ),
+            ));
         }
         let per_out = w.data.len() / out_ch;
         let mut new_w = w.data.clone();
@@ -52,8 +82,20 @@ pub fn fold_batch_norm(graph: &mut Graph) -> Result<()> {
         }
         let w_name = format!("{}/weight+{}", conv.name, bn.name);
         let b_name = format!("{}/bias+{}", conv.name, bn.name);
-        graph.params.insert(w_name.clone(), ParamTensor { shape: w.shape.clone(), data: new_w });
-        graph.params.insert(b_name.clone(), ParamTensor { shape: vec![out_ch], data: new_b });
+        graph.params.insert(
+            w_name.clone(),
+            ParamTensor {
+                shape: w.shape.clone(),
+                data: new_w,
+            },
+        );
+        graph.params.insert(
+            b_name.clone(),
+            ParamTensor {
+                shape: vec![out_ch],
+                data: new_b,
+            },
+        );
         let c = &mut graph.nodes[ci];
         c.params.insert("weight".into(), w_name);
         c.params.insert("bias".into(), b_name);

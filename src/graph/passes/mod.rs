@@ -19,8 +19,19 @@ pub fn run_all(graph: &mut Graph) -> Result<()> {
 /// The `conv2d` node producing `tensor`, if only one node reads it, it is no graph output, and
 /// the conv has no activation yet: the conditions under which a following op may be merged in.
 pub(super) fn sole_plain_conv_producer(graph: &Graph, tensor: &str) -> Option<usize> {
-    let i = graph.nodes.iter().position(|n| n.outputs.iter().any(|t| t == tensor))?;
+    let i = graph
+        .nodes
+        .iter()
+        .position(|n| n.outputs.iter().any(|t| t == tensor))?;
     let conv = &graph.nodes[i];
-    let activation = conv.attrs.get("activation").and_then(|v| v.as_str()).unwrap_or("none");
-    (conv.op == "conv2d" && activation == "none" && conv.outputs.len() == 1 && graph.readers(tensor) == 1).then_some(i)
+    let activation = conv
+        .attrs
+        .get("activation")
+        .and_then(|v| v.as_str())
+        .unwrap_or("none");
+    (conv.op == "conv2d"
+        && activation == "none"
+        && conv.outputs.len() == 1
+        && graph.readers(tensor) == 1)
+        .then_some(i)
 }
