@@ -556,16 +556,17 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Reshapes `[H, W]`, `[1, H, W]` or `[1, 1, H, W]` to `[1, 1, H, W]`.
 pub fn as_depth_map(t: Tensor, what: &str) -> Result<Tensor> {
-    let (h, w) =
-        match t.shape.as_slice() {
-            [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
-            s => return Err(Error::input(
+    let (h, w) = match t.shape.as_slice() {
+        [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
+        s => {
+            return Err(Error::input(
                 what,
                 format!(
                     "expected one depth map ([1, 1, H, W], [1, H, W] or [H, W]), got shape {s:?}"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     Tensor::new(vec![1, 1, h, w], t.data)
 }
 

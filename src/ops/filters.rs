@@ -31,14 +31,15 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let ksize = attrs.usize("ksize", 5)?;
     attrs.finish("median_blur")?;
-    let entry =
-        match ksize {
-            3 => "median_blur3_f32",
-            5 => "median_blur5_f32",
-            _ => return Err(ctx.err(format!(
+    let entry = match ksize {
+        3 => "median_blur3_f32",
+        5 => "median_blur5_f32",
+        _ => {
+            return Err(ctx.err(format!(
                 "ksize must be 3 or 5 (the sizes OpenCV supports for float images), got {ksize}"
-            ))),
-        };
+            )))
+        }
+    };
     Ok(Box::new(Median {
         kernel: ctx.kernel(FAMILY, WGSL, entry, &[])?,
         ksize,
