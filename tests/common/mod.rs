@@ -31,6 +31,9 @@ pub fn tensors_with_prefix(path: &Path, prefix: &str) -> Vec<(String, Tensor)> {
 /// Converts an official checkpoint with `weights-format/convert.py` into `target/models/`
 /// (cached by name). Needs python3 with numpy and safetensors (`.ci/run` installs them).
 pub fn converted_model(checkpoint: &str) -> PathBuf {
+    // Tests run on several threads of one process: convert one checkpoint at a time.
+    static CONVERTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = CONVERTING.lock().unwrap_or_else(|p| p.into_inner());
     let src = shared().join("weights/official").join(checkpoint);
     let out_dir = repo().join("target/models");
     std::fs::create_dir_all(&out_dir).expect("create target/models");
