@@ -27,7 +27,7 @@
 //! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
 //! 64->64 at 88x304 ~ 35 GFLOP/s (`conv2d_r2_f32`), against ~19 for the RT = 1 kernels.
 
-use super::{fbits, nchw, window_out, Bind, BuildCtx, Op, Shape, Step};
+use super::{fbits, nchw, window_out_2d, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
@@ -317,22 +317,7 @@ fn upload_chunks(
 
 impl Conv2d {
     fn out_hw(&self, h: usize, w: usize) -> std::result::Result<[usize; 2], String> {
-        let ho = window_out(
-            h,
-            self.k[0],
-            self.stride[0],
-            self.padding[0],
-            self.dilation[0],
-        )
-        .map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(
-            w,
-            self.k[1],
-            self.stride[1],
-            self.padding[1],
-            self.dilation[1],
-        )
-        .map_err(|e| format!("along W: {e}"))?;
+        let [ho, wo] = window_out_2d([h, w], self.k, self.stride, self.padding, self.dilation)?;
         Ok([ho, wo])
     }
 }

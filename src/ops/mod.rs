@@ -290,6 +290,21 @@ pub fn window_out(
     Ok((padded - span) / s + 1)
 }
 
+/// Output H, W of a 2-D sliding window (`window_out` per axis), errors naming the axis.
+pub fn window_out_2d(
+    hw: [usize; 2],
+    k: [usize; 2],
+    stride: [usize; 2],
+    padding: [usize; 2],
+    dilation: [usize; 2],
+) -> std::result::Result<[usize; 2], String> {
+    let ho = window_out(hw[0], k[0], stride[0], padding[0], dilation[0])
+        .map_err(|e| format!("along H: {e}"))?;
+    let wo = window_out(hw[1], k[1], stride[1], padding[1], dilation[1])
+        .map_err(|e| format!("along W: {e}"))?;
+    Ok([ho, wo])
+}
+
 /// f32 as a uniform word.
 pub fn fbits(v: f32) -> u32 {
     v.to_bits()

@@ -5,7 +5,7 @@
 //! Channel counts are tiny and images large, so the kernel tiles over pixels: each invocation
 //! computes a tile of output channels for several consecutive output pixels along W.
 
-use super::{fbits, grid_1d, nchw, window_out, Bind, BuildCtx, Op, Shape, Step};
+use super::{fbits, grid_1d, nchw, window_out_2d, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::{Error, Result};
 use std::sync::Arc;
@@ -174,22 +174,7 @@ impl Op for NConv2d {
                 self.c, inputs[0]
             ));
         }
-        let ho = window_out(
-            h,
-            self.k[0],
-            self.stride[0],
-            self.padding[0],
-            self.dilation[0],
-        )
-        .map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(
-            w,
-            self.k[1],
-            self.stride[1],
-            self.padding[1],
-            self.dilation[1],
-        )
-        .map_err(|e| format!("along W: {e}"))?;
+        let [ho, wo] = window_out_2d([h, w], self.k, self.stride, self.padding, self.dilation)?;
         if n * self.o.div_ceil(self.ot) > 65535 {
             return Err(format!(
                 "batch {n} is too large (at most {} for {} output channels)",
