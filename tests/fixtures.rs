@@ -4,8 +4,7 @@
 
 mod common;
 
-use depthc::testing::{gpu, rel_l2, with_timeout};
-use depthc::{Model, Session, Tensor};
+use depthc::testing::{gpu, with_timeout};
 use std::collections::BTreeSet;
 
 fn fixture_files() -> Vec<std::path::PathBuf> {
@@ -17,19 +16,6 @@ fn fixture_files() -> Vec<std::path::PathBuf> {
         .collect();
     files.sort();
     files
-}
-
-fn tolerance(path: &std::path::Path) -> f64 {
-    let bytes = std::fs::read(path).expect("read fixture");
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("fixture header");
-    let text = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("depthc.fixture"))
-        .cloned()
-        .expect("fixture has depthc.fixture metadata");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("fixture metadata is JSON");
-    v["tolerance_rel_l2"].as_f64().expect("tolerance_rel_l2")
 }
 
 #[test]
@@ -44,47 +30,7 @@ fn every_fixture_matches_pytorch_reference() {
         );
         let mut failures = Vec::new();
         for path in &files {
-            let name = path
-                .file_stem()
-                .map(|s| s.to_string_lossy().to_string())
-                .unwrap_or_default();
-            let tol = tolerance(path);
-            let inputs = common::tensors_with_prefix(path, "fixture.input.");
-            let expected = common::tensors_with_prefix(path, "fixture.expected.");
-            let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
-                let model = Model::load(&ctx, path)?;
-                let named: Vec<(&str, &Tensor)> =
-                    inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-                let mut session = Session::for_inputs(&model, &named)?;
-                session.run(&named)
-            })();
-            match result {
-                Err(e) => failures.push(format!("{name}: {e}")),
-                Ok(outputs) => {
-                    assert!(!expected.is_empty(), "{name}: no expected outputs");
-                    for (out_name, want) in &expected {
-                        let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
-                            failures.push(format!("{name}: output '{out_name}' missing"));
-                            continue;
-                        };
-                        if got.shape != want.shape {
-                            failures.push(format!(
-                                "{name}/{out_name}: shape {:?}, expected {:?}",
-                                got.shape, want.shape
-                            ));
-                            continue;
-                        }
-                        let e = rel_l2(&got.data, &want.data);
-                        let finite = got.data.iter().all(|v| v.is_finite());
-                        eprintln!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})");
-                        if !(e <= tol) || !finite {
-                            failures.push(format!(
-                                "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
-                            ));
-                        }
-                    }
-                }
-            }
+            failures.extend(common::check_fixture(&ctx, path));
         }
         assert!(
             failures.is_empty(),

@@ -1,5 +1,5 @@
 //! The spatial-propagation refinements (exported by `weights-format/export_propagation.py` from the
-//! PyTorch reference modules of `weights-format/reference/propagation.py`, random weights) at reduced
+//! PyTorch reference modules of `weights-format/reference/refine.py`, random weights) at reduced
 //! sizes on the test device, plus what the fixture runner does not check: that each propagation is one
 //! node recording one dispatch per iteration inside the single submission of a run, that the CSPN++
 //! model refuses sizes its half-resolution stage cannot take, and both CSPN kernels (W % 4 == 0 or not).

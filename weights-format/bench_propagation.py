@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Time the PyTorch reference refinements (reference/propagation.py) at 352x1216 on CPU, and export the
+"""Time the PyTorch reference refinements (reference/refine.py) at 352x1216 on CPU, and export the
 matching model files for ``depthc bench``.
 
     python3 weights-format/bench_propagation.py [--threads 2] [--repeat 3] [--export DIR]
@@ -20,7 +20,7 @@ import torch
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import export_propagation as ex  # noqa: E402
-from reference import propagation as P  # noqa: E402
+from depthc_torch import propagation as P  # noqa: E402
 
 
 def timeit(fn, repeat):
@@ -48,24 +48,22 @@ def main():
     st_c, st_n = ex.cspnpp_state(f, 1), ex.nlspn_state(f, 1)
     if a.export:
         os.makedirs(a.export, exist_ok=True)
-        ex.build_cspnpp(st_c, f).write(os.path.join(a.export, "cspnpp.safetensors"))
-        ex.build_nlspn(st_n, f).write(os.path.join(a.export, "nlspn.safetensors"))
+        ex.export_cspnpp(st_c, f, os.path.join(a.export, "cspnpp.safetensors"))
+        ex.export_nlspn(st_n, f, os.path.join(a.export, "nlspn.safetensors"))
     r = np.random.default_rng(0)
     sparse = torch.from_numpy((r.uniform(1, 80, (1, 1, h, w)) * (r.random((1, 1, h, w)) < 0.05)).astype(np.float32))
     coarse = torch.from_numpy(r.uniform(1, 80, (1, 1, h, w)).astype(np.float32))
     feat = torch.from_numpy(r.uniform(0, 1, (1, f, h, w)).astype(np.float32))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {h}x{w}, float32")
     with torch.no_grad():
-        c, n = P.CSPNPPRefine(st_c), P.NLSPNRefine(st_n)
+        c, n = ex.cspnpp_module(st_c, f), ex.nlspn_module(st_n, f)
         med, mn = timeit(lambda: c(sparse, coarse, feat), a.repeat)
         print(f"cspnpp refinement (reference):      median {med * 1e3:8.1f} ms (min {mn * 1e3:.1f})")
-        cu = P.CSPNPPRefine(st_c, unfold=True)
-        med, mn = timeit(lambda: cu(sparse, coarse, feat), a.repeat)
-        print(f"cspnpp refinement (unfold+einsum):  median {med * 1e3:8.1f} ms (min {mn * 1e3:.1f})")
         med, mn = timeit(lambda: n(sparse, coarse, feat), a.repeat)
         print(f"nlspn refinement (reference):       median {med * 1e3:8.1f} ms (min {mn * 1e3:.1f})")
         try:
-            med, mn = timeit(lambda: n(sparse, coarse, feat, deform=True), a.repeat)
+            nd = ex.nlspn_module(st_n, f, deform=True)
+            med, mn = timeit(lambda: nd(sparse, coarse, feat), a.repeat)
             print(f"nlspn refinement (deform_conv2d):   median {med * 1e3:8.1f} ms (min {mn * 1e3:.1f})")
         except ImportError:
             pass

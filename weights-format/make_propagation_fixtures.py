@@ -4,7 +4,7 @@
     python3 weights-format/make_propagation_fixtures.py [--out tests/fixtures]
 
 Same conventions as make_fixtures.py (model file + ``fixture.input.*`` / ``fixture.expected.*`` +
-``depthc.fixture``; expectations from reference/propagation.py in float64 on the f32 inputs; every
+``depthc.fixture``; expectations from depthc_torch/propagation.py in float64 on the f32 inputs; every
 case also run in float32 and refused when that is not within a tenth of the tolerance). NLSPN cases are
 also checked against ``torchvision.ops.deform_conv2d`` (all-ones weight, the affinity as mask).
 """
@@ -20,9 +20,9 @@ import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-import export_propagation as ex  # noqa: E402  (registers the propagation ops with depthc_graph)
-from depthc_graph import Graph  # noqa: E402
-from reference import propagation as P  # noqa: E402
+import export_propagation as ex  # noqa: E402
+from depthc_torch import propagation as P  # noqa: E402
+from depthc_torch.graph import Graph  # noqa: E402
 
 TOLERANCE = 1e-5
 OUT_DIR = None
@@ -183,33 +183,43 @@ def refine_inputs(r, n, f, h, w):
     return {"sparse_depth": f32(sparse), "coarse_depth": f32(coarse), "feature": f32(feat)}
 
 
+def refine_fixture(name, desc, module, n, h, w, features=4, check_module=None):
+    """A refinement module exported with depthc_torch.export; expectation: the module in float64."""
+    inputs = refine_inputs(rng_for(name), n, features, h, w)
+    t64 = {k: torch.from_numpy(v).double() for k, v in inputs.items()}
+    t32 = {k: torch.from_numpy(v) for k, v in inputs.items()}
+    with torch.no_grad():
+        e64 = module.double()(**t64)
+        if check_module is not None:
+            err = rel_l2(check_module.double()(**t64), e64)
+            assert err < 1e-12, (name, "vs independent check", err)
+        e32 = module.float()(**t32)
+    err = rel_l2(e32, e64)
+    if not err <= TOLERANCE / 10 and not FULL_SIZE:
+        raise SystemExit(f"{name}: float32 evaluation of depth is {err:.2e} from float64")
+    extra = {f"fixture.input.{k}": v for k, v in inputs.items()}
+    extra["fixture.expected.depth"] = f32(e64.numpy())
+    meta = {"depthc.fixture": json.dumps({"tolerance_rel_l2": TOLERANCE, "description": desc})}
+    path = os.path.join(OUT_DIR, f"{name}.safetensors")
+    from depthc_torch import export
+
+    export(module, {k: v for k, v in t32.items()}, path,
+           provenance=ex.provenance(f"fixture {name}", desc, multiple=2 if "cspnpp" in name else 1),
+           extra_tensors=extra, extra_metadata=meta)
+    print(f"{os.path.getsize(path):7d} B  {name}  (exported refinement, f32 vs f64 rel_l2 {err:.1e})")
+
+
 def cspnpp_fixture(name, n, h, w, features=4):
     desc = f"PENet-style CSPN++ refinement (2 stages, kernels 3/5/7, 6+6 iterations), random weights, {n}x1x{h}x{w}"
     st = ex.cspnpp_state(features, zlib.crc32(name.encode()))
-    g = ex.build_cspnpp(st, features, description=desc)
-    g.outputs.clear()
-    inputs = refine_inputs(rng_for(name), n, features, h, w)
-
-    def fn(dt, sparse_depth, coarse_depth, feature):
-        return {"depth": P.CSPNPPRefine(st)(sparse_depth, coarse_depth, feature)}
-
-    write(name, g, inputs, fn, ["depth"], desc)
+    refine_fixture(name, desc, ex.cspnpp_module(st, features), n, h, w, features)
 
 
 def nlspn_fixture(name, n, h, w, features=4):
     desc = f"NLSPN refinement (TGASS affinity with confidence, 18 iterations, preserve_input), random weights, {n}x1x{h}x{w}"
     st = ex.nlspn_state(features, zlib.crc32(name.encode()))
-    g = ex.build_nlspn(st, features, description=desc)
-    g.outputs.clear()
-    inputs = refine_inputs(rng_for(name), n, features, h, w)
-
-    def fn(dt, sparse_depth, coarse_depth, feature):
-        return {"depth": P.NLSPNRefine(st)(sparse_depth, coarse_depth, feature)}
-
-    def check(sparse_depth, coarse_depth, feature):
-        return {"depth": P.NLSPNRefine(st)(sparse_depth, coarse_depth, feature, deform=True)}
-
-    write(name, g, inputs, fn, ["depth"], desc, check=check)
+    refine_fixture(name, desc, ex.nlspn_module(st, features), n, h, w, features,
+                   check_module=ex.nlspn_module(st, features, deform=True))
 
 
 def main():

@@ -1,8 +1,10 @@
 //! Shared by the integration tests: paths, fixture and golden loading.
 #![allow(dead_code)]
 
+use depthc::device::Context;
 use depthc::io::tensors::read_safetensors;
-use depthc::Tensor;
+use depthc::testing::rel_l2;
+use depthc::{Model, Session, Tensor};
 use std::path::{Path, PathBuf};
 
 pub fn repo() -> PathBuf {
@@ -29,7 +31,7 @@ pub fn tensors_with_prefix(path: &Path, prefix: &str) -> Vec<(String, Tensor)> {
 }
 
 /// Converts an official checkpoint with `weights-format/convert.py` into `target/models/`
-/// (cached by name). Needs python3 with numpy and safetensors (`.ci/run` installs them).
+/// (cached by name). Needs python3 with torch, numpy and safetensors (`.ci/setup` installs them).
 pub fn converted_model(checkpoint: &str) -> PathBuf {
     // Tests run on several threads of one process: convert one checkpoint at a time.
     static CONVERTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -40,9 +42,10 @@ pub fn converted_model(checkpoint: &str) -> PathBuf {
     let stem = checkpoint.split('.').next().unwrap_or(checkpoint);
     let dst = out_dir.join(format!("{stem}.safetensors"));
     let script = repo().join("weights-format/convert.py");
+    // Stale when any exporter source (convert.py, depthc_torch/, reference/) is newer.
     let fresh = dst.exists()
         && std::fs::metadata(&dst).and_then(|m| m.modified()).ok()
-            >= std::fs::metadata(&script).and_then(|m| m.modified()).ok();
+            >= newest_mtime(&repo().join("weights-format"));
     if !fresh {
         let tmp = out_dir.join(format!("{stem}.{}.tmp.safetensors", std::process::id()));
         let out = std::process::Command::new("python3")
@@ -63,6 +66,23 @@ pub fn converted_model(checkpoint: &str) -> PathBuf {
     dst
 }
 
+/// The newest modification time of the `.py` files under `dir` (recursively).
+pub fn newest_mtime(dir: &std::path::Path) -> Option<std::time::SystemTime> {
+    let mut newest = None;
+    for entry in std::fs::read_dir(dir).ok()?.flatten() {
+        let p = entry.path();
+        let t = if p.is_dir() {
+            newest_mtime(&p)
+        } else if p.extension().is_some_and(|e| e == "py") {
+            entry.metadata().and_then(|m| m.modified()).ok()
+        } else {
+            None
+        };
+        newest = newest.max(t);
+    }
+    newest
+}
+
 /// Mean and max absolute difference.
 pub fn abs_diff(a: &[f32], b: &[f32]) -> (f64, f64) {
     assert_eq!(a.len(), b.len());
@@ -74,4 +94,83 @@ pub fn abs_diff(a: &[f32], b: &[f32]) -> (f64, f64) {
         max = max.max(if d.is_nan() { f64::INFINITY } else { d });
     }
     (sum / a.len().max(1) as f64, max)
+}
+
+/// The `tolerance_rel_l2` of a fixture file (SPEC.md, "Test fixtures").
+pub fn fixture_tolerance(path: &Path) -> f64 {
+    let bytes = std::fs::read(path).expect("read fixture");
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("fixture header");
+    let text = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("depthc.fixture"))
+        .cloned()
+        .expect("fixture has depthc.fixture metadata");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("fixture metadata is JSON");
+    v["tolerance_rel_l2"].as_f64().expect("tolerance_rel_l2")
+}
+
+/// Runs a fixture (model + `fixture.input.*`) on the device and compares every
+/// `fixture.expected.*` output with the declared tolerance; returns the failures.
+pub fn check_fixture(ctx: &std::sync::Arc<Context>, path: &Path) -> Vec<String> {
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let tol = fixture_tolerance(path);
+    let inputs = tensors_with_prefix(path, "fixture.input.");
+    let expected = tensors_with_prefix(path, "fixture.expected.");
+    let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
+        let model = Model::load(ctx, path)?;
+        let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        let mut session = Session::for_inputs(&model, &named)?;
+        session.run(&named)
+    })();
+    let mut failures = Vec::new();
+    match result {
+        Err(e) => failures.push(format!("{name}: {e}")),
+        Ok(outputs) => {
+            if expected.is_empty() {
+                failures.push(format!("{name}: no expected outputs"));
+            }
+            for (out_name, want) in &expected {
+                let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
+                    failures.push(format!("{name}: output '{out_name}' missing"));
+                    continue;
+                };
+                if got.shape != want.shape {
+                    failures.push(format!(
+                        "{name}/{out_name}: shape {:?}, expected {:?}",
+                        got.shape, want.shape
+                    ));
+                    continue;
+                }
+                let e = rel_l2(&got.data, &want.data);
+                let finite = got.data.iter().all(|v| v.is_finite());
+                eprintln!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})");
+                if !(e <= tol) || !finite {
+                    failures.push(format!(
+                        "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
+                    ));
+                }
+            }
+        }
+    }
+    failures
+}
+
+/// Runs `python3 ARGS...` from the repository root; panics with its output when it fails.
+pub fn python(args: &[&str]) -> String {
+    let out = std::process::Command::new("python3")
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("run python3 (is it installed? .ci/setup installs torch, numpy, safetensors)");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "python3 {args:?} failed:\n{text}");
+    text
 }

@@ -9,40 +9,15 @@ checkpoints unchanged:
 * PNCNN: as NCNN-conf plus ``var_estimator.*`` (second UNet).
 """
 
+import os
+import sys
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from . import ops
-
-
-class NConv2d(nn.Module):
-    """Normalized convolution layer.
-
-    ``pos_fn=None``: the parameter ``weight`` is used as is (it must be non-negative).
-    ``pos_fn="softplus"``: the parameter is ``weight_p`` and the weight is ``softplus(weight_p, beta=10)``.
-    """
-
-    def __init__(self, in_ch, out_ch, kernel, padding, pos_fn=None):
-        super().__init__()
-        self.padding = padding
-        self.pos_fn = pos_fn
-        shape = (out_ch, in_ch, kernel, kernel)
-        if pos_fn is None:
-            self.weight = nn.Parameter(torch.rand(shape))
-        elif pos_fn == "softplus":
-            self.weight_p = nn.Parameter(torch.randn(shape) * 0.1)
-        else:
-            raise ValueError(pos_fn)
-        self.bias = nn.Parameter(torch.zeros(out_ch))
-
-    def effective_weight(self):
-        if self.pos_fn is None:
-            return self.weight
-        return ops.softplus(self.weight_p, beta=10.0, threshold=20.0)
-
-    def forward(self, x, c):
-        return ops.nconv2d(x, c, self.effective_weight(), self.bias, padding=self.padding)
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from depthc_torch import ConfMaxPool2d, NConv2d  # noqa: E402
 
 
 def _cat_pair(a, b):
@@ -50,7 +25,9 @@ def _cat_pair(a, b):
 
 
 def _up_like(pair, like):
-    return ops.upsample_nearest(pair[0], like=like), ops.upsample_nearest(pair[1], like=like)
+    """Nearest upsampling of both maps to ``like``'s H, W (handles odd sizes)."""
+    size = like.shape[2:]
+    return F.interpolate(pair[0], size=size, mode="nearest"), F.interpolate(pair[1], size=size, mode="nearest")
 
 
 class NConvUNet(nn.Module):
@@ -64,22 +41,20 @@ class NConvUNet(nn.Module):
 
     def __init__(self, pos_fn=None):
         super().__init__()
-        self.nconv1 = NConv2d(1, 2, 5, 2, pos_fn)
-        self.nconv2 = NConv2d(2, 2, 5, 2, pos_fn)
-        self.nconv3 = NConv2d(2, 2, 5, 2, pos_fn)
-        self.nconv4 = NConv2d(4, 2, 3, 1, pos_fn)
-        self.nconv5 = NConv2d(4, 2, 3, 1, pos_fn)
-        self.nconv6 = NConv2d(4, 2, 3, 1, pos_fn)
-        self.nconv7 = NConv2d(2, 1, 1, 0, pos_fn)
-
-    def _pool(self, pair):
-        return ops.conf_max_pool2d(pair[0], pair[1], 2, 2, self.CONF_SCALE)
+        self.nconv1 = NConv2d(1, 2, 5, 2, pos_fn=pos_fn)
+        self.nconv2 = NConv2d(2, 2, 5, 2, pos_fn=pos_fn)
+        self.nconv3 = NConv2d(2, 2, 5, 2, pos_fn=pos_fn)
+        self.nconv4 = NConv2d(4, 2, 3, 1, pos_fn=pos_fn)
+        self.nconv5 = NConv2d(4, 2, 3, 1, pos_fn=pos_fn)
+        self.nconv6 = NConv2d(4, 2, 3, 1, pos_fn=pos_fn)
+        self.nconv7 = NConv2d(2, 1, 1, 0, pos_fn=pos_fn)
+        self.pool = ConfMaxPool2d(2, 2, self.CONF_SCALE)
 
     def forward(self, x0, c0):
         s1 = self.nconv3(*self.nconv2(*self.nconv1(x0, c0)))
-        s2 = self.nconv3(*self.nconv2(*self._pool(s1)))
-        s3 = self.nconv2(*self._pool(s2))
-        s4 = self.nconv2(*self._pool(s3))
+        s2 = self.nconv3(*self.nconv2(*self.pool(*s1)))
+        s3 = self.nconv2(*self.pool(*s2))
+        s4 = self.nconv2(*self.pool(*s3))
         s34 = self.nconv4(*_cat_pair(s3, _up_like(s4, s3[0])))
         s23 = self.nconv5(*_cat_pair(s2, _up_like(s34, s2[0])))
         so = self.nconv6(*_cat_pair(_up_like(s23, s1[0]), s1))
@@ -92,9 +67,9 @@ class NCNNUnguided(NConvUNet):
     def __init__(self):
         super().__init__(pos_fn=None)
 
-    def forward(self, x0):
-        c0 = (x0 > 0).to(x0.dtype)
-        out, cout = super().forward(x0, c0)
+    def forward(self, sparse_depth):
+        c0 = (sparse_depth > 0).to(sparse_depth.dtype)
+        out, cout = super().forward(sparse_depth, c0)
         return {"depth": out, "confidence": cout}
 
 
@@ -145,8 +120,10 @@ class Up(nn.Module):
         self.conv = DoubleConv(in_ch, out_ch)
 
     def forward(self, deep, skip):
-        up = ops.upsample_bilinear(deep, (2, 2), align_corners=True)
-        up = ops.pad(up, like=skip)
+        up = F.interpolate(deep, scale_factor=2, mode="bilinear", align_corners=True)
+        dh = skip.size(2) - up.size(2)
+        dw = skip.size(3) - up.size(3)
+        up = F.pad(up, [dw // 2, dw - dw // 2, dh // 2, dh - dh // 2])
         return self.conv(torch.cat([skip, up], 1))
 
 
@@ -189,7 +166,7 @@ class UNet(nn.Module):
         if self.final == "sigmoid":
             return torch.sigmoid(y)
         if self.final == "softplus":
-            return ops.softplus(y, 1.0, 20.0)
+            return F.softplus(y, 1.0, 20.0)
         raise ValueError(self.final)
 
 
@@ -202,9 +179,9 @@ class NCNNConf(nn.Module):
         self.conf_estimator = UNet(1, 1, width, final="sigmoid")
         self.nconv = NConvUNet(pos_fn="softplus")
 
-    def forward(self, x0):
-        c0 = self.conf_estimator(x0)
-        out, cout = self.nconv(x0, c0)
+    def forward(self, sparse_depth):
+        c0 = self.conf_estimator(sparse_depth)
+        out, cout = self.nconv(sparse_depth, c0)
         return {"depth": out, "confidence": cout, "input_confidence": c0}
 
 
@@ -218,9 +195,9 @@ class PNCNN(nn.Module):
         self.nconv = NConvUNet(pos_fn="softplus")
         self.var_estimator = UNet(1, 1, width, final="softplus")
 
-    def forward(self, x0):
-        c0 = self.conf_estimator(x0)
-        out, cout = self.nconv(x0, c0)
+    def forward(self, sparse_depth):
+        c0 = self.conf_estimator(sparse_depth)
+        out, cout = self.nconv(sparse_depth, c0)
         var = self.var_estimator(cout)
         return {"depth": out, "confidence": cout, "input_confidence": c0, "variance": var}
 

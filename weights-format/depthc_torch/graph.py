@@ -1,4 +1,4 @@
-"""Builder for depthc model files (SPEC.md, format version 1). numpy + safetensors only.
+"""Builder for depthc model files (SPEC.md, format version 1).
 
     g = Graph(provenance={...})
     x = g.input("sparse_depth", ["N", 1, "H", "W"])
@@ -7,7 +7,7 @@
     g.output("y", ["N", 8, "H", "W"])
     g.write("model.safetensors")
 
-``add_node`` checks the op, attribute names and parameter roles against the SPEC table below, and
+``add_node`` checks the op, attribute names and parameter roles against the op table (optable.py), and
 ``write`` checks the whole graph (one producer per tensor, no dangling edge, outputs produced).
 """
 
@@ -15,37 +15,11 @@ import json
 
 import numpy as np
 
+from .optable import OpError, check_node
+
 FORMAT = "depthc-graph"
 FORMAT_VERSION = 1
 GRAPH_KEY = "depthc.graph"
-
-_CONV_ATTRS = {"stride", "padding", "dilation"}
-_ELTWISE2 = dict(inputs=(2, 2), outputs=1, attrs=set(), params=(set(), set()))
-_ELTWISE1 = dict(inputs=(1, 1), outputs=1, attrs=set(), params=(set(), set()))
-
-# op -> number of inputs (min, max), number of outputs, attribute names, (required, optional) roles
-OPS = {
-    "conv2d": dict(inputs=(1, 1), outputs=1,
-                   attrs=_CONV_ATTRS | {"groups", "activation", "softplus_beta", "softplus_threshold"},
-                   params=({"weight"}, {"bias"})),
-    "batch_norm": dict(inputs=(1, 1), outputs=1, attrs={"eps"},
-                       params=({"weight", "bias", "running_mean", "running_var"}, set())),
-    "nconv2d": dict(inputs=(2, 2), outputs=2, attrs=_CONV_ATTRS | {"eps"},
-                    params=({"weight", "bias"}, set())),
-    "conf_max_pool2d": dict(inputs=(2, 2), outputs=2, attrs={"kernel", "stride", "conf_scale"},
-                            params=(set(), set())),
-    "max_pool2d": dict(inputs=(1, 1), outputs=1, attrs={"kernel", "stride", "padding"}, params=(set(), set())),
-    "upsample_nearest": dict(inputs=(1, 2), outputs=1, attrs={"size", "scale"}, params=(set(), set())),
-    "upsample_bilinear": dict(inputs=(1, 1), outputs=1, attrs={"scale", "align_corners"}, params=(set(), set())),
-    "pad": dict(inputs=(1, 2), outputs=1, attrs={"pads", "value"}, params=(set(), set())),
-    "concat": dict(inputs=(1, None), outputs=1, attrs={"axis"}, params=(set(), set())),
-    "add": _ELTWISE2, "sub": _ELTWISE2, "mul": _ELTWISE2, "div": _ELTWISE2,
-    "relu": _ELTWISE1, "sigmoid": _ELTWISE1,
-    "softplus": dict(inputs=(1, 1), outputs=1, attrs={"beta", "threshold"}, params=(set(), set())),
-    "greater": dict(inputs=(1, 1), outputs=1, attrs={"value"}, params=(set(), set())),
-    "scale": dict(inputs=(1, 1), outputs=1, attrs={"factor", "offset"}, params=(set(), set())),
-}
-
 
 class GraphError(ValueError):
     pass
@@ -100,22 +74,12 @@ class Graph:
         """Append a node; returns its output name (one output) or the tuple of output names."""
         if name in self._node_names:
             raise GraphError(f"node name {name!r} used twice")
-        spec = OPS.get(op)
-        if spec is None:
-            raise GraphError(f"node {name!r}: unknown op {op!r}")
-        lo, hi = spec["inputs"]
-        if len(inputs) < lo or (hi is not None and len(inputs) > hi):
-            raise GraphError(f"node {name!r} ({op}): {len(inputs)} inputs")
-        if len(outputs) != spec["outputs"]:
-            raise GraphError(f"node {name!r} ({op}): {len(outputs)} outputs, expected {spec['outputs']}")
         attrs = {k: _json_value(v) for k, v in (attrs or {}).items()}
-        unknown = set(attrs) - spec["attrs"]
-        if unknown:
-            raise GraphError(f"node {name!r} ({op}): unknown attributes {sorted(unknown)}")
         params = dict(params or {})
-        required, optional = spec["params"]
-        if not required <= set(params) or not set(params) <= required | optional:
-            raise GraphError(f"node {name!r} ({op}): parameter roles {sorted(params)}")
+        try:
+            check_node(name, op, len(inputs), len(outputs), attrs, params)
+        except OpError as e:
+            raise GraphError(str(e)) from None
         for role, tensor in params.items():
             if tensor not in self.params:
                 raise GraphError(f"node {name!r} ({op}): parameter {role} -> {tensor!r} not registered")

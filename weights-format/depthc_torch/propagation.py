@@ -1,4 +1,4 @@
-"""Reference semantics of the spatial-propagation ops (SPEC.md, "Spatial propagation"), as PyTorch.
+"""Spatial-propagation semantics (SPEC.md, "Spatial propagation"), as differentiable PyTorch.
 
 Written from the math of CSPN (Cheng et al.), CSPN++ in PENet's accelerated gather form (Hu et al.)
 and NLSPN (Park et al.); no code of those projects. Shapes: depth ``[N, 1, H, W]``, affinity /
@@ -201,68 +201,3 @@ def sparse_downsample_close(d, m):
     ds = -F.max_pool2d(enc, 2)
     ms = F.max_pool2d(m, 2)
     return ds - 600.0 * (1 - ms), ms
-
-
-# --- refinement modules (random weights) ---------------------------------------------------------
-
-class CSPNPPRefine(torch.nn.Module):
-    """PENet-style CSPN++ refinement (both stages) from a feature map, the coarse depth and the sparse
-    depth. Weights in ``state`` (numpy arrays or tensors), names as the exporter uses them."""
-
-    KERNELS = (3, 5, 7)
-
-    def __init__(self, state, iterations=6, unfold=False):
-        super().__init__()
-        self.state = state
-        self.iterations = iterations
-        self.step = cspn_step_unfold if unfold else cspn_step  # unfold: PENet's own form (for timing)
-
-    def p(self, name, like):
-        return torch.as_tensor(self.state[name]).to(like.dtype)
-
-    def conv(self, x, name, k, stride=1):
-        return F.conv2d(x, self.p(f"{name}.weight", x), self.p(f"{name}.bias", x), stride, (k - 1) // 2)
-
-    def forward(self, sparse, coarse, feature):
-        up = lambda t: F.interpolate(t, scale_factor=2, mode="nearest")  # noqa: E731
-        valid = (sparse > 0).to(sparse.dtype)
-        # full-resolution guidance
-        guides = [kernel_trans(affinity_normalize(self.conv(feature, f"guide{k}", 3), mode="abs_sum", kernel=k), k)
-                  for k in self.KERNELS]
-        blend = self.conv(feature, "kernel_conf", 3)
-        mask = torch.sigmoid(self.conv(feature, "mask", 3)) * valid
-        # half resolution
-        feat2 = torch.relu(self.conv(feature, "down", 3, stride=2))
-        guides2 = [up(affinity_normalize(self.conv(feat2, f"guide{k}_s2", 3), mode="abs_sum", kernel=k))
-                   for k in self.KERNELS]
-        blend2 = up(self.conv(feat2, "kernel_conf_s2", 3))
-        d2, valid2 = sparse_downsample_close(sparse, valid)
-        mask2 = up(torch.sigmoid(self.conv(feat2, "mask_s2", 3)) * valid2)
-        d2 = up(d2)
-        depth_s2 = cspn(coarse, guides2, self.KERNELS, self.iterations, 2, blend2, mask2, d2, step=self.step)
-        return cspn(depth_s2, guides, self.KERNELS, self.iterations, 1, blend, mask, sparse, step=self.step)
-
-
-class NLSPNRefine(torch.nn.Module):
-    """NLSPN refinement: offsets, affinities (TGASS with learned γ, confidence-weighted) and confidence
-    from guidance convolutions on a feature map, 18 iterations with preserve_input."""
-
-    def __init__(self, state, iterations=18):
-        super().__init__()
-        self.state = state
-        self.iterations = iterations
-
-    def p(self, name, like):
-        return torch.as_tensor(self.state[name]).to(like.dtype)
-
-    def conv(self, x, name):
-        return F.conv2d(x, self.p(f"{name}.weight", x), self.p(f"{name}.bias", x), 1, 1)
-
-    def forward(self, sparse, coarse, feature, deform=False):
-        offset = self.conv(feature, "offset")
-        aff = self.conv(feature, "aff")
-        conf = torch.sigmoid(self.conv(feature, "conf"))
-        w = affinity_normalize(aff, conf, offset, mode="abs_sum_clamped", kernel=3,
-                               gamma=self.p("gamma", feature))
-        f = nlspn_deform if deform else nlspn
-        return f(coarse, w, offset, self.iterations, sparse)

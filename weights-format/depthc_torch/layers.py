@@ -1,0 +1,308 @@
+"""Layers for the engine ops PyTorch lacks. Each is an ordinary ``nn.Module`` whose ``forward`` is the
+op table's differentiable PyTorch semantics (so a network trained with it computes what the engine
+runs) and which ``export`` writes as exactly one engine node.
+
+A layer declares ``op`` (the engine op), ``inputs`` (the names of ``forward``'s tensor arguments, in
+the node's input order; optional ones may be ``None``), ``node_attrs()`` and ``node_params()``
+(role → tensor, f32 as the engine stores it).
+"""
+
+import torch
+import torch.nn as nn
+
+from . import semantics as S
+from .optable import OPS
+
+
+class DepthcLayer(nn.Module):
+    op = None
+    inputs = ("x",)
+    results = 1  # tensors forward() returns (a tuple when 2), so traced code can unpack them
+
+    def node_attrs(self):
+        return {}
+
+    def node_params(self):
+        return {}
+
+    def node_inputs(self, args, kwargs):
+        """The node's inputs in engine order from ``forward``'s arguments (absent ones dropped)."""
+        return _gather(self.inputs, args, kwargs, type(self).__name__)
+
+    def forward(self, *args, **kwargs):
+        xs = self.node_inputs(args, kwargs)
+        d = OPS[self.op]
+        outs = d.ref(xs, d.filled(self.node_attrs()), self.node_params())
+        return outs[0] if len(outs) == 1 else tuple(outs)
+
+
+def _gather(names, args, kwargs, who):
+    if len(args) > len(names):
+        raise TypeError(f"{who} takes at most {len(names)} inputs ({', '.join(names)})")
+    vals = dict(zip(names, args))
+    for k, v in kwargs.items():
+        if k not in names or k in vals:
+            raise TypeError(f"{who}: unexpected or repeated input {k!r}")
+        vals[k] = v
+    out, seen_absent = [], None
+    for n in names:
+        v = vals.get(n)
+        if v is None:
+            seen_absent = n
+            continue
+        if seen_absent is not None:
+            raise TypeError(f"{who}: input {n!r} given without {seen_absent!r} before it")
+        out.append(v)
+    return out
+
+
+def _two(v):
+    return list(S.pair(v))
+
+
+# --- normalised convolution ---------------------------------------------------------------------------
+
+class NConv2d(DepthcLayer):
+    """Normalised convolution (Knutsson & Westin; NCNN): ``forward(x, c) -> (x', c')``.
+
+    ``pos_fn=None``: the parameter ``weight`` is used as is (keep it non-negative);
+    ``pos_fn="softplus"``: the parameter is ``weight_p`` and the weight ``softplus(weight_p, beta=10)``
+    (the PNCNN checkpoints' convention; export stores the effective weight as ``weight``).
+    """
+
+    op = "nconv2d"
+    inputs = ("x", "c")
+    results = 2
+
+    def __init__(self, in_channels, out_channels, kernel_size, padding=0, stride=1, dilation=1,
+                 pos_fn=None, eps=1e-20):
+        super().__init__()
+        k = S.pair(kernel_size)
+        self.stride, self.padding, self.dilation = _two(stride), _two(padding), _two(dilation)
+        self.pos_fn, self.eps = pos_fn, eps
+        shape = (out_channels, in_channels, *k)
+        if pos_fn is None:
+            self.weight = nn.Parameter(torch.rand(shape))
+        elif pos_fn == "softplus":
+            self.weight_p = nn.Parameter(torch.randn(shape) * 0.1)
+        else:
+            raise ValueError(f"pos_fn must be None or 'softplus', got {pos_fn!r}")
+        self.bias = nn.Parameter(torch.zeros(out_channels))
+
+    def effective_weight(self):
+        if self.pos_fn is None:
+            return self.weight
+        # computed in float64 and rounded once, as the checkpoints' authors did at load
+        return S.softplus(self.weight_p.double(), beta=10.0, threshold=20.0).to(self.weight_p.dtype)
+
+    def node_attrs(self):
+        return {"stride": self.stride, "padding": self.padding, "dilation": self.dilation, "eps": self.eps}
+
+    def node_params(self):
+        return {"weight": self.effective_weight(), "bias": self.bias}
+
+
+class ConfMaxPool2d(DepthcLayer):
+    """Confidence max-pooling: ``forward(x, c) -> (x', c')``, ``x`` taken at the argmax of ``c``."""
+
+    op = "conf_max_pool2d"
+    inputs = ("x", "c")
+    results = 2
+
+    def __init__(self, kernel_size=2, stride=None, conf_scale=1.0):
+        super().__init__()
+        self.kernel = _two(kernel_size)
+        self.stride = _two(stride if stride is not None else kernel_size)
+        self.conf_scale = float(conf_scale)
+
+    def node_attrs(self):
+        return {"kernel": self.kernel, "stride": self.stride, "conf_scale": self.conf_scale}
+
+
+# --- spatial propagation -------------------------------------------------------------------------------
+
+class AffinityNormalize(DepthcLayer):
+    """Raw affinities [N, k²−1, H, W] (+ optional confidence, offsets) → kernel map [N, k², H, W]."""
+
+    op = "affinity_normalize"
+    inputs = ("a", "conf", "offset")
+
+    def __init__(self, mode="abs_sum", kernel=3, dilation=1, constant=1.0, learn_gamma=False, gamma=1.0):
+        super().__init__()
+        self.mode, self.kernel, self.dilation, self.constant = mode, kernel, dilation, float(constant)
+        self.gamma = nn.Parameter(torch.full((1,), float(gamma))) if learn_gamma else None
+
+    def node_attrs(self):
+        return {"mode": self.mode, "kernel": self.kernel, "dilation": self.dilation, "constant": self.constant}
+
+    def node_params(self):
+        return {} if self.gamma is None else {"gamma": self.gamma}
+
+
+class KernelTrans(DepthcLayer):
+    """PENet's scatter→gather re-indexing of a kernel map."""
+
+    op = "kernel_trans"
+    inputs = ("g",)
+
+    def __init__(self, kernel=3, dilation=1):
+        super().__init__()
+        self.kernel, self.dilation = kernel, dilation
+
+    def node_attrs(self):
+        return {"kernel": self.kernel, "dilation": self.dilation}
+
+
+class CSPN(DepthcLayer):
+    """Gather-form CSPN / CSPN++: ``forward(x, guides, blend=None, mask=None, sparse=None) -> y``."""
+
+    op = "cspn"
+
+    def __init__(self, kernels=(3,), iterations=1, dilation=1, blend="softmax"):
+        super().__init__()
+        self.kernels, self.iterations, self.dilation, self.blend = list(kernels), iterations, dilation, blend
+
+    def node_attrs(self):
+        return {"kernels": self.kernels, "iterations": self.iterations, "dilation": self.dilation, "blend": self.blend}
+
+    def node_inputs(self, args, kwargs):
+        names = ("x", "guides", "blend", "mask", "sparse")
+        v = dict(zip(names, args), **kwargs)
+        guides = list(v.get("guides") or [])
+        if len(guides) != len(self.kernels):
+            raise TypeError(f"CSPN: {len(guides)} guidance maps for kernels {self.kernels}")
+        xs = [v["x"], *guides]
+        if len(self.kernels) > 1:
+            if v.get("blend") is None:
+                raise TypeError("CSPN: several kernels need a blend map")
+            xs.append(v["blend"])
+        if (v.get("mask") is None) != (v.get("sparse") is None):
+            raise TypeError("CSPN: give both mask and sparse, or neither")
+        if v.get("mask") is not None:
+            xs += [v["mask"], v["sparse"]]
+        return xs
+
+    def forward(self, x, guides, blend=None, mask=None, sparse=None):
+        xs = self.node_inputs((x, guides, blend, mask, sparse), {})
+        d = OPS["cspn"]
+        return d.ref(xs, d.filled(self.node_attrs()), {})[0]
+
+
+class NLSPN(DepthcLayer):
+    """NLSPN propagation: ``forward(x, w, offset, sparse=None) -> y``."""
+
+    op = "nlspn"
+    inputs = ("x", "w", "offset", "sparse")
+
+    def __init__(self, iterations=18, kernel=3, dilation=1):
+        super().__init__()
+        self.iterations, self.kernel, self.dilation = iterations, kernel, dilation
+
+    def node_attrs(self):
+        return {"iterations": self.iterations, "kernel": self.kernel, "dilation": self.dilation}
+
+    def forward(self, x, w, offset, sparse=None):
+        d = OPS["nlspn"]
+        return d.ref(self.node_inputs((x, w, offset, sparse), {}), d.filled(self.node_attrs()), {})[0]
+
+
+# --- image-processing ops (IP-Basic) -------------------------------------------------------------------
+
+class _Morph(DepthcLayer):
+    def __init__(self, footprint="full", size=3):
+        super().__init__()
+        self.footprint = list(footprint) if isinstance(footprint, (list, tuple)) else footprint
+        self.size = None if isinstance(self.footprint, list) else _two(size)
+
+    def node_attrs(self):
+        a = {"footprint": self.footprint}
+        if self.size is not None:
+            a["size"] = self.size
+        return a
+
+
+class Dilate(_Morph):
+    """cv2.dilate, one iteration: ``footprint`` "full" | "diamond" | "cross" with ``size``, or rows of "0"/"1"."""
+    op = "dilate"
+
+
+class Erode(_Morph):
+    """cv2.erode, one iteration (footprints as ``Dilate``)."""
+    op = "erode"
+
+
+class MedianBlur(DepthcLayer):
+    """cv2.medianBlur (3 or 5), border replicate."""
+    op = "median_blur"
+
+    def __init__(self, ksize=5):
+        super().__init__()
+        self.ksize = ksize
+
+    def node_attrs(self):
+        return {"ksize": self.ksize}
+
+
+class GaussianBlur(DepthcLayer):
+    """cv2.GaussianBlur, border reflect-101."""
+    op = "gaussian_blur"
+
+    def __init__(self, ksize=5, sigma=0.0):
+        super().__init__()
+        self.ksize, self.sigma = _two(ksize), float(sigma)
+
+    def node_attrs(self):
+        return {"ksize": self.ksize, "sigma": self.sigma}
+
+
+class BilateralFilter(DepthcLayer):
+    """cv2.bilateralFilter with the exact range weight, border reflect-101."""
+    op = "bilateral_filter"
+
+    def __init__(self, diameter=5, sigma_color=1.0, sigma_space=1.0):
+        super().__init__()
+        self.diameter, self.sigma_color, self.sigma_space = diameter, float(sigma_color), float(sigma_space)
+
+    def node_attrs(self):
+        return {"diameter": self.diameter, "sigma_color": self.sigma_color, "sigma_space": self.sigma_space}
+
+
+class InvertValid(DepthcLayer):
+    """``max − x`` where ``x > threshold``, else ``x``."""
+    op = "invert_valid"
+
+    def __init__(self, threshold=0.1, max=100.0):
+        super().__init__()
+        self.threshold, self.max = float(threshold), float(max)
+
+    def node_attrs(self):
+        return {"threshold": self.threshold, "max": self.max}
+
+
+class Select(DepthcLayer):
+    """``forward(x, y, cond=None, mask=None)``: ``y`` where the test on ``cond`` (default ``x``) holds."""
+    op = "select"
+    inputs = ("x", "y", "cond", "mask")
+
+    def __init__(self, mode="fill_empty", threshold=0.1):
+        super().__init__()
+        self.mode, self.threshold = mode, float(threshold)
+
+    def node_attrs(self):
+        return {"mode": self.mode, "threshold": self.threshold}
+
+
+class ColumnFillUp(DepthcLayer):
+    """Per column, the top-most valid value copied upwards (``mode="value"``) or the top mask."""
+    op = "column_fill_up"
+
+    def __init__(self, threshold=0.1, mode="value"):
+        super().__init__()
+        self.threshold, self.mode = float(threshold), mode
+
+    def node_attrs(self):
+        return {"threshold": self.threshold, "mode": self.mode}
+
+
+LAYERS = [NConv2d, ConfMaxPool2d, AffinityNormalize, KernelTrans, CSPN, NLSPN, Dilate, Erode, MedianBlur,
+          GaussianBlur, BilateralFilter, InvertValid, Select, ColumnFillUp]

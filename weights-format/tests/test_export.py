@@ -1,0 +1,234 @@
+"""Exporter tests that need only PyTorch: refusals name the module path, the op and the source line;
+the op table, the lowerings and the layers cover each other; exported graphs evaluate like the module.
+
+    python3 -m unittest discover -s weights-format/tests -v
+
+(``cargo test --test exporter`` runs this, the registry comparison and the engine property test.)
+"""
+
+import inspect
+import os
+import sys
+import tempfile
+import unittest
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+import depthc_torch as dt  # noqa: E402
+from depthc_torch import ExportError, export  # noqa: E402
+from depthc_torch.interpret import Model  # noqa: E402
+from depthc_torch.lowering import emitted_ops  # noqa: E402
+from depthc_torch.optable import OPS  # noqa: E402
+
+THIS = os.path.basename(__file__)
+
+
+def line_of(marker):
+    """The line number in this file of the line containing ``marker``."""
+    for i, line in enumerate(inspect.getsource(sys.modules[__name__]).splitlines(), 1):
+        if marker in line and "line_of(" not in line:
+            return i
+    raise AssertionError(marker)
+
+
+def example(c=1, n=1, h=12, w=17):
+    return {"x": torch.rand(n, c, h, w)}
+
+
+class Up(nn.Module):
+    def __init__(self, transposed=False):
+        super().__init__()
+        self.conv = nn.ConvTranspose2d(4, 4, 2, stride=2) if transposed else nn.Conv2d(4, 4, 3, padding=1)
+
+    def forward(self, x):
+        return self.conv(x)
+
+
+class Decoder(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.up3 = Up(transposed=True)
+
+    def forward(self, x):
+        return self.up3(x)
+
+
+class WithDecoder(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.stem = nn.Conv2d(1, 4, 3, padding=1)
+        self.decoder = Decoder()
+
+    def forward(self, x):
+        return self.decoder(self.stem(x))
+
+
+class CumsumNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.head = nn.Conv2d(1, 1, 1)
+
+    def forward(self, x):
+        return self.head(torch.cumsum(x, 2))  # MARK-cumsum
+
+
+class ArgmaxNet(nn.Module):
+    def forward(self, x):
+        return x + torch.argmax(x, 1, keepdim=True)  # MARK-argmax
+
+
+class Gate(nn.Module):
+    def forward(self, x):
+        if x.mean() > 0:  # MARK-branch
+            return x * 2
+        return x
+
+
+class HalfNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.conv = nn.Conv2d(1, 1, 1)
+
+    def forward(self, x):
+        return self.conv(x).half()  # MARK-half
+
+
+class BranchNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.gate = Gate()
+
+    def forward(self, x):
+        return self.gate(x)
+
+
+class LoopNet(nn.Module):
+    def forward(self, x):
+        out = 0
+        for row in x:  # MARK-loop
+            out = out + row
+        return out
+
+
+class Plain(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.conv = nn.Conv2d(1, 3, 3, padding=1)
+
+    def forward(self, x):
+        return torch.relu(self.conv(x))
+
+
+class ErrorTests(unittest.TestCase):
+    def export_error(self, module, inputs=None):
+        with tempfile.TemporaryDirectory() as d:
+            with self.assertRaises(ExportError) as cm:
+                export(module, inputs or example(), os.path.join(d, "m.safetensors"))
+        return str(cm.exception)
+
+    def test_unsupported_layer_names_module_path_and_layer(self):
+        msg = self.export_error(WithDecoder())
+        self.assertIn("decoder.up3.conv", msg)
+        self.assertIn("ConvTranspose2d", msg)
+
+    def test_unsupported_function_names_path_op_and_line(self):
+        msg = self.export_error(CumsumNet())
+        self.assertIn("torch.cumsum", msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-cumsum')}", msg)
+        self.assertIn("<root>", msg)
+
+    def test_non_f32_tensor_is_refused_with_the_op(self):
+        msg = self.export_error(ArgmaxNet())
+        self.assertIn("torch.argmax", msg)
+        self.assertIn("int64", msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-argmax')}", msg)
+        msg = self.export_error(HalfNet())
+        self.assertIn("Tensor.half", msg)
+        self.assertIn("float16", msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-half')}", msg)
+
+    def test_f64_parameters_are_refused(self):
+        msg = self.export_error(Plain().double(), {"x": torch.rand(1, 1, 8, 9, dtype=torch.float64)})
+        self.assertIn("float64", msg)
+        msg = self.export_error(Plain().double())
+        self.assertIn("conv.weight", msg)
+        self.assertIn("float64", msg)
+
+    def test_f64_example_input_is_refused(self):
+        msg = self.export_error(Plain(), {"x": torch.rand(1, 1, 8, 9, dtype=torch.float64)})
+        self.assertIn("'x'", msg)
+        self.assertIn("float64", msg)
+
+    def test_data_dependent_control_flow_names_module_and_line(self):
+        msg = self.export_error(BranchNet())
+        self.assertIn("gate", msg)
+        self.assertIn("control flow", msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-branch')}", msg)
+
+    def test_iteration_over_a_tensor_names_the_line(self):
+        msg = self.export_error(LoopNet())
+        self.assertIn(f"{THIS}:{line_of('MARK-loop')}", msg)
+
+    def test_wrong_example_names(self):
+        msg = self.export_error(Plain(), {"sparse_depth": torch.rand(1, 1, 8, 9)})
+        self.assertIn("missing ['x']", msg)
+
+
+class CoverageTests(unittest.TestCase):
+    def test_every_op_is_reachable_from_pytorch(self):
+        self.assertEqual(sorted(set(OPS) - emitted_ops()), [], "ops no lowering or layer emits")
+        self.assertEqual(sorted(emitted_ops() - set(OPS)), [], "lowerings emit ops the table lacks")
+
+    def test_every_layer_names_a_table_op(self):
+        for layer in [getattr(dt, n) for n in dt.__all__ if isinstance(getattr(dt, n), type)]:
+            if issubclass(layer, dt.DepthcLayer) and layer is not dt.DepthcLayer:
+                self.assertIn(layer.op, OPS, layer.__name__)
+
+
+class StandardLayers(nn.Module):
+    """One of most standard layers, for a round trip through the interpreter."""
+
+    def __init__(self):
+        super().__init__()
+        self.c1 = nn.Conv2d(3, 5, 3, padding=1, padding_mode="reflect")
+        self.bn = nn.BatchNorm2d(5)
+        self.c2 = nn.Conv2d(5, 5, 3, padding=2, dilation=2, groups=5, bias=False)
+        self.c3 = nn.Conv2d(5, 7, 4, padding="same")
+        self.pool = nn.AvgPool2d(2, ceil_mode=True, count_include_pad=False)
+        self.drop = nn.Dropout(0.3)
+
+    def forward(self, x):
+        y = F.leaky_relu(self.bn(self.c1(x)), 0.2)
+        y = F.elu(self.c2(y)) + torch.tanh(y)
+        y = self.drop(F.gelu(self.c3(y)))
+        z = F.interpolate(self.pool(y), size=y.shape[2:], mode="bilinear", align_corners=False)
+        z = z * F.adaptive_avg_pool2d(y, 1) + torch.clamp(y, -0.5, 0.5)
+        a, b = torch.split(z, [3, 4], 1)
+        return {"depth": torch.softmax(a, 1)[:, 0:1] - a.mean(1, keepdim=True), "rest": b * 0.5 - 1.0 / (b.abs() + 1)}
+
+
+class RoundTripTests(unittest.TestCase):
+    def test_standard_layers_at_another_size(self):
+        torch.manual_seed(0)
+        m = StandardLayers().eval()
+        with torch.no_grad():
+            m.bn.running_mean.uniform_(-1, 1)
+            m.bn.running_var.uniform_(0.5, 2)
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "m.safetensors")
+            doc = export(m, {"x": torch.rand(2, 3, 12, 17)}, path)
+            self.assertEqual(doc["inputs"][0]["shape"], ["N", 3, "H", "W"])
+            x = torch.rand(1, 3, 9, 14)
+            got = Model.load(path)({"x": x})
+        want = m.double()(x.double())
+        for k in want:
+            rel = ((got[k] - want[k]).norm() / want[k].norm()).item()
+            self.assertLess(rel, 1e-12, k)
+
+
+if __name__ == "__main__":
+    unittest.main()
