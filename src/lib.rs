@@ -14,6 +14,7 @@ pub mod device;
 pub mod error;
 pub mod exec;
 pub mod graph;
+pub mod inputs;
 pub mod io;
 pub mod metrics;
 pub mod models;

@@ -238,7 +238,7 @@ fn corrupted_and_invalid_frames_are_reported_and_the_rest_complete() {
         .unwrap();
     let mut nan = depthc::Tensor::zeros(vec![1, 1, 64, 96]);
     nan.data[5] = f32::NAN;
-    depthc::io::images::write_exr(&inp.join("g.exr"), &nan).unwrap();
+    depthc::io::depth::write_exr(&inp.join("g.exr"), &nan).unwrap();
     let mut neg = depthc::Tensor::zeros(vec![1, 1, 64, 96]);
     neg.data[100] = -2.0;
     depthc::io::tensors::write_safetensors(
@@ -589,7 +589,7 @@ fn formats_decode_back_to_the_completed_depth() {
     assert_eq!((pw, ph), (w, h));
     assert_eq!(kitti, raw, "kitti: uint16 metres·256");
 
-    let exr = depthc::io::images::read_exr(&out.join("exr/x.exr")).unwrap();
+    let exr = depthc::io::depth::read_exr(&out.join("exr/x.exr")).unwrap();
     assert_eq!(exr.shape, vec![1, 1, h, w]);
     assert_eq!(exr.data, metres, "exr: float metres");
 
@@ -611,7 +611,7 @@ fn formats_decode_back_to_the_completed_depth() {
         "beyond 65.535 m is invalid; 1/256 m = 3.9 mm"
     );
 
-    let ros32 = depthc::io::images::read_exr(&out.join("ros32/x.exr")).unwrap();
+    let ros32 = depthc::io::depth::read_exr(&out.join("ros32/x.exr")).unwrap();
     for (i, (&got, &m)) in ros32.data.iter().zip(&metres).enumerate() {
         if m > 0.0 {
             assert_eq!(got, m, "ros32 pixel {i}");

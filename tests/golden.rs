@@ -3,7 +3,8 @@
 
 mod common;
 
-use depthc::io::images::{crop_bottom_center, read_depth_png, KITTI_DEPTH_SCALE};
+use depthc::io::crop::Crop;
+use depthc::io::depth::{read_depth_png, KITTI_DEPTH_SCALE};
 use depthc::testing::{gpu, with_timeout};
 use depthc::{Model, Session, Tensor};
 
@@ -138,7 +139,7 @@ fn cli_run_ncnn_conf_l1_kitti_mae_matches_original() {
             KITTI_DEPTH_SCALE,
         )
         .unwrap();
-        let gt: Tensor = crop_bottom_center(&gt, 352, 1216).unwrap();
+        let (gt, _): (Tensor, _) = Crop::Kitti.apply(gt).unwrap();
         let (mut sum, mut n) = (0f64, 0usize);
         for (&p, &g) in depth.data.iter().zip(&gt.data) {
             if g > 0.0 {

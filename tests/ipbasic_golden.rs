@@ -6,7 +6,8 @@
 
 mod common;
 
-use depthc::io::images::{crop_bottom_center, read_depth_png, KITTI_DEPTH_SCALE};
+use depthc::io::crop::Crop;
+use depthc::io::depth::{read_depth_png, KITTI_DEPTH_SCALE};
 use depthc::io::tensors::read_safetensors;
 use depthc::testing::{gpu, with_timeout};
 use depthc::{Session, Tensor};
@@ -76,7 +77,7 @@ fn check_builtin(builtin: &str, golden_prefix: &str) {
             KITTI_DEPTH_SCALE,
         )
         .unwrap();
-        let gt: Tensor = crop_bottom_center(&gt, 352, 1216).unwrap();
+        let (gt, _): (Tensor, _) = Crop::Kitti.apply(gt).unwrap();
         let (mae, rmse) = scores(&got.data, &gt.data);
         let (mae0, rmse0) = scores(&want.data, &gt.data);
         eprintln!(

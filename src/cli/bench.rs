@@ -1,4 +1,5 @@
 use super::parse_size;
+use depthc::io::crop::round_up;
 use depthc::{Context, Result, Session, Tensor};
 use std::time::Instant;
 
@@ -17,38 +18,20 @@ pub struct BenchArgs {
     per_op: bool,
 }
 
-/// Synthetic input: sparse depth with about 5 % valid pixels in 1–80 m, other inputs mid-range.
-fn synthetic(shape: &[usize], name: &str) -> Tensor {
-    let mut t = Tensor::zeros(shape.to_vec());
-    let mut state = 0x2545_F491_4F6C_DD1Du64;
-    for v in t.data.iter_mut() {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        let u = (state >> 40) as f32 / (1u64 << 24) as f32;
-        *v = if name == "sparse_depth" {
-            if u < 0.05 {
-                1.0 + 79.0 * (u / 0.05)
-            } else {
-                0.0
-            }
-        } else {
-            u
-        };
-    }
-    t
-}
-
 pub fn main(args: BenchArgs) -> Result<()> {
     let (h, w) = parse_size(&args.size)?;
     let ctx = Context::new()?;
     println!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
+    depthc::inputs::bind(&model.inputs)?;
+    // Padded as `run` and `complete` pad a frame of this size.
+    let m = model.spatial_multiple().unwrap_or(1);
+    let (h, w) = (round_up(h, m), round_up(w, m));
+    if (h, w) != parse_size(&args.size)? {
+        println!("inputs padded to {h}x{w} (multiples of {m})");
+    }
     let shapes = model.input_shapes_for(1, h, w)?;
-    let inputs: Vec<(String, Tensor)> = shapes
-        .iter()
-        .map(|(n, s)| (n.clone(), synthetic(s, n)))
-        .collect();
+    let inputs: Vec<(String, Tensor)> = depthc::inputs::synthetic_inputs(&shapes, (h, w));
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let mut session = Session::new(&model, &shapes)?;
     let flops = model.flops(&shapes)?;

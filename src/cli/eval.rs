@@ -1,7 +1,8 @@
 //! `depthc eval`: KITTI depth-completion metrics of predicted depth maps against ground truth
 //! (the formulas and the devkit's fill rule are in `depthc::metrics`).
 
-use depthc::io::images::{crop_bottom_center, read_depth_png, read_exr, KITTI_DEPTH_SCALE};
+use depthc::io::crop::Crop;
+use depthc::io::depth::{read_depth, DepthFormat};
 use depthc::metrics::{frame_metrics, mean, FrameMetrics};
 use depthc::{Error, Result, Tensor};
 use std::path::{Path, PathBuf};
@@ -108,37 +109,16 @@ fn pairs(pred: &Path, gt: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
     }
 }
 
-fn read_pred(path: &Path) -> Result<Tensor> {
-    if path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("exr"))
-    {
-        read_exr(path)
-    } else {
-        read_depth_png(path, KITTI_DEPTH_SCALE)
-    }
+fn crop(t: Tensor, crop: Crop, path: &Path) -> Result<Tensor> {
+    crop.apply(t).map(|(t, _)| t).map_err(|e| match e {
+        Error::Input { msg, .. } => Error::io(path, format!("--crop kitti: {msg}")),
+        e => e,
+    })
 }
 
-fn crop(t: Tensor, how: Option<&str>, path: &Path) -> Result<Tensor> {
-    match how {
-        None => Ok(t),
-        Some("kitti") if t.shape.len() == 4 && (t.shape[2], t.shape[3]) != (352, 1216) => {
-            crop_bottom_center(&t, 352, 1216)
-                .map_err(|e| Error::io(path, format!("--crop kitti: {e}")))
-        }
-        Some("kitti") => Ok(t),
-        Some(other) => Err(Error::input(
-            "--crop",
-            format!("unknown crop '{other}' (known: kitti)"),
-        )),
-    }
-}
-
-fn score(pred: &Path, gt: &Path, args: &EvalArgs) -> Result<FrameMetrics> {
-    let how = args.crop.as_deref();
-    let g = crop(read_depth_png(gt, KITTI_DEPTH_SCALE)?, how, gt)?;
-    let p = crop(read_pred(pred)?, how, pred)?;
+fn score(pred: &Path, gt: &Path, args: &EvalArgs, how: Crop) -> Result<FrameMetrics> {
+    let g = crop(DepthFormat::Kitti.decode(gt)?, how, gt)?;
+    let p = crop(read_depth(pred)?, how, pred)?;
     frame_metrics(&p, &g, !args.no_fill)
         .map_err(|e| Error::io(pred, format!("{e} (vs {})", gt.display())))
 }
@@ -186,14 +166,7 @@ fn row(label: &str, m: &FrameMetrics) -> String {
 }
 
 pub fn main(args: EvalArgs) -> Result<()> {
-    if let Some(c) = args.crop.as_deref() {
-        if c != "kitti" {
-            return Err(Error::input(
-                "--crop",
-                format!("unknown crop '{c}' (known: kitti)"),
-            ));
-        }
-    }
+    let how = Crop::parse(args.crop.as_deref())?;
     let pairs = pairs(&args.pred, &args.gt)?;
     if !args.json {
         println!(
@@ -218,7 +191,7 @@ pub fn main(args: EvalArgs) -> Result<()> {
         } else {
             format!("{} ~ {}", name(p), name(g))
         };
-        let r = score(p, g, &args);
+        let r = score(p, g, &args, how);
         if !args.json {
             match &r {
                 Ok(m) => println!("{}", row(&label, m)),

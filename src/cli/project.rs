@@ -2,7 +2,7 @@
 //! `depthc::io::lidar`).
 
 use depthc::io::calib::Calibration;
-use depthc::io::images::{write_depth_png, KITTI_DEPTH_SCALE};
+use depthc::io::depth::{write_depth_png, KITTI_DEPTH_SCALE};
 use depthc::io::lidar::{project_scan, read_velodyne_bin};
 use depthc::{Error, Result};
 use std::path::{Path, PathBuf};

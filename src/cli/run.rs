@@ -1,4 +1,10 @@
-use depthc::io::{images, tensors};
+//! `depthc run`: one model run on input files, every output written to a safetensors file.
+//! Inputs are read through the input table (`depthc::inputs`): known kinds with their readers,
+//! other graph inputs as raw tensors.
+
+use depthc::inputs;
+use depthc::io::crop::{crop_top_left, Crop};
+use depthc::io::tensors;
 use depthc::{Context, Error, Result, Session, Tensor};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,63 +13,73 @@ use std::time::Instant;
 pub struct RunArgs {
     /// Model file (.safetensors with a depthc graph) or a built-in model name.
     model: String,
-    /// NAME=FILE, once per model input. FILE: .safetensors (the tensor NAME, or its only
-    /// tensor), a KITTI uint16 depth PNG (metres = value/256), an 8-bit RGB PNG (0–1), or .exr.
+    /// NAME=FILE, once per model input. sparse_depth: KITTI uint16 depth PNG (metres =
+    /// value/256), float .exr or .safetensors; rgb: RGB PNG (0–1) or .safetensors; intrinsics:
+    /// KITTI calibration .txt (P_rect_02 / P2) or .safetensors [N, 4]. Other inputs: .safetensors
+    /// (the tensor NAME, or its only tensor), .exr, or PNG (16-bit = depth, 8-bit = RGB).
     #[arg(long = "input", short = 'i', value_name = "NAME=FILE", required = true)]
     inputs: Vec<String>,
     /// Output safetensors file; every model output is written under its name.
     #[arg(short = 'o', long)]
     output: PathBuf,
-    /// Crop image inputs: `kitti` = bottom-centre 352x1216.
+    /// Crop image inputs: `kitti` = bottom-centre 352x1216; intrinsics follow (cx − left, cy − top).
     #[arg(long)]
     crop: Option<String>,
 }
 
-fn load_input(name: &str, file: &Path) -> Result<Tensor> {
-    let is_st = file
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
-    if is_st {
-        tensors::read_tensor(file, name)
-    } else {
-        images::read_image(file)
-    }
-}
-
 pub fn main(args: RunArgs) -> Result<()> {
+    let crop = Crop::parse(args.crop.as_deref())?;
     let ctx = Context::new()?;
     eprintln!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
-    let mut inputs: Vec<(String, Tensor)> = Vec::new();
+    inputs::bind(&model.inputs)?;
+    let mut read: Vec<(String, Tensor)> = Vec::new();
     for spec in &args.inputs {
         let (name, file) = spec
             .split_once('=')
             .ok_or_else(|| Error::input(spec, "expected NAME=FILE"))?;
-        let mut t = load_input(name, Path::new(file))?;
-        match args.crop.as_deref() {
-            None => {}
-            Some("kitti") => {
-                if t.shape.len() == 4 && (t.shape[2], t.shape[3]) != (352, 1216) {
-                    t = images::crop_bottom_center(&t, 352, 1216)?;
-                }
-            }
-            Some(other) => {
-                return Err(Error::input(
-                    "--crop",
-                    format!("unknown crop '{other}' (known: kitti)"),
-                ))
-            }
+        if read.iter().any(|(n, _)| n == name) {
+            return Err(Error::input(name, "given twice"));
         }
-        inputs.push((name.to_string(), t));
+        read.push((name.to_string(), inputs::read_named(name, Path::new(file))?));
     }
-    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    for d in &model.inputs {
+        if !read.iter().any(|(n, _)| n == &d.name) {
+            let files = inputs::kind(&d.name)
+                .map(|k| format!(" ({}: {})", k.description, k.files))
+                .unwrap_or_default();
+            return Err(Error::input(
+                &d.name,
+                format!(
+                    "not given: the model needs it, shape {}; pass --input {}=FILE{files}",
+                    d.shape_string(),
+                    d.name
+                ),
+            ));
+        }
+    }
+    let (placed, placement) = inputs::place_named(read, crop, model.spatial_multiple())?;
+    if let Some(p) = placement.filter(|p| p.is_padded()) {
+        eprintln!(
+            "inputs padded from {}x{} to {}x{} (the model's spatial multiple); outputs cropped back",
+            p.window.height, p.window.width, p.padded.0, p.padded.1
+        );
+    }
+    let named: Vec<(&str, &Tensor)> = placed.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let t0 = Instant::now();
     let mut session = Session::for_inputs(&model, &named)?;
     let planned = t0.elapsed();
     let t1 = Instant::now();
-    let outputs = session.run(&named)?;
+    let mut outputs = session.run(&named)?;
     let ran = t1.elapsed();
+    if let Some(p) = placement.filter(|p| p.is_padded()) {
+        let (h, w) = p.cropped();
+        for (_, t) in outputs.iter_mut() {
+            if t.shape.len() == 4 && (t.shape[2], t.shape[3]) == p.padded {
+                *t = crop_top_left(std::mem::replace(t, Tensor::zeros(vec![0])), h, w)?;
+            }
+        }
+    }
     tensors::write_safetensors(&args.output, &outputs, None)?;
     let names: Vec<&str> = outputs.iter().map(|(n, _)| n.as_str()).collect();
     println!(

@@ -1,7 +1,7 @@
 //! `depthc synth`: seeded synthetic frames with exact ground truth (the scene and sensors are
 //! described in `depthc::synth`).
 
-use depthc::io::images::{write_depth_png, KITTI_DEPTH_SCALE};
+use depthc::io::depth::{write_depth_png, KITTI_DEPTH_SCALE};
 use depthc::io::lidar::velodyne_bin_bytes;
 use depthc::io::tensors::write_atomic;
 use depthc::synth::{render_frame, Camera, Lidar};

@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use crate::exec::Tensor;
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Every F32 tensor in a safetensors file, by name, sorted by name.
 pub fn read_safetensors(path: &Path) -> Result<Vec<(String, Tensor)>> {
@@ -94,13 +94,18 @@ pub fn write_safetensors(
     write_atomic(path, &bytes)
 }
 
-/// Writes `bytes` next to `path` under a temporary name, then renames it into place, so an
-/// interrupted write never leaves a truncated file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
+/// The temporary name [`write_atomic`] writes `path` under before the rename: `NAME.EXT.partial`.
+pub fn partial_path(path: &Path) -> PathBuf {
+    path.with_extension(format!(
         "{}.partial",
         path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")
-    ));
+    ))
+}
+
+/// Writes `bytes` to [`partial_path`], then renames it into place, so an interrupted write
+/// never leaves a truncated file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = partial_path(path);
     std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }

@@ -1,0 +1,162 @@
+//! The three-stage pipeline of `depthc complete`: CPU readers ahead of the GPU stage on the
+//! calling thread, then CPU writers.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{mpsc, Condvar, Mutex};
+
+#[derive(Clone, Copy, Debug)]
+pub struct PipelineConfig {
+    /// Reader threads.
+    pub readers: usize,
+    /// At most this many frames are read ahead of the one the GPU stage works on.
+    pub ahead: usize,
+    /// Writer threads.
+    pub writers: usize,
+}
+
+/// Runs `jobs` through three stages: `read` on `readers` threads (at most `ahead` frames beyond
+/// the one being computed), `compute` on the calling thread, in job order (the GPU stage), and
+/// `write` on `writers` threads. `compute` returns `Ok` to hand a frame to the writers or `Err`
+/// with its final outcome (a failed frame); every outcome — from `compute` or `write` — goes to
+/// `done` on the calling thread, as soon as it is known (so not necessarily in job order).
+pub fn pipeline<J, A, B, O>(
+    jobs: Vec<J>,
+    cfg: PipelineConfig,
+    read: impl Fn(J) -> A + Sync,
+    mut compute: impl FnMut(A) -> std::result::Result<B, O>,
+    write: impl Fn(B) -> O + Sync,
+    mut done: impl FnMut(O),
+) where
+    J: Send,
+    A: Send,
+    B: Send,
+    O: Send,
+{
+    let n = jobs.len();
+    let ahead = cfg.ahead.max(1);
+    let jobs: Vec<Mutex<Option<J>>> = jobs.into_iter().map(|j| Mutex::new(Some(j))).collect();
+    let next = AtomicUsize::new(0);
+    // The index the compute stage waits for; readers stay below `wanted + ahead`.
+    let wanted = (Mutex::new(0usize), Condvar::new());
+    let (read_tx, read_rx) = mpsc::sync_channel::<(usize, A)>(ahead);
+    let (write_tx, write_rx) = mpsc::sync_channel::<B>(cfg.writers.max(1));
+    let write_rx = Mutex::new(write_rx);
+    let (out_tx, out_rx) = mpsc::channel::<O>();
+    std::thread::scope(|s| {
+        for _ in 0..cfg.readers.max(1).min(n.max(1)) {
+            let (read_tx, jobs, next, wanted, read) =
+                (read_tx.clone(), &jobs, &next, &wanted, &read);
+            s.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= n {
+                    break;
+                }
+                {
+                    let mut w = wanted.0.lock().unwrap_or_else(|p| p.into_inner());
+                    while i >= w.saturating_add(ahead) {
+                        w = wanted.1.wait(w).unwrap_or_else(|p| p.into_inner());
+                    }
+                }
+                let Some(job) = jobs[i].lock().unwrap_or_else(|p| p.into_inner()).take() else {
+                    break;
+                };
+                if read_tx.send((i, read(job))).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(read_tx);
+        for _ in 0..cfg.writers.max(1) {
+            let (write_rx, out_tx, write) = (&write_rx, out_tx.clone(), &write);
+            s.spawn(move || loop {
+                let job = write_rx.lock().unwrap_or_else(|p| p.into_inner()).recv();
+                match job {
+                    Ok(b) => {
+                        if out_tx.send(write(b)).is_err() {
+                            break;
+                        }
+                    }
+                    Err(_) => break,
+                }
+            });
+        }
+        drop(out_tx);
+        let mut pending: BTreeMap<usize, A> = BTreeMap::new();
+        let mut want = 0;
+        while want < n {
+            let a = match pending.remove(&want) {
+                Some(a) => a,
+                None => match read_rx.recv() {
+                    Ok((i, a)) => {
+                        pending.insert(i, a);
+                        continue;
+                    }
+                    // Every reader is gone (one panicked): the scope re-raises the panic.
+                    Err(_) => break,
+                },
+            };
+            want += 1;
+            *wanted.0.lock().unwrap_or_else(|p| p.into_inner()) = want;
+            wanted.1.notify_all();
+            match compute(a) {
+                Ok(b) => {
+                    if write_tx.send(b).is_err() {
+                        break;
+                    }
+                }
+                Err(o) => done(o),
+            }
+            while let Ok(o) = out_rx.try_recv() {
+                done(o);
+            }
+        }
+        // Release readers still waiting for their turn (only when the loop stopped early).
+        *wanted.0.lock().unwrap_or_else(|p| p.into_inner()) = usize::MAX;
+        wanted.1.notify_all();
+        drop(read_rx);
+        drop(write_tx);
+        for o in out_rx.iter() {
+            done(o);
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pipeline_keeps_order_and_reports_everything() {
+        let jobs: Vec<usize> = (0..50).collect();
+        let mut computed = Vec::new();
+        let mut outcomes = Vec::new();
+        pipeline(
+            jobs,
+            PipelineConfig {
+                readers: 3,
+                ahead: 2,
+                writers: 2,
+            },
+            |j| {
+                std::thread::sleep(std::time::Duration::from_micros(
+                    ((j * 7919) % 13) as u64 * 100,
+                ));
+                j
+            },
+            |a| {
+                computed.push(a);
+                if a % 10 == 3 {
+                    Err(format!("fail {a}"))
+                } else {
+                    Ok(a)
+                }
+            },
+            |b| format!("ok {b}"),
+            |o| outcomes.push(o),
+        );
+        assert_eq!(computed, (0..50).collect::<Vec<_>>());
+        assert_eq!(outcomes.len(), 50);
+        assert_eq!(outcomes.iter().filter(|o| o.starts_with("fail")).count(), 5);
+    }
+}

@@ -1,0 +1,277 @@
+//! Depth-map files, one `[1, 1, H, W]` map in metres (0 = no depth), in four encodings
+//! ([`DepthFormat`]): KITTI uint16 PNG (metres = value / 256), float EXR (metres), and the ROS
+//! REP 118 images `16UC1` (uint16 PNG, millimetres) and `32FC1` (float EXR, metres, NaN =
+//! invalid). Every encoder and decoder of depth files is here; encoders return the file's bytes
+//! so callers can write them atomically ([`write_atomic`](crate::io::tensors::write_atomic)).
+
+use crate::error::{Error, Result};
+use crate::exec::Tensor;
+use std::io::Cursor;
+use std::path::Path;
+
+/// KITTI's depth PNG scale: metres = value / 256.
+pub const KITTI_DEPTH_SCALE: f32 = 256.0;
+/// ROS `16UC1` depth: millimetres.
+pub const ROS16_SCALE: f32 = 1000.0;
+
+/// An encoding of one depth map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DepthFormat {
+    /// KITTI uint16 PNG: round(m · 256), clamped to 65535; 0 = no depth.
+    Kitti,
+    /// Single-channel float EXR (channel `Z`), metres, the values unchanged.
+    Exr,
+    /// ROS REP 118 `16UC1`: uint16 PNG in millimetres; 0 = invalid (also for depths over 65.535 m).
+    Ros16,
+    /// ROS REP 118 `32FC1`: float EXR in metres; NaN = invalid (no depth).
+    Ros32,
+}
+
+impl DepthFormat {
+    pub const ALL: [DepthFormat; 4] = [
+        DepthFormat::Kitti,
+        DepthFormat::Exr,
+        DepthFormat::Ros16,
+        DepthFormat::Ros32,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthFormat::Kitti => "kitti",
+            DepthFormat::Exr => "exr",
+            DepthFormat::Ros16 => "ros16",
+            DepthFormat::Ros32 => "ros32",
+        }
+    }
+
+    /// The format called `s` (case-insensitive).
+    pub fn from_name(s: &str) -> Option<DepthFormat> {
+        let s = s.trim().to_ascii_lowercase();
+        DepthFormat::ALL.into_iter().find(|f| f.name() == s)
+    }
+
+    /// The file extension (without the dot).
+    pub fn extension(self) -> &'static str {
+        match self {
+            DepthFormat::Kitti | DepthFormat::Ros16 => "png",
+            DepthFormat::Exr | DepthFormat::Ros32 => "exr",
+        }
+    }
+
+    /// Encodes a `[1, 1, H, W]` depth map (metres) as the file's bytes. Values that are not
+    /// finite and positive are "no depth".
+    pub fn encode(self, depth: &Tensor) -> Result<Vec<u8>> {
+        let (h, w) = single_map(depth, self.name())?;
+        let valid = |m: f32| m > 0.0 && m.is_finite();
+        match self {
+            DepthFormat::Kitti => png_u16(w, h, quantise(depth, KITTI_DEPTH_SCALE, true)),
+            DepthFormat::Ros16 => png_u16(w, h, quantise(depth, ROS16_SCALE, false)),
+            DepthFormat::Exr => exr_f32(w, h, depth.data.clone()),
+            DepthFormat::Ros32 => exr_f32(
+                w,
+                h,
+                depth
+                    .data
+                    .iter()
+                    .map(|&m| if valid(m) { m } else { f32::NAN })
+                    .collect(),
+            ),
+        }
+    }
+
+    /// Reads a file of this format as `[1, 1, H, W]` metres, 0 = no depth.
+    pub fn decode(self, path: &Path) -> Result<Tensor> {
+        match self {
+            DepthFormat::Kitti => read_depth_png(path, KITTI_DEPTH_SCALE),
+            DepthFormat::Ros16 => read_depth_png(path, ROS16_SCALE),
+            DepthFormat::Exr => read_exr(path),
+            DepthFormat::Ros32 => read_exr(path).map(|mut t| {
+                for v in &mut t.data {
+                    if v.is_nan() {
+                        *v = 0.0;
+                    }
+                }
+                t
+            }),
+        }
+    }
+}
+
+/// `round(m · scale)` as uint16; no depth (and, with `clamp`, values over 65535 clamped, without
+/// it, dropped) → 0.
+fn quantise(depth: &Tensor, scale: f32, clamp: bool) -> Vec<u16> {
+    depth
+        .data
+        .iter()
+        .map(|&m| {
+            if !(m > 0.0 && m.is_finite()) {
+                return 0;
+            }
+            let v = (m as f64 * scale as f64).round();
+            match v {
+                v if v <= 65535.0 => v as u16,
+                _ if clamp => 65535,
+                _ => 0,
+            }
+        })
+        .collect()
+}
+
+/// Reads a depth file by extension: `.png` = KITTI uint16 (metres = value / 256), `.exr` = float
+/// metres.
+pub fn read_depth(path: &Path) -> Result<Tensor> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("png") => DepthFormat::Kitti.decode(path),
+        Some("exr") => DepthFormat::Exr.decode(path),
+        _ => Err(Error::io(
+            path,
+            "not a depth file (expected a KITTI uint16 .png or a float .exr)",
+        )),
+    }
+}
+
+fn single_map(t: &Tensor, what: &str) -> Result<(usize, usize)> {
+    match t.shape.as_slice() {
+        [1, 1, h, w] => Ok((*h, *w)),
+        s => Err(Error::input(
+            what,
+            format!("can only encode one depth map [1, 1, H, W], got {s:?}"),
+        )),
+    }
+}
+
+fn png_u16(w: usize, h: usize, raw: Vec<u16>) -> Result<Vec<u8>> {
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, raw)
+        .ok_or_else(|| Error::input("png", "image buffer size mismatch"))?;
+    let mut bytes = Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::input("png", format!("cannot encode PNG: {e}")))?;
+    Ok(bytes.into_inner())
+}
+
+fn exr_f32(w: usize, h: usize, data: Vec<f32>) -> Result<Vec<u8>> {
+    use exr::prelude::{
+        AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+        WritableImage,
+    };
+    let channel = AnyChannel::new("Z", FlatSamples::F32(data));
+    let layer = Layer::new(
+        (w, h),
+        LayerAttributes::named("depth"),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(std::iter::once(channel).collect()),
+    );
+    let mut bytes = Cursor::new(Vec::new());
+    Image::from_layer(layer)
+        .write()
+        .to_buffered(&mut bytes)
+        .map_err(|e| Error::input("exr", format!("cannot encode EXR: {e}")))?;
+    Ok(bytes.into_inner())
+}
+
+/// Reads a uint16 single-channel depth PNG as `[1, 1, H, W]` metres (= value / `scale`). Any
+/// other PNG (8-bit, colour) is an error naming the file and what it holds.
+pub fn read_depth_png(path: &Path, scale: f32) -> Result<Tensor> {
+    let img = image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?
+        .decode()
+        .map_err(|e| Error::io(path, format!("cannot decode PNG: {e}")))?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    match img {
+        image::DynamicImage::ImageLuma16(buf) => {
+            let data = buf
+                .into_raw()
+                .into_iter()
+                .map(|v| v as f32 / scale)
+                .collect();
+            Tensor::new(vec![1, 1, h, w], data)
+        }
+        other => Err(Error::io(
+            path,
+            format!(
+                "expected a 16-bit single-channel depth PNG, got {:?}",
+                other.color()
+            ),
+        )),
+    }
+}
+
+/// Writes `[1, 1, H, W]` metres as a uint16 PNG: round(m · scale), clamped to 0..=65535 (no
+/// depth → 0).
+pub fn write_depth_png(path: &Path, depth: &Tensor, scale: f32) -> Result<()> {
+    let (h, w) = single_map(depth, "depth").map_err(|e| Error::io(path, e))?;
+    let bytes = png_u16(w, h, quantise(depth, scale, true)).map_err(|e| Error::io(path, e))?;
+    std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
+}
+
+/// Reads one channel of the first layer of an EXR file as `[1, 1, H, W]`: the one named `Z`,
+/// `depth`, `Y` or `R`, else the first.
+pub fn read_exr(path: &Path) -> Result<Tensor> {
+    use exr::prelude::{read, ReadChannels, ReadLayers};
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| Error::io(path, format!("cannot read EXR: {e}")))?;
+    let layer = &image.layer_data;
+    let size = layer.size;
+    let channels = &layer.channel_data.list;
+    let pick = channels
+        .iter()
+        .find(|c| ["Z", "depth", "Y", "R"].iter().any(|n| c.name.eq(*n)))
+        .or_else(|| channels.first())
+        .ok_or_else(|| Error::io(path, "EXR has no channels"))?;
+    let data: Vec<f32> = pick.sample_data.values_as_f32().collect();
+    Tensor::new(vec![1, 1, size.height(), size.width()], data)
+}
+
+/// Writes `[1, 1, H, W]` as a single-channel float EXR (channel `Z`), values unchanged.
+pub fn write_exr(path: &Path, t: &Tensor) -> Result<()> {
+    let bytes = DepthFormat::Exr.encode(t).map_err(|e| Error::io(path, e))?;
+    std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn encodings_round_trip() {
+        let d = Tensor::new(vec![1, 1, 1, 5], vec![0.0, 1.5, 300.0, 70.0, f32::NAN]).unwrap();
+        let png = DepthFormat::Kitti.encode(&d).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_luma16();
+        assert_eq!(img.into_raw(), vec![0, 384, 65535, 70 * 256, 0]);
+        let png = DepthFormat::Ros16.encode(&d).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_luma16();
+        assert_eq!(img.into_raw(), vec![0, 1500, 0, 0, 0]);
+        let dir = std::env::temp_dir().join(format!("depthc-depth-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in DepthFormat::ALL {
+            let p = dir.join(format!("d-{}.{}", f.name(), f.extension()));
+            std::fs::write(&p, f.encode(&d).unwrap()).unwrap();
+            let back = f.decode(&p).unwrap();
+            assert_eq!(back.shape, d.shape, "{f:?}");
+            let want: &[f32] = match f {
+                DepthFormat::Kitti => &[0.0, 1.5, 65535.0 / 256.0, 70.0, 0.0],
+                DepthFormat::Ros16 => &[0.0, 1.5, 0.0, 0.0, 0.0],
+                DepthFormat::Ros32 => &[0.0, 1.5, 300.0, 70.0, 0.0],
+                DepthFormat::Exr => &[0.0, 1.5, 300.0, 70.0],
+            };
+            assert_eq!(&back.data[..want.len()], want, "{f:?}");
+        }
+        assert_eq!(read_depth(&dir.join("d-kitti.png")).unwrap().data[1], 1.5);
+        assert!(read_depth(&dir.join("d.txt")).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(DepthFormat::from_name(" ROS16"), Some(DepthFormat::Ros16));
+        assert_eq!(DepthFormat::from_name("png"), None);
+    }
+}
