@@ -6,8 +6,10 @@
 
 mod common;
 
+use common::model_file;
+
 use serde_json::{json, Value};
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant, SystemTime};
@@ -159,32 +161,6 @@ fn snapshot(dir: &Path) -> BTreeMap<String, (SystemTime, Vec<u8>)> {
             )
         })
         .collect()
-}
-
-/// A model file holding `graph` and `params`.
-fn model_file(path: &Path, graph: &Value, params: &[(&str, Vec<usize>, Vec<f32>)]) -> PathBuf {
-    let bytes: Vec<Vec<u8>> = params
-        .iter()
-        .map(|(_, _, d)| bytemuck::cast_slice(d).to_vec())
-        .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView)> = params
-        .iter()
-        .zip(&bytes)
-        .map(|((n, shape, _), b)| {
-            (
-                n.to_string(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
-                    .unwrap(),
-            )
-        })
-        .collect();
-    let meta: HashMap<String, String> = [("depthc.graph".to_string(), graph.to_string())].into();
-    std::fs::write(
-        path,
-        safetensors::tensor::serialize(views, Some(meta)).unwrap(),
-    )
-    .unwrap();
-    path.to_path_buf()
 }
 
 /// `depth = relu(sparse_depth)`: the identity on valid inputs, so outputs can be checked exactly.
@@ -839,6 +815,120 @@ fn guided_models_get_colour_and_intrinsics_or_a_clear_error() {
         frame(&v, "g.png")["intrinsics"],
         json!({"fx": 700.0, "fy": 701.0, "cx": 607.0, "cy": 157.0})
     );
+}
+
+/// The path a guided model takes on real data: the KITTI frame K1 with its colour image
+/// (`--rgb DIR`, or the same through `--input rgb=DIR`) and the calibration of its day
+/// (`--calib`), `--crop kitti`, and padding to the model's multiple of 64 (352 → 384 rows) for
+/// the depth and the colour image alike.
+#[test]
+fn guided_model_on_a_real_kitti_frame_with_rgb_calib_and_crop() {
+    let kitti = common::shared().join("data/kitti");
+    let d = tmp("guided-kitti");
+    let (inp, rgb) = (d.join("in"), d.join("rgb"));
+    std::fs::create_dir_all(&inp).unwrap();
+    std::fs::create_dir_all(&rgb).unwrap();
+    std::fs::copy(kitti.join("velodyne_raw/K1.png"), inp.join("K1.png")).unwrap();
+    std::fs::copy(kitti.join("image/K1.png"), rgb.join("K1.png")).unwrap();
+    // depth = sparse_depth + conv1x1(rgb, [1, 0, 0]): the red channel tells which pixels arrived.
+    let graph = json!({
+        "format": "depthc-graph", "format_version": 1,
+        "provenance": {"model": "guided kitti test", "input_conventions": {"spatial_multiple": 64}},
+        "inputs": [
+            {"name": "sparse_depth", "dtype": "f32", "shape": ["N", 1, "H", "W"]},
+            {"name": "rgb", "dtype": "f32", "shape": ["N", 3, "H", "W"]},
+            {"name": "intrinsics", "dtype": "f32", "shape": ["N", 4]}
+        ],
+        "outputs": [{"name": "depth", "dtype": "f32", "shape": ["N", 1, "H", "W"]}],
+        "nodes": [
+            {"name": "red", "op": "conv2d", "inputs": ["rgb"], "outputs": ["r"], "params": {"weight": "w"}},
+            {"name": "sum", "op": "add", "inputs": ["sparse_depth", "r"], "outputs": ["depth"]}
+        ]
+    });
+    let model = model_file(
+        &d.join("guided.safetensors"),
+        &graph,
+        &[("w", vec![1, 3, 1, 1], vec![1.0, 0.0, 0.0])],
+    );
+    let calib = kitti.join("calib/calib_cam_to_cam_2011_09_26.txt");
+    let raw = image::open(inp.join("K1.png")).unwrap().to_luma16();
+    let img = image::open(rgb.join("K1.png")).unwrap().to_rgb8();
+    let rgb_input = format!("rgb={}", s(&rgb));
+    for (n, flags) in [
+        ("out", ["--rgb", s(&rgb)]),
+        ("out_input", ["--input", rgb_input.as_str()]),
+    ] {
+        let out = d.join(n);
+        let mut a = vec![
+            s(&inp),
+            "-o",
+            s(&out),
+            "--model",
+            s(&model),
+            "--crop",
+            "kitti",
+            "--calib",
+            s(&calib),
+            "--json",
+        ];
+        a.extend(flags);
+        let o = ok(complete(&a));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("padded to multiples of 64"),
+            "{}",
+            text(&o)
+        );
+        let v = json_of(&o);
+        let k = &frame(&v, "K1.png")["intrinsics"];
+        let close = |x: &Value, want: f64| (x.as_f64().unwrap() - want).abs() < 1e-9;
+        assert!(
+            close(&k["fx"], 721.5377)
+                && close(&k["fy"], 721.5377)
+                && close(&k["cx"], 609.5593 - 13.0)
+                && close(&k["cy"], 172.854 - 23.0),
+            "{k}"
+        );
+        let (pw, ph, got) = read_u16_png(&out.join("K1.png"));
+        assert_eq!(
+            (pw, ph),
+            (1216, 352),
+            "cropped back from the padded 384x1216"
+        );
+        for (y, x) in [(0, 0), (100, 500), (200, 1000), (351, 1215)] {
+            let (sy, sx) = (y as u32 + 23, x as u32 + 13);
+            let m =
+                raw.get_pixel(sx, sy)[0] as f64 / 256.0 + img.get_pixel(sx, sy)[0] as f64 / 255.0;
+            let want = (m * 256.0).round();
+            assert!(
+                (got[y * 1216 + x] as f64 - want).abs() <= 1.0,
+                "{n}: pixel ({y}, {x}): {} vs {want}",
+                got[y * 1216 + x]
+            );
+        }
+    }
+    // A frame without its colour image fails with the file it looked for; the others complete.
+    std::fs::copy(kitti.join("velodyne_raw/K3.png"), inp.join("K3.png")).unwrap();
+    let o = complete(&[
+        s(&inp),
+        "-o",
+        s(&d.join("out_missing")),
+        "--model",
+        s(&model),
+        "--crop",
+        "kitti",
+        "--calib",
+        s(&calib),
+        "--rgb",
+        s(&rgb),
+    ]);
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(
+        t.lines()
+            .any(|l| l.contains("K3.png") && l.contains("no colour image K3.png")),
+        "{t}"
+    );
+    assert!(t.contains("done 1, skipped 0, failed 1"), "{t}");
 }
 
 #[test]

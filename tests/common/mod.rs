@@ -75,3 +75,34 @@ pub fn abs_diff(a: &[f32], b: &[f32]) -> (f64, f64) {
     }
     (sum / a.len().max(1) as f64, max)
 }
+
+/// A model file holding `graph` and `params`.
+pub fn model_file(
+    path: &Path,
+    graph: &serde_json::Value,
+    params: &[(&str, Vec<usize>, Vec<f32>)],
+) -> PathBuf {
+    let bytes: Vec<Vec<u8>> = params
+        .iter()
+        .map(|(_, _, d)| bytemuck::cast_slice(d).to_vec())
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = params
+        .iter()
+        .zip(&bytes)
+        .map(|((n, shape, _), b)| {
+            (
+                n.to_string(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let meta: std::collections::HashMap<String, String> =
+        [("depthc.graph".to_string(), graph.to_string())].into();
+    std::fs::write(
+        path,
+        safetensors::tensor::serialize(views, Some(meta)).unwrap(),
+    )
+    .unwrap();
+    path.to_path_buf()
+}
