@@ -19,15 +19,15 @@ pub struct BenchArgs {
 }
 
 pub fn main(args: BenchArgs) -> Result<()> {
-    let (h, w) = parse_size(&args.size)?;
+    let (h0, w0) = parse_size(&args.size)?;
     let ctx = Context::new()?;
     println!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
     depthc::inputs::bind(&model.inputs)?;
     // Padded as `run` and `complete` pad a frame of this size.
     let m = model.spatial_multiple().unwrap_or(1);
-    let (h, w) = (round_up(h, m), round_up(w, m));
-    if (h, w) != parse_size(&args.size)? {
+    let (h, w) = (round_up(h0, m), round_up(w0, m));
+    if (h, w) != (h0, w0) {
         println!("inputs padded to {h}x{w} (multiples of {m})");
     }
     let shapes = model.input_shapes_for(1, h, w)?;

@@ -28,7 +28,11 @@ pub fn main(args: InfoArgs) -> Result<()> {
     }
     println!("inputs:");
     for v in &model.inputs {
-        println!("  {} {} {}", v.name, v.dtype, v.shape_string());
+        let kind = match depthc::inputs::kind(&v.name) {
+            Some(k) => k.description.to_string(),
+            None => "not a known input kind: `run` reads it as a raw tensor, `complete` cannot supply it".into(),
+        };
+        println!("  {} {} {} ({kind})", v.name, v.dtype, v.shape_string());
     }
     println!("outputs:");
     for v in &model.outputs {

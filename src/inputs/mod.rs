@@ -8,11 +8,14 @@
 //! crop, padding to the model's `spatial_multiple` and a resize ([`Geometry`]), how
 //! `depthc complete` gets it ([`Supply`]), and what `depthc bench` feeds it.
 //!
-//! | name | layout | files | crop / pad / resize | `depthc complete` |
+//! | name | layout | files | crop / pad | `depthc complete` |
 //! |---|---|---|---|---|
-//! | `sparse_depth` | `[N, 1, H, W]` metres, 0 = none | KITTI uint16 PNG, float EXR, `.safetensors` | cropped; padded with 0; resized | the frames |
-//! | `rgb` | `[N, 3, H, W]` 0–1 | RGB(A) PNG, `.safetensors` | cropped; padded with 0; resized | `--rgb DIR`: same stem |
-//! | `intrinsics` | `[N, 4]` fx, fy, cx, cy (pixels) | KITTI calib `.txt`, `.safetensors` | cx − left, cy − top; unchanged; [`Intrinsics::resized`] | `--intrinsics` or `--calib` |
+//! | `sparse_depth` | `[N, 1, H, W]` metres, 0 = none | KITTI uint16 PNG, float EXR, `.safetensors` | cropped; padded with 0 | the frames |
+//! | `rgb` | `[N, 3, H, W]` 0–1 | RGB(A) PNG, `.safetensors` | cropped; padded with 0 | `--rgb DIR`: same stem |
+//! | `intrinsics` | `[N, 4]` fx, fy, cx, cy (pixels) | KITTI calib `.txt`, `.safetensors` | cx − left, cy − top; unchanged | `--intrinsics` or `--calib` |
+//!
+//! No command resizes frames yet; when one does, images are resized with the frame and the
+//! intrinsics follow [`Intrinsics::resized`].
 //!
 //! `depthc run --input NAME=FILE` reads a known kind with its reader and any other graph input
 //! as a raw tensor ([`read_named`]: `.safetensors`, `.exr`, PNG), so models with inputs of their
@@ -96,8 +99,8 @@ impl Layout {
 /// How an input follows its frame from the files on disk to the model.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Geometry {
-    /// An image of the frame: cropped with it ([`Placement::window`]), padded at the bottom and
-    /// right with `pad` to [`Placement::padded`], and resized with it.
+    /// An image of the frame: cropped with it ([`Placement::window`]) and padded at the bottom and
+    /// right with `pad` to [`Placement::padded`] (and resized with it, once a command resizes).
     Spatial { pad: f32 },
     /// Pinhole intrinsics of the frame: a crop moves the principal point (cx − left, cy − top),
     /// padding at the bottom and right changes nothing, a resize scales them
@@ -456,16 +459,19 @@ pub fn read_named(name: &str, path: &Path) -> Result<Tensor> {
     }
 }
 
+/// Tensors by graph input name.
+pub type NamedTensors = Vec<(String, Tensor)>;
+
 /// Places named inputs as read from files (`depthc run`): the frame is the size of
 /// `sparse_depth`, or else of the first image input; image inputs (known spatial kinds, and 4-D
 /// inputs of other names, padded with 0) are cropped and padded with it, intrinsics follow.
-/// Returns the placement, or `None` when no input is an image. With a crop or padding, every
-/// image input must have the frame's size.
+/// Returns the placement, or `None` when no input is an image. When the crop or padding changes
+/// the frame, every image input must have the frame's size.
 pub fn place_named(
-    inputs: Vec<(String, Tensor)>,
+    inputs: NamedTensors,
     crop: Crop,
     multiple: Option<usize>,
-) -> Result<(Vec<(String, Tensor)>, Option<Placement>)> {
+) -> Result<(NamedTensors, Option<Placement>)> {
     let spatial = |name: &str, t: &Tensor| match kind(name) {
         Some(k) => matches!(k.geometry, Geometry::Spatial { .. }),
         None => t.shape.len() == 4,
@@ -482,6 +488,9 @@ pub fn place_named(
         Error::Input { msg, .. } => Error::input(frame_name, msg),
         e => e,
     })?;
+    if p.window == Window::full(h, w) && !p.is_padded() {
+        return Ok((inputs, Some(p)));
+    }
     let frame_name = frame_name.clone();
     let placed = inputs
         .into_iter()

@@ -11,7 +11,7 @@ use crate::exec::Tensor;
 pub const KITTI_CROP: (usize, usize) = (352, 1216);
 
 /// The rectangle `top..top + height`, `left..left + width` of an image.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Window {
     pub top: usize,
     pub left: usize,

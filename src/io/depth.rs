@@ -227,7 +227,7 @@ pub fn read_exr(path: &Path) -> Result<Tensor> {
     let channels = &layer.channel_data.list;
     let pick = channels
         .iter()
-        .find(|c| ["Z", "depth", "Y", "R"].iter().any(|n| c.name.eq(*n)))
+        .find(|c| ["Z", "depth", "Y", "R"].iter().any(|n| c.name.eq(n)))
         .or_else(|| channels.first())
         .ok_or_else(|| Error::io(path, "EXR has no channels"))?;
     let data: Vec<f32> = pick.sample_data.values_as_f32().collect();
