@@ -28,7 +28,7 @@ pub struct CompleteArgs {
     /// A model file, or the name of a built-in model.
     #[arg(short = 'm', long, default_value = depthc::models::DEFAULT_MODEL)]
     model: String,
-    /// Folder of colour images (PNG with the same file stem as the depth file), for models with
+    /// Folder of colour images (PNG or .safetensors with the depth file's stem), for models with
     /// an `rgb` input (the same as --input rgb=DIR).
     #[arg(long, value_name = "DIR")]
     rgb: Option<PathBuf>,
