@@ -15,8 +15,9 @@
 //!   write the same file.
 //! - **Outputs** ([`outputs`]): one file per format, named after the stem, written atomically;
 //!   `--resume` skips frames whose files all exist.
-//! - **Pipeline** ([`pipeline`](mod@pipeline)): frames are read and decoded on CPU threads ahead of the GPU,
-//!   written on others; a frame that fails is reported with its reason and the rest go on.
+//! - **Pipeline** ([`pipeline`](mod@pipeline)): frames are read and decoded on CPU threads
+//!   ahead of the GPU, written on others; a frame that fails is reported with its reason and the
+//!   rest go on.
 
 mod frames;
 pub mod inputs;

@@ -22,7 +22,8 @@ pub struct RunArgs {
     /// Output safetensors file; every model output is written under its name.
     #[arg(short = 'o', long)]
     output: PathBuf,
-    /// Crop image inputs: `kitti` = bottom-centre 352x1216; intrinsics follow (cx − left, cy − top).
+    /// Crop image inputs: `kitti` = bottom-centre 352x1216; intrinsics follow (cx − left,
+    /// cy − top).
     #[arg(long)]
     crop: Option<String>,
 }
