@@ -173,4 +173,33 @@ pub fn python(args: &[&str]) -> String {
     );
     assert!(out.status.success(), "python3 {args:?} failed:\n{text}");
     text
+/// A model file holding `graph` and `params`.
+pub fn model_file(
+    path: &Path,
+    graph: &serde_json::Value,
+    params: &[(&str, Vec<usize>, Vec<f32>)],
+) -> PathBuf {
+    let bytes: Vec<Vec<u8>> = params
+        .iter()
+        .map(|(_, _, d)| bytemuck::cast_slice(d).to_vec())
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = params
+        .iter()
+        .zip(&bytes)
+        .map(|((n, shape, _), b)| {
+            (
+                n.to_string(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let meta: std::collections::HashMap<String, String> =
+        [("depthc.graph".to_string(), graph.to_string())].into();
+    std::fs::write(
+        path,
+        safetensors::tensor::serialize(views, Some(meta)).unwrap(),
+    )
+    .unwrap();
+    path.to_path_buf()
 }
