@@ -173,6 +173,8 @@ pub fn python(args: &[&str]) -> String {
     );
     assert!(out.status.success(), "python3 {args:?} failed:\n{text}");
     text
+}
+
 /// A model file holding `graph` and `params`.
 pub fn model_file(
     path: &Path,
