@@ -539,6 +539,126 @@ def eltwise_cases():
           {"factor": 1.0 / 256.0})
 
 
+def exporter_op_cases():
+    """The ops the PyTorch exporter lowers standard layers onto (activations, pooling, reductions,
+    shapes, general resampling and padding modes)."""
+    def unary(op, name, desc, x, attrs=None):
+        f = Fixture(name, desc)
+        xi = f.inp("x", x)
+        f.node(op, op, [xi], ["y"], attrs)
+        f.finish(["y"])
+
+    r = rng_for("exporter_ops")
+    unary("leaky_relu", "leaky_relu__default", "leaky_relu slope 0.01, [2,3,13,17]", r.uniform(-2, 2, (2, 3, 13, 17)))
+    unary("leaky_relu", "leaky_relu__slope", "leaky_relu slope 0.3, [1,5,7,9]", r.uniform(-2, 2, (1, 5, 7, 9)),
+          {"negative_slope": 0.3})
+    unary("elu", "elu__alpha", "elu alpha 0.7 on [-5,3] (expm1 near 0 included), [2,7,5,11]",
+          np.concatenate([r.uniform(-5, 3, (2, 7, 5, 10)), r.uniform(-1e-4, 1e-4, (2, 7, 5, 1))], 3), {"alpha": 0.7})
+    unary("tanh", "tanh__wide", "tanh on [-30,30] (saturation) and near 0, [1,13,7,9]",
+          np.concatenate([r.uniform(-30, 30, (1, 13, 7, 8)), r.uniform(-1e-3, 1e-3, (1, 13, 7, 1))], 3))
+    unary("gelu", "gelu__erf", "gelu (erf form) on [-6,6], [2,3,13,17]", r.uniform(-6, 6, (2, 3, 13, 17)))
+    unary("gelu", "gelu__tanh", "gelu tanh approximation on [-6,6], [1,5,7,31]", r.uniform(-6, 6, (1, 5, 7, 31)),
+          {"approximate": "tanh"})
+    unary("abs", "abs__odd", "abs, [2,3,7,9]", r.uniform(-3, 3, (2, 3, 7, 9)))
+    unary("exp", "exp__range", "exp on [-10,5], [1,7,5,13]", r.uniform(-10, 5, (1, 7, 5, 13)))
+    unary("sqrt", "sqrt__positive", "sqrt on [0,100] with exact zeros, [2,1,13,17]", sparse_depth(r, (2, 1, 13, 17), 0.5))
+    unary("clamp", "clamp__both", "clamp to [-0.5, 0.7], [1,5,7,9]", r.uniform(-1, 1, (1, 5, 7, 9)),
+          {"min": -0.5, "max": 0.7})
+    unary("clamp", "clamp__min_only", "clamp min 0 (relu6 without the top), [2,3,5,7]", r.uniform(-1, 1, (2, 3, 5, 7)),
+          {"min": 0.0})
+
+    unary("avg_pool2d", "avg_pool2d__k2", "avg_pool2d 2x2 stride 2 (floor), [2,3,13,17]", r.uniform(-1, 1, (2, 3, 13, 17)),
+          {"kernel": [2, 2]})
+    unary("avg_pool2d", "avg_pool2d__k3_s1_p1_exclude_pad", "avg_pool2d 3x3 stride 1 pad 1, count_include_pad false, "
+          "[1,5,7,9]", r.uniform(-1, 1, (1, 5, 7, 9)),
+          {"kernel": [3, 3], "stride": [1, 1], "padding": [1, 1], "count_include_pad": False})
+    unary("avg_pool2d", "avg_pool2d__k3_s2_p1_ceil", "avg_pool2d 3x3 stride 2 pad 1, ceil_mode (clipped last windows), "
+          "include pad, [2,7,10,13]", r.uniform(-1, 1, (2, 7, 10, 13)),
+          {"kernel": [3, 3], "stride": [2, 2], "padding": [1, 1], "ceil_mode": True})
+    unary("avg_pool2d", "avg_pool2d__k2x3_ceil_exclude", "avg_pool2d 2x3 stride 2, ceil_mode, count_include_pad false, "
+          "[1,3,9,11]", r.uniform(-1, 1, (1, 3, 9, 11)),
+          {"kernel": [2, 3], "stride": [2, 2], "ceil_mode": True, "count_include_pad": False})
+    unary("max_pool2d", "max_pool2d__ceil_mode", "max_pool2d 2x2 ceil_mode on 13x17 (7x9 out), [2,3,13,17]",
+          r.uniform(-1, 1, (2, 3, 13, 17)), {"kernel": [2, 2], "ceil_mode": True})
+    unary("max_pool2d", "max_pool2d__k3_s2_p1_dil2_ceil", "max_pool2d 3x3 stride 2 pad 1 dilation 2 ceil_mode, "
+          "[1,5,12,15]", r.uniform(-1, 1, (1, 5, 12, 15)),
+          {"kernel": [3, 3], "stride": [2, 2], "padding": [1, 1], "dilation": [2, 2], "ceil_mode": True})
+
+    for kind in ("mean", "max", "sum"):
+        unary(f"reduce_{kind}", f"reduce_{kind}__channels", f"reduce_{kind} over channels, [2,7,13,17]",
+              r.uniform(-1, 1, (2, 7, 13, 17)), {"axes": [1]})
+        unary(f"reduce_{kind}", f"reduce_{kind}__hw", f"reduce_{kind} over H, W (global pooling), [2,5,9,37]",
+              r.uniform(-1, 1, (2, 5, 9, 37)), {"axes": [2, 3]})
+    unary("reduce_mean", "reduce_mean__hw_large", "reduce_mean over H, W of a 1x3x88x304 map (long sums)",
+          r.uniform(0, 80, (1, 3, 88, 304)), {"axes": [2, 3]})
+    unary("softmax", "softmax__channels", "softmax over channels, logits in [-20, 20], [2,5,7,9]",
+          r.uniform(-20, 20, (2, 5, 7, 9)), {"axis": 1})
+    unary("softmax", "softmax__one_channel", "softmax over one channel (all ones), [1,1,5,7]",
+          r.uniform(-3, 3, (1, 1, 5, 7)), {"axis": 1})
+
+    f = Fixture("constant__broadcast_add", "a stored [1,5,1,1] tensor added to x [2,5,7,9] (constant + add)")
+    x = f.inp("x", f.rng.uniform(-1, 1, (2, 5, 7, 9)))
+    k = f.param("k.value", f.rng.uniform(-1, 1, (1, 5, 1, 1)))
+    f.node("k", "constant", [], ["k"], params={"value": k})
+    f.node("add", "add", [x, "k"], ["y"])
+    f.finish(["y"])
+
+    f = Fixture("reshape__intrinsics_to_map", "reshape [N,4] -> [N,4,1,1] (0 copies N) times a [N,4,5,7] map")
+    k = f.inp("k", f.rng.uniform(100, 700, (2, 4)))
+    x = f.inp("x", f.rng.uniform(-1, 1, (2, 4, 5, 7)))
+    f.node("view", "reshape", [k], ["k4"], {"shape": [0, 4, 1, 1]})
+    f.node("mul", "mul", [x, "k4"], ["y"])
+    f.finish(["y"])
+
+    f = Fixture("reshape__flatten_minus1", "reshape [2,3,5,7] -> [0,-1] ([2,105])")
+    x = f.inp("x", f.rng.uniform(-1, 1, (2, 3, 5, 7)))
+    f.node("view", "reshape", [x], ["y"], {"shape": [0, -1]})
+    f.finish(["y"])
+
+    f = Fixture("slice__channels", "channels 2..5 of [2,7,13,17]")
+    x = f.inp("x", f.rng.uniform(-1, 1, (2, 7, 13, 17)))
+    f.node("slice", "slice", [x], ["y"], {"axis": 1, "start": 2, "end": 5})
+    f.finish(["y"])
+
+    f = Fixture("slice__negative_open_end", "channels -3.. of [1,5,7,9] (negative start, no end)")
+    x = f.inp("x", f.rng.uniform(-1, 1, (1, 5, 7, 9)))
+    f.node("slice", "slice", [x], ["y"], {"axis": 1, "start": -3})
+    f.finish(["y"])
+
+    f = Fixture("slice__intrinsics_column", "column 2 (cx) of [N,4], as intrinsics[:, 2:3]")
+    k = f.inp("k", f.rng.uniform(100, 700, (2, 4)))
+    f.node("slice", "slice", [k], ["y"], {"axis": 1, "start": 2, "end": 3})
+    f.finish(["y"])
+
+    f = Fixture("slice__rows", "rows 1..-2 of [1,3,9,11] (axis 2, end clamped)")
+    x = f.inp("x", f.rng.uniform(-1, 1, (1, 3, 9, 11)))
+    f.node("slice", "slice", [x], ["y"], {"axis": 2, "start": 1, "end": -2})
+    f.finish(["y"])
+
+    for ac in (True, False):
+        tag = "true" if ac else "false"
+        f = Fixture(f"upsample_bilinear__like_align_corners_{tag}", f"bilinear to like's 13x19 from 6x9, "
+                    f"align_corners={ac}, 3 channels")
+        x = f.inp("x", f.rng.uniform(-1, 1, (1, 3, 6, 9)))
+        like = f.inp("like", f.rng.uniform(-1, 1, (1, 1, 13, 19)))
+        f.node("up", "upsample_bilinear", [x, like], ["y"], {"align_corners": ac})
+        f.finish(["y"])
+    f = Fixture("upsample_bilinear__size_down", "bilinear to size [5,7] from 13x17 (downscaling), batch 2")
+    x = f.inp("x", f.rng.uniform(-1, 1, (2, 2, 13, 17)))
+    f.node("up", "upsample_bilinear", [x], ["y"], {"size": [5, 7]})
+    f.finish(["y"])
+    f = Fixture("upsample_bilinear__scale_1_5", "bilinear scale 1.5 (source index uses 1/scale), 7x9 -> 10x13")
+    x = f.inp("x", f.rng.uniform(-1, 1, (1, 3, 7, 9)))
+    f.node("up", "upsample_bilinear", [x], ["y"], {"scale": [1.5, 1.5]})
+    f.finish(["y"])
+
+    for mode in ("reflect", "replicate", "circular"):
+        f = Fixture(f"pad__{mode}", f"pad [2, 1, 3, 0] mode {mode}, [2,3,7,9]")
+        x = f.inp("x", f.rng.uniform(-1, 1, (2, 3, 7, 9)))
+        f.node("pad", "pad", [x], ["y"], {"pads": [2, 1, 3, 0], "mode": mode})
+        f.finish(["y"])
+
+
 def net_cases():
     r = rng_for("nets")
     NetFixture("ncnn_unguided__b2_37x53", "NCNN unguided, random non-negative weights, batch 2, 37x53, ~5% "
@@ -568,6 +688,7 @@ def main():
     pool_cases()
     resample_cases()
     eltwise_cases()
+    exporter_op_cases()
     net_cases()
     files = glob.glob(os.path.join(OUT_DIR, "*.safetensors"))
     total = sum(os.path.getsize(p) for p in files)
