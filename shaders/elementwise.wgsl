@@ -4,12 +4,13 @@
 // ---- unary ----------------------------------------------------------------------------------
 struct UnaryParams {
     n: u32,
-    a: f32,   // softplus beta, greater threshold, scale factor
-    b: f32,   // softplus threshold, scale offset
+    a: f32,   // softplus beta, greater threshold, scale factor, leaky_relu slope, elu alpha, clamp min
+    b: f32,   // softplus threshold, scale offset, clamp max
     _pad: u32,
 }
 
-// Which map: 0 relu, 1 sigmoid, 2 softplus, 3 greater, 4 scale.
+// Which map: 0 relu, 1 sigmoid, 2 softplus, 3 greater, 4 scale, 5 leaky_relu, 6 elu, 7 tanh,
+// 8 gelu (erf), 9 gelu (tanh approximation), 10 abs, 11 exp, 12 sqrt, 13 clamp.
 override UNARY_OP: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> un: UnaryParams;
@@ -38,6 +39,102 @@ fn sigmoid_f32(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
 }
 
+// exp(x) - 1 without the cancellation near 0: the Taylor series through x^9 for |x| < 0.5
+// (truncation below 3e-10 there), exp(x) - 1 beyond.
+fn expm1_f32(x: f32) -> f32 {
+    if (abs(x) < 0.5) {
+        return x * (1.0 + x * (1.0 / 2.0 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (1.0 / 120.0
+            + x * (1.0 / 720.0 + x * (1.0 / 5040.0 + x * (1.0 / 40320.0 + x * (1.0 / 362880.0)))))))));
+    }
+    return exp(x) - 1.0;
+}
+
+// tanh from expm1 of -2|x| (which never overflows): tanh|x| = -e / (2 + e), e = expm1(-2|x|).
+fn tanh_f32(x: f32) -> f32 {
+    let e = expm1_f32(-2.0 * abs(x));
+    let t = -e / (2.0 + e);
+    return select(t, -t, x < 0.0);
+}
+
+// erf pieces after FreeBSD's s_erff.c (Sun fdlibm: "Permission to use, copy, modify, and
+// distribute this software is freely granted, provided that this notice is preserved"), with its
+// coefficients; errors below 1 ulp there, about 1e-7 absolute here with lavapipe's exp.
+
+// erf(z) = z + z·P(z²)/Q(z²) for |z| < 0.84375.
+fn erf_small_f32(z: f32) -> f32 {
+    let s = z * z;
+    let p = 1.2837916613e-01 + s * (-3.2504209876e-01 + s * (-2.8481749818e-02
+        + s * (-5.7702702470e-03 + s * -2.3763017452e-05)));
+    let q = 1.0 + s * (3.9791721106e-01 + s * (6.5022252500e-02 + s * (5.0813062117e-03
+        + s * (1.3249473704e-04 + s * -3.9602282413e-06))));
+    return z + z * (p / q);
+}
+
+const ERF_ERX: f32 = 8.4506291151e-01;
+
+// erf(a) - ERF_ERX = P(a - 1)/Q(a - 1) for 0.84375 <= a < 1.25.
+fn erf_mid_f32(a: f32) -> f32 {
+    let s = a - 1.0;
+    let p = -2.3621185683e-03 + s * (4.1485610604e-01 + s * (-3.7220788002e-01
+        + s * (3.1834661961e-01 + s * (-1.1089469492e-01 + s * (3.5478305072e-02
+        + s * -2.1663755178e-03)))));
+    let q = 1.0 + s * (1.0642088205e-01 + s * (5.4039794207e-01 + s * (7.1828655899e-02
+        + s * (1.2617121637e-01 + s * (1.3637083583e-02 + s * 1.1984500103e-02)))));
+    return p / q;
+}
+
+// erfc(a) for 1.25 <= a < 10 (the caller saturates beyond).
+fn erfc_tail_f32(a: f32) -> f32 {
+    let s = 1.0 / (a * a);
+    var r: f32;
+    var big_s: f32;
+    if (a < 1.0 / 0.35) {
+        r = -9.8649440333e-03 + s * (-6.9385856390e-01 + s * (-1.0558626175e+01
+            + s * (-6.2375331879e+01 + s * (-1.6239666748e+02 + s * (-1.8460508728e+02
+            + s * (-8.1287437439e+01 + s * -9.8143291473e+00))))));
+        big_s = 1.0 + s * (1.9651271820e+01 + s * (1.3765776062e+02 + s * (4.3456588745e+02
+            + s * (6.4538726807e+02 + s * (4.2900814819e+02 + s * (1.0863500214e+02
+            + s * (6.5702495575e+00 + s * -6.0424413532e-02)))))));
+    } else {
+        r = -9.8649431020e-03 + s * (-7.9928326607e-01 + s * (-1.7757955551e+01
+            + s * (-1.6063638306e+02 + s * (-6.3756646729e+02 + s * (-1.0250950928e+03
+            + s * -4.8351919556e+02)))));
+        big_s = 1.0 + s * (3.0338060379e+01 + s * (3.2579251099e+02 + s * (1.5367296143e+03
+            + s * (3.1998581543e+03 + s * (2.5530502930e+03 + s * (4.7452853394e+02
+            + s * -2.2440952301e+01))))));
+    }
+    // z: a with its low 13 mantissa bits cleared, so that z·z is exact.
+    let z = bitcast<f32>(bitcast<u32>(a) & 0xffffe000u);
+    return exp(-z * z - 0.5625) * exp((z - a) * (z + a) + r / big_s) / a;
+}
+
+// PyTorch gelu(approximate="none"): h (1 + erf(x / sqrt 2)), h = x/2, with 1 + erf of a
+// negative argument as erfc (no cancellation) and h + h·erf near 0 (no rounding of 1 + erf).
+fn gelu_f32(x: f32) -> f32 {
+    let h = 0.5 * x;
+    let z = x * 0.7071067811865476;
+    let a = abs(z);
+    if (a < 0.84375) {
+        return h + h * erf_small_f32(z);
+    }
+    if (a < 1.25) {
+        let pq = erf_mid_f32(a);
+        return h * select((1.0 - ERF_ERX) - pq, (1.0 + ERF_ERX) + pq, z > 0.0);
+    }
+    if (a >= 10.0) {
+        return select(0.0 * x, x, z > 0.0); // erfc(10) < 3e-45
+    }
+    let c = erfc_tail_f32(a);
+    return h * select(c, 2.0 - c, z > 0.0);
+}
+
+// PyTorch gelu(approximate="tanh"): x/2 (1 + tanh(u)), u = sqrt(2/pi) (x + 0.044715 x^3),
+// written as x sigmoid(2u) = x / (1 + exp(-2u)) so that it neither cancels nor overflows.
+fn gelu_tanh_f32(x: f32) -> f32 {
+    let u = 0.7978845608028654 * (x + 0.044715 * x * x * x);
+    return x / (1.0 + exp(-2.0 * u));
+}
+
 @compute @workgroup_size(256)
 fn unary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
@@ -52,7 +149,20 @@ fn unary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
         case 1u: { y = sigmoid_f32(x); }
         case 2u: { y = softplus_f32(x, un.a, un.b); }
         case 3u: { y = select(0.0, 1.0, x > un.a); }
-        default: { y = x * un.a + un.b; }
+        case 4u: { y = x * un.a + un.b; }
+        case 5u: { y = select(x * un.a, x, x > 0.0); }
+        case 6u: { y = select(un.a * expm1_f32(x), x, x > 0.0); }
+        case 7u: { y = tanh_f32(x); }
+        case 8u: { y = gelu_f32(x); }
+        case 9u: { y = gelu_tanh_f32(x); }
+        case 10u: { y = abs(x); }
+        case 11u: { y = exp(x); }
+        case 12u: { y = sqrt(x); }
+        default: {
+            // clamp: comparisons leave NaN as it is; min > max gives max everywhere (PyTorch).
+            y = select(x, un.a, x < un.a);
+            y = select(y, un.b, y > un.b);
+        }
     }
     un_y[i] = y;
 }

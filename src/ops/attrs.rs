@@ -99,6 +99,61 @@ impl<'a> Attrs<'a> {
         }
     }
 
+    /// An integer (negative allowed).
+    pub fn i64(&self, key: &'static str, default: i64) -> Result<i64> {
+        match self.get(key) {
+            None => Ok(default),
+            Some(v) => v.as_i64().ok_or_else(|| self.bad(key, "an integer", v)),
+        }
+    }
+
+    /// A number, or `None` when the attribute is absent.
+    pub fn opt_f32(&self, key: &'static str) -> Result<Option<f32>> {
+        match self.get(key) {
+            None => Ok(None),
+            Some(v) => v
+                .as_f64()
+                .map(|x| Some(x as f32))
+                .ok_or_else(|| self.bad(key, "a number", v)),
+        }
+    }
+
+    /// A list of integers (negative allowed). With `n`, exactly `n` of them, a single integer
+    /// standing for all; without, any length (a single integer is a list of one).
+    pub fn i64s(&self, key: &'static str, n: Option<usize>, default: &[i64]) -> Result<Vec<i64>> {
+        let want = match n {
+            Some(n) => format!("{n} integers"),
+            None => "a list of integers".to_string(),
+        };
+        match self.get(key) {
+            None => Ok(default.to_vec()),
+            Some(Value::Number(x)) if x.as_i64().is_some() => {
+                Ok(vec![x.as_i64().unwrap_or(0); n.unwrap_or(1)])
+            }
+            Some(v @ Value::Array(a)) if n.is_none_or(|n| a.len() == n) => a
+                .iter()
+                .map(|x| x.as_i64().ok_or_else(|| self.bad(key, &want, v)))
+                .collect(),
+            Some(v) => Err(self.bad(key, &want, v)),
+        }
+    }
+
+    /// A list of `n` numbers; a single number is accepted for all of them.
+    pub fn f64s(&self, key: &'static str, n: usize, default: &[f64]) -> Result<Vec<f64>> {
+        let want = format!("{n} numbers");
+        match self.get(key) {
+            None => Ok(default.to_vec()),
+            Some(Value::Number(x)) if x.as_f64().is_some() => {
+                Ok(vec![x.as_f64().unwrap_or(0.0); n])
+            }
+            Some(v @ Value::Array(a)) if a.len() == n => a
+                .iter()
+                .map(|x| x.as_f64().ok_or_else(|| self.bad(key, &want, v)))
+                .collect(),
+            Some(v) => Err(self.bad(key, &want, v)),
+        }
+    }
+
     /// A 2-element `[h, w]` attribute whose entries must be at least `min`.
     pub fn pair(&self, key: &'static str, default: usize, min: usize) -> Result<[usize; 2]> {
         let v = self.usizes(key, 2, &[default, default])?;

@@ -1,8 +1,8 @@
 //! Elementwise ops (`shaders/elementwise.wgsl`): unary maps (`relu`, `sigmoid`, `softplus`,
-//! `greater`, `scale`), binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`) and
+//! `greater`, `scale`, `leaky_relu`, `elu`, `tanh`, `gelu`, `abs`, `exp`, `sqrt`, `clamp`), binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`) and
 //! `batch_norm` when it could not be folded into a convolution.
 
-use super::{fbits, grid_1d, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::{grid_1d, numel, words, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
@@ -16,7 +16,19 @@ struct Unary {
     b: f32,
 }
 
-/// `relu`, `sigmoid`, `softplus` (beta, threshold), `greater` (value), `scale` (factor, offset).
+/// The WGSL `UnaryParams`.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct UnaryParams {
+    n: u32,
+    a: f32,
+    b: f32,
+    _pad: u32,
+}
+
+/// `relu`, `sigmoid`, `softplus` (beta, threshold), `greater` (value), `scale` (factor, offset),
+/// `leaky_relu` (negative_slope), `elu` (alpha), `tanh`, `gelu` (approximate), `abs`, `exp`,
+/// `sqrt`, `clamp` (min, max).
 pub fn build_unary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(1..=1, 1)?;
     ctx.expect_params(&[], &[])?;
@@ -32,7 +44,29 @@ pub fn build_unary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             (2, beta, attrs.f32("threshold", 20.0)?)
         }
         "greater" => (3, attrs.f32("value", 0.0)?, 0.0),
-        _ => (4, attrs.f32("factor", 1.0)?, attrs.f32("offset", 0.0)?),
+        "scale" => (4, attrs.f32("factor", 1.0)?, attrs.f32("offset", 0.0)?),
+        "leaky_relu" => (5, attrs.f32("negative_slope", 0.01)?, 0.0),
+        "elu" => (6, attrs.f32("alpha", 1.0)?, 0.0),
+        "tanh" => (7, 0.0, 0.0),
+        "gelu" => match attrs.choice("approximate", &["none", "tanh"], "none")? {
+            "none" => (8, 0.0, 0.0),
+            _ => (9, 0.0, 0.0),
+        },
+        "abs" => (10, 0.0, 0.0),
+        "exp" => (11, 0.0, 0.0),
+        "sqrt" => (12, 0.0, 0.0),
+        "clamp" => {
+            let (lo, hi) = (attrs.opt_f32("min")?, attrs.opt_f32("max")?);
+            if lo.is_none() && hi.is_none() {
+                return Err(ctx.err("clamp needs attribute 'min', 'max' or both"));
+            }
+            (
+                13,
+                lo.unwrap_or(f32::NEG_INFINITY),
+                hi.unwrap_or(f32::INFINITY),
+            )
+        }
+        other => return Err(ctx.err(format!("'{other}' is not a unary elementwise op"))),
     };
     attrs.finish(&ctx.node.op)?;
     let kernel = ctx.kernel(FAMILY, WGSL, "unary_f32", &[("UNARY_OP", code as f64)])?;
@@ -48,9 +82,15 @@ impl Op for Unary {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let n = numel(&inputs[0]);
+        let params = UnaryParams {
+            n: n as u32,
+            a: self.a,
+            b: self.b,
+            _pad: 0,
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, fbits(self.a), fbits(self.b), 0],
+            uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, 256),
         }]
@@ -211,6 +251,7 @@ impl Op for ChannelAffine {
 mod tests {
     use crate::exec::Tensor;
     use crate::graph::ParamTensor;
+    use crate::ops::numel;
     use crate::testing::{assert_close, run_op, Rng};
     use serde_json::json;
 
@@ -223,43 +264,295 @@ mod tests {
         }
     }
 
-    #[test]
-    fn unary_matches_reference() {
-        let mut rng = Rng::fresh("unary_matches_reference");
-        let shape = vec![2, 3, 7, 13];
-        let x = Tensor::new(shape.clone(), rng.vec(2 * 3 * 7 * 13, -4.0, 4.0)).unwrap();
-        let cases: Vec<(&str, serde_json::Value, Box<dyn Fn(f32) -> f32>)> = vec![
-            ("relu", json!({}), Box::new(|v: f32| v.max(0.0))),
+    fn gelu_ref(x: f64) -> f64 {
+        x * 0.5 * (1.0 + libm::erf(x / std::f64::consts::SQRT_2))
+    }
+
+    fn gelu_tanh_ref(x: f64) -> f64 {
+        let k = (2.0 / std::f64::consts::PI).sqrt();
+        0.5 * x * (1.0 + (k * (x + 0.044715 * x * x * x)).tanh())
+    }
+
+    /// (op, attrs, input range, f64 reference, relative L2 tolerance).
+    type UnaryCase = (
+        &'static str,
+        serde_json::Value,
+        (f32, f32),
+        Box<dyn Fn(f64) -> f64>,
+        f64,
+    );
+
+    fn unary_cases() -> Vec<UnaryCase> {
+        let f = |v: f32| v as f64;
+        vec![
+            (
+                "relu",
+                json!({}),
+                (-4.0, 4.0),
+                Box::new(|v: f64| v.max(0.0)),
+                1e-6,
+            ),
             (
                 "sigmoid",
                 json!({}),
-                Box::new(|v: f32| (1.0 / (1.0 + (-(v as f64)).exp())) as f32),
+                (-4.0, 4.0),
+                Box::new(|v: f64| 1.0 / (1.0 + (-v).exp())),
+                1e-6,
             ),
             (
                 "softplus",
                 json!({"beta": 10.0, "threshold": 20.0}),
-                Box::new(|v| softplus_ref(v, 10.0, 20.0)),
+                (-4.0, 4.0),
+                Box::new(|v| softplus_ref(v as f32, 10.0, 20.0) as f64),
+                1e-6,
             ),
             (
                 "softplus",
                 json!({}),
-                Box::new(|v| softplus_ref(v, 1.0, 20.0)),
+                (-4.0, 4.0),
+                Box::new(|v| softplus_ref(v as f32, 1.0, 20.0) as f64),
+                1e-6,
             ),
             (
                 "greater",
                 json!({"value": 0.5}),
+                (-4.0, 4.0),
                 Box::new(|v| if v > 0.5 { 1.0 } else { 0.0 }),
+                1e-6,
             ),
             (
                 "scale",
                 json!({"factor": 0.25, "offset": -1.0}),
+                (-4.0, 4.0),
                 Box::new(|v| v * 0.25 - 1.0),
+                1e-6,
             ),
+            (
+                "leaky_relu",
+                json!({}),
+                (-4.0, 4.0),
+                Box::new(move |v| if v > 0.0 { v } else { v * f(0.01) }),
+                1e-6,
+            ),
+            (
+                "leaky_relu",
+                json!({"negative_slope": 0.2}),
+                (-4.0, 4.0),
+                Box::new(move |v| if v > 0.0 { v } else { v * f(0.2) }),
+                1e-6,
+            ),
+            (
+                "elu",
+                json!({}),
+                (-4.0, 4.0),
+                Box::new(|v| if v > 0.0 { v } else { libm::expm1(v) }),
+                1e-6,
+            ),
+            (
+                "elu",
+                json!({"alpha": 0.5}),
+                (-1.0, 1.0),
+                Box::new(|v| if v > 0.0 { v } else { 0.5 * libm::expm1(v) }),
+                1e-6,
+            ),
+            ("tanh", json!({}), (-6.0, 6.0), Box::new(libm::tanh), 1e-6),
+            ("gelu", json!({}), (-6.0, 6.0), Box::new(gelu_ref), 1e-6),
+            (
+                "gelu",
+                json!({"approximate": "none"}),
+                (-1.5, 1.5),
+                Box::new(gelu_ref),
+                1e-6,
+            ),
+            (
+                "gelu",
+                json!({"approximate": "tanh"}),
+                (-6.0, 6.0),
+                Box::new(gelu_tanh_ref),
+                // x / (1 + exp(-2u)): exp's ~|2u|·eps relative error, |2u| up to 25 here.
+                3e-6,
+            ),
+            ("abs", json!({}), (-4.0, 4.0), Box::new(f64::abs), 1e-6),
+            ("exp", json!({}), (-4.0, 4.0), Box::new(f64::exp), 1e-6),
+            ("sqrt", json!({}), (0.0, 9.0), Box::new(f64::sqrt), 1e-6),
+            (
+                "clamp",
+                json!({"min": -0.5, "max": 1.25}),
+                (-4.0, 4.0),
+                Box::new(|v| v.clamp(-0.5, 1.25)),
+                1e-6,
+            ),
+            (
+                "clamp",
+                json!({"min": 0.0}),
+                (-4.0, 4.0),
+                Box::new(|v| v.max(0.0)),
+                1e-6,
+            ),
+            (
+                "clamp",
+                json!({"max": -1.0}),
+                (-4.0, 4.0),
+                Box::new(|v| v.min(-1.0)),
+                1e-6,
+            ),
+            // min > max: PyTorch's min(max(x, min), max) is max everywhere.
+            (
+                "clamp",
+                json!({"min": 2.0, "max": 1.0}),
+                (-4.0, 4.0),
+                Box::new(|_| 1.0),
+                1e-6,
+            ),
+        ]
+    }
+
+    /// Every unary op against an f64 reference (libm for erf, expm1, tanh), relative L2 1e-6
+    /// (gelu tanh: 3e-6), including single elements.
+    #[test]
+    fn unary_matches_reference() {
+        let mut rng = Rng::fresh("unary_matches_reference");
+        let shapes: [&[usize]; 4] = [&[2, 3, 7, 13], &[1, 1, 1, 1], &[2, 5, 1, 9], &[1, 13, 3, 1]];
+        for (op, attrs, (lo, hi), f, tol) in unary_cases() {
+            for shape in shapes {
+                // softplus of very negative x (results below ~1e-8) loses its relative accuracy
+                // on lavapipe, whose log(1 + e) for e near f32 epsilon is off by up to 100%:
+                // checked on the whole-tensor shapes only, where those values do not count.
+                if op == "softplus" && numel(shape) < 100 {
+                    continue;
+                }
+                let x = Tensor::new(shape.to_vec(), rng.vec(numel(shape), lo, hi)).unwrap();
+                let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+                let want = Tensor::new(
+                    shape.to_vec(),
+                    x.data.iter().map(|&v| f(v as f64) as f32).collect(),
+                )
+                .unwrap();
+                assert_close(&format!("{op} {attrs} {shape:?}"), &got[0], &want, tol);
+            }
+        }
+    }
+
+    fn run_unary(op: &str, attrs: serde_json::Value, xs: &[f32]) -> Vec<f32> {
+        let x = Tensor::new(vec![1, 1, 1, xs.len()], xs.to_vec()).unwrap();
+        run_op(op, attrs, &[], &[x], 1).unwrap().remove(0).data
+    }
+
+    /// Per-element relative error of `got` against `want` (f64), with NaN matching NaN.
+    fn check_rel(case: &str, xs: &[f32], got: &[f32], want: impl Fn(f64) -> f64, tol: f64) {
+        for (&x, &g) in xs.iter().zip(got) {
+            let w = want(x as f64);
+            if w.is_nan() {
+                assert!(g.is_nan(), "{case}({x}) = {g}, expected NaN");
+                continue;
+            }
+            let err = if w == 0.0 {
+                (g as f64).abs()
+            } else {
+                ((g as f64 - w) / w).abs()
+            };
+            assert!(
+                err <= tol,
+                "{case}({x:e}) = {g:e}, expected {w:e} (rel {err:.2e})"
+            );
+        }
+    }
+
+    /// Stable forms: tanh saturates instead of overflowing and keeps its relative accuracy near
+    /// 0, elu's expm1 has no cancellation near 0, NaN propagates.
+    #[test]
+    fn unary_special_values_follow_pytorch() {
+        let mut xs: Vec<f32> = vec![
+            1e-30, 1e-7, 1e-5, 1e-3, 0.1, 0.3, 0.49, 0.51, 1.0, 3.0, 9.0, 20.0, 44.0, 89.0, 100.0,
+            1e4, 1e30,
         ];
-        for (op, attrs, f) in cases {
-            let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-            let want = Tensor::new(shape.clone(), x.data.iter().map(|&v| f(v)).collect()).unwrap();
-            assert_close(&format!("{op} {attrs}"), &got[0], &want, 1e-6);
+        xs.extend(xs.clone().iter().map(|v| -v));
+        xs.extend([0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
+        let got = run_unary("tanh", json!({}), &xs);
+        check_rel("tanh", &xs, &got, libm::tanh, 5e-7);
+        let neg: Vec<f32> = xs
+            .iter()
+            .copied()
+            .filter(|v| v.is_nan() || *v <= 0.0)
+            .collect();
+        let got = run_unary("elu", json!({}), &neg);
+        check_rel("elu", &neg, &got, libm::expm1, 5e-7);
+        let small: Vec<f32> = xs.iter().copied().filter(|v| v.abs() <= 3.0).collect();
+        let got = run_unary("gelu", json!({"approximate": "tanh"}), &small);
+        check_rel("gelu_tanh", &small, &got, gelu_tanh_ref, 1e-6);
+        // Saturated ends of gelu: exactly x above, 0 (not NaN) far below.
+        let got = run_unary("gelu", json!({}), &[20.0, 1e30, -20.0, -1e30, f32::NAN]);
+        assert_eq!(&got[..2], &[20.0, 1e30]);
+        assert!(got[2].abs() < 1e-30 && got[3].abs() < 1e-30, "{got:?}");
+        assert!(got[4].is_nan());
+        let got = run_unary(
+            "clamp",
+            json!({"min": 0.0, "max": 1.0}),
+            &[f32::NAN, -1.0, 2.0],
+        );
+        assert!(got[0].is_nan(), "clamp keeps NaN, as PyTorch");
+        assert_eq!(&got[1..], &[0.0, 1.0]);
+    }
+
+    /// gelu's erf: over a dense sweep, the error it implies in erf (|got − want| / |x/2|) stays
+    /// within 2.5e-7 (erf itself ~1e-7 plus the rounding of the f32 product).
+    #[test]
+    fn gelu_erf_is_accurate() {
+        let xs: Vec<f32> = (-8000..=8000).map(|i| i as f32 * 1e-3).collect();
+        let got = run_unary("gelu", json!({}), &xs);
+        let mut worst = (0.0f64, 0.0f32);
+        for (&x, &g) in xs.iter().zip(&got) {
+            if x.abs() < 0.05 {
+                assert!(
+                    (g as f64 - gelu_ref(x as f64)).abs() <= 1e-8,
+                    "gelu({x}) = {g}"
+                );
+                continue;
+            }
+            let e = (g as f64 - gelu_ref(x as f64)).abs() / (0.5 * x.abs() as f64);
+            if e > worst.0 {
+                worst = (e, x);
+            }
+        }
+        eprintln!(
+            "gelu: worst implied erf error {:.2e} at x = {}",
+            worst.0, worst.1
+        );
+        assert!(
+            worst.0 <= 2.5e-7,
+            "erf error implied by gelu {:.2e} at x = {}",
+            worst.0,
+            worst.1
+        );
+    }
+
+    #[test]
+    fn unary_rejects_bad_attributes() {
+        let x = Tensor::zeros(vec![1, 1, 2, 2]);
+        for (op, attrs, words) in [
+            ("clamp", json!({}), &["min", "max"][..]),
+            ("clamp", json!({"min": "0"}), &["min"][..]),
+            ("gelu", json!({"approximate": "erf"}), &["approximate"][..]),
+            (
+                "elu",
+                json!({"negative_slope": 0.1}),
+                &["unknown attribute 'negative_slope'"][..],
+            ),
+            (
+                "tanh",
+                json!({"alpha": 1.0}),
+                &["unknown attribute 'alpha'"][..],
+            ),
+        ] {
+            match run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1) {
+                Ok(_) => panic!("{op} {attrs}: accepted"),
+                Err(e) => {
+                    let msg = e.to_string();
+                    for w in words {
+                        assert!(msg.contains(w), "{op} {attrs}: {msg:?} lacks {w:?}");
+                    }
+                }
+            }
         }
     }
 

@@ -223,6 +223,14 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("softplus", elementwise::build_unary),
     ("greater", elementwise::build_unary),
     ("scale", elementwise::build_unary),
+    ("leaky_relu", elementwise::build_unary),
+    ("elu", elementwise::build_unary),
+    ("tanh", elementwise::build_unary),
+    ("gelu", elementwise::build_unary),
+    ("abs", elementwise::build_unary),
+    ("exp", elementwise::build_unary),
+    ("sqrt", elementwise::build_unary),
+    ("clamp", elementwise::build_unary),
     ("dilate", morphology::build_morphology),
     ("erode", morphology::build_morphology),
     ("median_blur", filters::build_median_blur),
@@ -303,6 +311,11 @@ pub fn window_out_2d(
     let wo = window_out(hw[1], k[1], stride[1], padding[1], dilation[1])
         .map_err(|e| format!("along W: {e}"))?;
     Ok([ho, wo])
+}
+
+/// A `#[repr(C)]` uniform struct as the words `Step::Dispatch` binds.
+pub fn words<T: bytemuck::Pod>(params: &T) -> Vec<u32> {
+    bytemuck::pod_collect_to_vec(bytemuck::bytes_of(params))
 }
 
 /// f32 as a uniform word.
