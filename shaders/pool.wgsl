@@ -1,6 +1,7 @@
-// Max pooling, PyTorch CPU semantics (floor mode): the window is scanned in row-major order
-// and an element replaces the running maximum when `v > max || isnan(v)`, starting from −∞ at
-// the window's first in-bounds element. So the first maximum wins, and NaN propagates.
+// Pooling, PyTorch CPU semantics. Max: the window is scanned in row-major order and an element
+// replaces the running maximum when `v > max || isnan(v)`, starting from −∞ at the window's
+// first in-bounds element. So the first maximum wins, and NaN propagates. Average: the
+// in-bounds elements summed row-major in f32, divided by PyTorch's divisor.
 // One invocation per output element; linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid
 // (see ops::grid_1d), decomposed as (plane * ho + oy) * wo + ox with plane = n * C + c.
 
@@ -14,9 +15,13 @@ struct PoolParams {
     kw: u32,
     sh: u32,
     sw: u32,
-    ph: u32,    // max_pool2d only; conf_max_pool2d has no padding
+    ph: u32,    // max_pool2d, avg_pool2d; conf_max_pool2d has no padding
     pw: u32,
     scale: f32, // conf_max_pool2d: c' = max * scale
+    dh: u32,    // max_pool2d dilation
+    dw: u32,
+    count_include_pad: u32, // avg_pool2d: divide by the window clipped to the padded input
+    _pad: u32,
 }
 
 fn neg_inf() -> f32 {
@@ -64,10 +69,20 @@ fn conf_max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
     cp_co[i] = m * cp.scale;
 }
 
-// ---- max_pool2d with −∞ padding -----------------------------------------------------------
+// ---- max_pool2d with −∞ padding and dilation ------------------------------------------------
 @group(0) @binding(0) var<uniform> mp: PoolParams;
 @group(0) @binding(1) var<storage, read> mp_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> mp_y: array<f32>;
+
+// First tap of a dilated window starting at `start` (padded coordinates) that is not before
+// the image, as PyTorch's `while (ih0 < 0) ih0 += dilation`.
+fn first_tap(start: i32, dilation: u32) -> i32 {
+    if (start >= 0) {
+        return start;
+    }
+    let d = i32(dilation);
+    return start + ((-start + d - 1) / d) * d;
+}
 
 @compute @workgroup_size(256)
 fn max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -79,23 +94,69 @@ fn max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     let ox = i % mp.wo;
     let oy = (i / mp.wo) % mp.ho;
     let plane = i / (mp.wo * mp.ho);
-    // Window [y0, y0 + kh) in padded coordinates, clipped to the image (padding never wins).
+    // Taps y0, y0 + dh, ... below y0 + (kh - 1) dh + 1, clipped to the image (padding never
+    // wins; a window with no tap in the image gives −∞, as PyTorch).
     let y0 = i32(oy * mp.sh) - i32(mp.ph);
     let x0 = i32(ox * mp.sw) - i32(mp.pw);
-    let ys = u32(max(y0, 0));
-    let xs = u32(max(x0, 0));
-    let ye = u32(min(y0 + i32(mp.kh), i32(mp.h)));
-    let xe = u32(min(x0 + i32(mp.kw), i32(mp.w)));
+    let ye = min(y0 + i32((mp.kh - 1u) * mp.dh + 1u), i32(mp.h));
+    let xe = min(x0 + i32((mp.kw - 1u) * mp.dw + 1u), i32(mp.w));
+    let ys = first_tap(y0, mp.dh);
+    let xs = first_tap(x0, mp.dw);
     let base = plane * mp.h * mp.w;
     var m = neg_inf();
-    for (var y = ys; y < ye; y++) {
-        let row = base + y * mp.w;
-        for (var x = xs; x < xe; x++) {
-            let v = mp_x[row + x];
+    for (var y = ys; y < ye; y += i32(mp.dh)) {
+        let row = base + u32(y) * mp.w;
+        for (var x = xs; x < xe; x += i32(mp.dw)) {
+            let v = mp_x[row + u32(x)];
             if (v > m || is_nan(v)) {
                 m = v;
             }
         }
     }
     mp_y[i] = m;
+}
+
+// ---- avg_pool2d with zero padding ------------------------------------------------------------
+@group(0) @binding(0) var<uniform> ap: PoolParams;
+@group(0) @binding(1) var<storage, read> ap_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ap_y: array<f32>;
+
+@compute @workgroup_size(256)
+fn avg_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    if (i >= ap.total) {
+        return;
+    }
+    let ox = i % ap.wo;
+    let oy = (i / ap.wo) % ap.ho;
+    let plane = i / (ap.wo * ap.ho);
+    // PyTorch cpu_avg_pool: the window [y0, y1) clipped to the padded input gives the divisor
+    // with count_include_pad (ceil_mode windows can reach past the padding); clipped to the
+    // image, the elements summed (and the divisor without count_include_pad).
+    let y0 = i32(oy * ap.sh) - i32(ap.ph);
+    let x0 = i32(ox * ap.sw) - i32(ap.pw);
+    let y1 = min(y0 + i32(ap.kh), i32(ap.h + ap.ph));
+    let x1 = min(x0 + i32(ap.kw), i32(ap.w + ap.pw));
+    let ys = max(y0, 0);
+    let xs = max(x0, 0);
+    let ye = min(y1, i32(ap.h));
+    let xe = min(x1, i32(ap.w));
+    if (ys >= ye || xs >= xe) {
+        ap_y[i] = 0.0;
+        return;
+    }
+    var divisor = (ye - ys) * (xe - xs);
+    if (ap.count_include_pad != 0u) {
+        divisor = (y1 - y0) * (x1 - x0);
+    }
+    let base = plane * ap.h * ap.w;
+    var s = 0.0;
+    for (var y = ys; y < ye; y++) {
+        let row = base + u32(y) * ap.w;
+        for (var x = xs; x < xe; x++) {
+            s += ap_x[row + u32(x)];
+        }
+    }
+    ap_y[i] = s / f32(divisor);
 }

@@ -210,6 +210,7 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("nconv2d", nconv::build_nconv2d),
     ("conf_max_pool2d", pool::build_conf_max_pool2d),
     ("max_pool2d", pool::build_max_pool2d),
+    ("avg_pool2d", pool::build_avg_pool2d),
     ("upsample_nearest", upsample::build_upsample_nearest),
     ("upsample_bilinear", upsample::build_upsample_bilinear),
     ("pad", pad::build_pad),

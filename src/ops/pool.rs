@@ -1,11 +1,12 @@
-//! Max pooling (`shaders/pool.wgsl`): `max_pool2d` and `conf_max_pool2d`, which max-pools a
-//! confidence and carries the data value found at the argmax along.
+//! Pooling (`shaders/pool.wgsl`): `max_pool2d`, `avg_pool2d` and `conf_max_pool2d`, which
+//! max-pools a confidence and carries the data value found at the argmax along.
 //!
-//! Both follow PyTorch's CPU `max_pool2d` (floor mode): the window is scanned row-major and
-//! an element replaces the running maximum only when strictly greater (or NaN), so the first
-//! maximum wins.
+//! All follow PyTorch's CPU kernels: max pooling scans the window row-major and an element
+//! replaces the running maximum only when strictly greater (or NaN), so the first maximum wins;
+//! average pooling sums the window row-major in f32 and divides by PyTorch's divisor. Output
+//! sizes follow PyTorch's `pooling_output_shape`, `ceil_mode` included.
 
-use super::{fbits, grid_1d, nchw, window_out, Bind, BuildCtx, Op, Shape, Step};
+use super::{grid_1d, nchw, words, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
@@ -14,24 +15,85 @@ const FAMILY: &str = "pool";
 const WGSL: &str = include_str!("../../shaders/pool.wgsl");
 const WG: u32 = 256;
 
-/// Window geometry shared by both ops.
+/// The WGSL `PoolParams`.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct PoolParams {
+    total: u32,
+    h: u32,
+    w: u32,
+    ho: u32,
+    wo: u32,
+    kh: u32,
+    kw: u32,
+    sh: u32,
+    sw: u32,
+    ph: u32,
+    pw: u32,
+    scale: f32,
+    dh: u32,
+    dw: u32,
+    count_include_pad: u32,
+    _pad: u32,
+}
+
+/// PyTorch `pooling_output_shape` for one axis: floor (or, with `ceil`, ceiling) of
+/// `(size + 2p − d·(k − 1) − 1) / s` plus one, where in ceil mode the last window must start
+/// inside the input or the left padding.
+fn pool_out(
+    size: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    d: usize,
+    ceil: bool,
+) -> std::result::Result<usize, String> {
+    let (size_i, k_i, s_i, p_i, d_i) = (size as i64, k as i64, s as i64, p as i64, d as i64);
+    let span = d_i * (k_i - 1) + 1;
+    let num = size_i + 2 * p_i - span + if ceil { s_i - 1 } else { 0 };
+    let mut out = num.div_euclid(s_i) + 1;
+    if ceil && (out - 1) * s_i >= size_i + p_i {
+        out -= 1;
+    }
+    if out < 1 {
+        return Err(format!(
+            "input size {size} with padding {p} is smaller than the window {span} (kernel {k}, dilation {d})"
+        ));
+    }
+    Ok(out as usize)
+}
+
+/// Window geometry shared by the ops.
 struct Window {
     kernel: [usize; 2],
     stride: [usize; 2],
     padding: [usize; 2],
+    dilation: [usize; 2],
+    ceil_mode: bool,
 }
 
 impl Window {
-    fn parse(ctx: &BuildCtx, attrs: &super::Attrs, with_padding: bool) -> Result<Window> {
+    /// `kernel` [2,2], `stride` (default = kernel), and when `full`, `padding` [0,0] (at most
+    /// half the kernel, as PyTorch requires) and `ceil_mode` false; `dilation` [1,1] when
+    /// `dilation` is set.
+    fn parse(ctx: &BuildCtx, attrs: &super::Attrs, full: bool, dilation: bool) -> Result<Window> {
         let kernel = attrs.pair("kernel", 2, 1)?;
         let s = attrs.usizes("stride", 2, &kernel)?;
         if s[0] == 0 || s[1] == 0 {
             return Err(ctx.err(format!("attribute 'stride' must be at least 1, got {s:?}")));
         }
-        let padding = if with_padding {
-            attrs.pair("padding", 0, 0)?
+        let (padding, ceil_mode) = if full {
+            (
+                attrs.pair("padding", 0, 0)?,
+                attrs.bool("ceil_mode", false)?,
+            )
         } else {
-            [0, 0]
+            ([0, 0], false)
+        };
+        let dilation = if dilation {
+            attrs.pair("dilation", 1, 1)?
+        } else {
+            [1, 1]
         };
         for axis in 0..2 {
             if padding[axis] > kernel[axis] / 2 {
@@ -44,36 +106,48 @@ impl Window {
             kernel,
             stride: [s[0], s[1]],
             padding,
+            dilation,
+            ceil_mode,
         })
     }
 
     /// Output `[N, C, Ho, Wo]` for an input `[N, C, H, W]`.
     fn out_shape(&self, x: &Shape, what: &str) -> std::result::Result<Shape, String> {
         let [n, c, h, w] = nchw(x, what)?;
-        let ho = window_out(h, self.kernel[0], self.stride[0], self.padding[0], 1)
-            .map_err(|e| format!("along H: {e}"))?;
-        let wo = window_out(w, self.kernel[1], self.stride[1], self.padding[1], 1)
-            .map_err(|e| format!("along W: {e}"))?;
+        let axis = |i: usize, size: usize| {
+            pool_out(
+                size,
+                self.kernel[i],
+                self.stride[i],
+                self.padding[i],
+                self.dilation[i],
+                self.ceil_mode,
+            )
+        };
+        let ho = axis(0, h).map_err(|e| format!("along H: {e}"))?;
+        let wo = axis(1, w).map_err(|e| format!("along W: {e}"))?;
         Ok(vec![n, c, ho, wo])
     }
 
-    fn uniform(&self, x: &Shape, out: &Shape, scale: f32) -> (Vec<u32>, usize) {
-        let total = out.iter().product::<usize>();
-        let u = vec![
-            total as u32,
-            x[2] as u32,
-            x[3] as u32,
-            out[2] as u32,
-            out[3] as u32,
-            self.kernel[0] as u32,
-            self.kernel[1] as u32,
-            self.stride[0] as u32,
-            self.stride[1] as u32,
-            self.padding[0] as u32,
-            self.padding[1] as u32,
-            fbits(scale),
-        ];
-        (u, total)
+    fn params(&self, x: &Shape, out: &Shape, scale: f32, count_include_pad: bool) -> PoolParams {
+        PoolParams {
+            total: out.iter().product::<usize>() as u32,
+            h: x[2] as u32,
+            w: x[3] as u32,
+            ho: out[2] as u32,
+            wo: out[3] as u32,
+            kh: self.kernel[0] as u32,
+            kw: self.kernel[1] as u32,
+            sh: self.stride[0] as u32,
+            sw: self.stride[1] as u32,
+            ph: self.padding[0] as u32,
+            pw: self.padding[1] as u32,
+            scale,
+            dh: self.dilation[0] as u32,
+            dw: self.dilation[1] as u32,
+            count_include_pad: count_include_pad as u32,
+            _pad: 0,
+        }
     }
 }
 
@@ -89,7 +163,7 @@ pub fn build_conf_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(2..=2, 2)?;
     ctx.expect_params(&[], &[])?;
     let attrs = ctx.attrs();
-    let win = Window::parse(ctx, &attrs, false)?;
+    let win = Window::parse(ctx, &attrs, false, false)?;
     let scale = attrs.f32("conf_scale", 1.0)?;
     attrs.finish("conf_max_pool2d")?;
     if !scale.is_finite() {
@@ -115,39 +189,30 @@ impl Op for ConfMaxPool {
         (outputs[0].iter().product::<usize>() * self.win.kernel[0] * self.win.kernel[1]) as u64
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let (uniform, total) = self.win.uniform(&inputs[0], &outputs[0], self.scale);
+        let params = self.win.params(&inputs[0], &outputs[0], self.scale, false);
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform,
+            uniform: words(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Output(0),
                 Bind::Output(1),
             ],
-            workgroups: grid_1d(total, WG),
+            workgroups: grid_1d(params.total as usize, WG),
         }]
     }
 }
 
-struct MaxPool {
+/// `max_pool2d` and `avg_pool2d`: one input, one output, one kernel.
+struct Pool {
     kernel: Arc<Kernel>,
     win: Window,
+    /// `avg_pool2d`: divide by the whole window, padding included (PyTorch's default).
+    count_include_pad: bool,
 }
 
-/// `max_pool2d`: x `[N, C, H, W]` → y; attrs `kernel` [2,2], `stride` (default = kernel),
-/// `padding` [0,0] (at most half the kernel; padding reads −∞).
-pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
-    ctx.expect_arity(1..=1, 1)?;
-    ctx.expect_params(&[], &[])?;
-    let attrs = ctx.attrs();
-    let win = Window::parse(ctx, &attrs, true)?;
-    attrs.finish("max_pool2d")?;
-    let kernel = ctx.kernel(FAMILY, WGSL, "max_pool2d_f32", &[])?;
-    Ok(Box::new(MaxPool { kernel, win }))
-}
-
-impl Op for MaxPool {
+impl Op for Pool {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         Ok(vec![self.win.out_shape(&inputs[0], "input")?])
     }
@@ -155,23 +220,61 @@ impl Op for MaxPool {
         (outputs[0].iter().product::<usize>() * self.win.kernel[0] * self.win.kernel[1]) as u64
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let (uniform, total) = self.win.uniform(&inputs[0], &outputs[0], 1.0);
+        let params = self
+            .win
+            .params(&inputs[0], &outputs[0], 1.0, self.count_include_pad);
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform,
+            uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(total, WG),
+            workgroups: grid_1d(params.total as usize, WG),
         }]
     }
+}
+
+/// `max_pool2d`: x `[N, C, H, W]` → y; attrs `kernel` [2,2], `stride` (default = kernel),
+/// `padding` [0,0] (at most half the kernel; padding reads −∞), `dilation` [1,1],
+/// `ceil_mode` false.
+pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let win = Window::parse(ctx, &attrs, true, true)?;
+    attrs.finish("max_pool2d")?;
+    let kernel = ctx.kernel(FAMILY, WGSL, "max_pool2d_f32", &[])?;
+    Ok(Box::new(Pool {
+        kernel,
+        win,
+        count_include_pad: false,
+    }))
+}
+
+/// `avg_pool2d`: x `[N, C, H, W]` → y; attrs `kernel` [2,2], `stride` (default = kernel),
+/// `padding` [0,0] (at most half the kernel; padding reads 0), `ceil_mode` false,
+/// `count_include_pad` true.
+pub fn build_avg_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_params(&[], &[])?;
+    let attrs = ctx.attrs();
+    let win = Window::parse(ctx, &attrs, true, false)?;
+    let count_include_pad = attrs.bool("count_include_pad", true)?;
+    attrs.finish("avg_pool2d")?;
+    let kernel = ctx.kernel(FAMILY, WGSL, "avg_pool2d_f32", &[])?;
+    Ok(Box::new(Pool {
+        kernel,
+        win,
+        count_include_pad,
+    }))
 }
 
 #[cfg(test)]
 mod tests {
     use crate::exec::Tensor;
-    use crate::testing::{run_op, Rng};
+    use crate::testing::{assert_close, run_op, Rng};
     use serde_json::json;
 
     /// PyTorch CPU max pooling with argmax: (value, flat index into the plane) per output.
+    /// `d` is the dilation; the output size comes from the caller.
     #[allow(clippy::too_many_arguments)]
     fn pool_ref(
         plane: &[f32],
@@ -180,31 +283,96 @@ mod tests {
         k: [usize; 2],
         s: [usize; 2],
         p: [usize; 2],
+        d: [usize; 2],
         ho: usize,
         wo: usize,
     ) -> Vec<(f32, usize)> {
         let mut out = Vec::with_capacity(ho * wo);
         for oy in 0..ho {
             for ox in 0..wo {
-                let y0 = (oy * s[0]) as isize - p[0] as isize;
-                let x0 = (ox * s[1]) as isize - p[1] as isize;
-                let (ys, xs) = (y0.max(0) as usize, x0.max(0) as usize);
-                let (ye, xe) = (
-                    ((y0 + k[0] as isize) as usize).min(h),
-                    ((x0 + k[1] as isize) as usize).min(w),
-                );
+                // As aten/native/cpu/MaxPoolKernel.cpp.
+                let mut y0 = (oy * s[0]) as isize - p[0] as isize;
+                let mut x0 = (ox * s[1]) as isize - p[1] as isize;
+                let ye = (y0 + ((k[0] - 1) * d[0] + 1) as isize).min(h as isize);
+                let xe = (x0 + ((k[1] - 1) * d[1] + 1) as isize).min(w as isize);
+                while y0 < 0 {
+                    y0 += d[0] as isize;
+                }
+                while x0 < 0 {
+                    x0 += d[1] as isize;
+                }
                 let mut m = f32::NEG_INFINITY;
-                let mut best = ys * w + xs;
-                for y in ys..ye {
-                    for x in xs..xe {
-                        let v = plane[y * w + x];
+                let mut best = (y0 * w as isize + x0).max(0) as usize;
+                for y in (y0..ye).step_by(d[0]) {
+                    for x in (x0..xe).step_by(d[1]) {
+                        let at = y as usize * w + x as usize;
+                        let v = plane[at];
                         if v > m || v.is_nan() {
                             m = v;
-                            best = y * w + x;
+                            best = at;
                         }
                     }
                 }
                 out.push((m, best));
+            }
+        }
+        out
+    }
+
+    /// PyTorch `pooling_output_shape`, written out again for the tests.
+    fn out_size(size: usize, k: usize, s: usize, p: usize, d: usize, ceil: bool) -> usize {
+        let (size, k, s, p, d) = (size as i64, k as i64, s as i64, p as i64, d as i64);
+        let num = size + 2 * p - d * (k - 1) - 1 + if ceil { s - 1 } else { 0 };
+        let mut o = num.div_euclid(s) + 1;
+        if ceil && (o - 1) * s >= size + p {
+            o -= 1;
+        }
+        assert!(o >= 1, "test case with an empty output");
+        o as usize
+    }
+
+    /// PyTorch CPU avg pooling (aten/native/cpu/AvgPoolKernel.cpp), in f64.
+    #[allow(clippy::too_many_arguments)]
+    fn avg_ref(
+        plane: &[f32],
+        h: usize,
+        w: usize,
+        k: [usize; 2],
+        s: [usize; 2],
+        p: [usize; 2],
+        count_include_pad: bool,
+        ho: usize,
+        wo: usize,
+    ) -> Vec<f32> {
+        let (h, w) = (h as i64, w as i64);
+        let mut out = Vec::with_capacity(ho * wo);
+        for oy in 0..ho as i64 {
+            for ox in 0..wo as i64 {
+                let mut y0 = oy * s[0] as i64 - p[0] as i64;
+                let mut x0 = ox * s[1] as i64 - p[1] as i64;
+                let mut y1 = (y0 + k[0] as i64).min(h + p[0] as i64);
+                let mut x1 = (x0 + k[1] as i64).min(w + p[1] as i64);
+                let pool_size = (y1 - y0) * (x1 - x0);
+                y0 = y0.max(0);
+                x0 = x0.max(0);
+                y1 = y1.min(h);
+                x1 = x1.min(w);
+                if y0 >= y1 || x0 >= x1 {
+                    out.push(0.0);
+                    continue;
+                }
+                let div = if count_include_pad {
+                    pool_size
+                } else {
+                    (y1 - y0) * (x1 - x0)
+                };
+                let mut sum = 0f64;
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        sum += plane[(y * w + x) as usize] as f64;
+                    }
+                }
+                out.push((sum / div as f64) as f32);
             }
         }
         out
@@ -277,7 +445,7 @@ mod tests {
                     &x.data[pl * h * w..(pl + 1) * h * w],
                     &cf.data[pl * h * w..(pl + 1) * h * w],
                 );
-                for (m, at) in pool_ref(cp, h, w, k, stride, [0, 0], ho, wo) {
+                for (m, at) in pool_ref(cp, h, w, k, stride, [0, 0], [1, 1], ho, wo) {
                     want_x.push(xp[at]);
                     want_c.push(m * scale);
                 }
@@ -328,34 +496,47 @@ mod tests {
         assert!(got[1].data[2].is_nan());
     }
 
+    /// One pooling case: (n, c, h, w, kernel, stride attr, padding, dilation, ceil_mode).
+    type PoolCase = (
+        usize,
+        usize,
+        usize,
+        usize,
+        [usize; 2],
+        Option<[usize; 2]>,
+        [usize; 2],
+        [usize; 2],
+        bool,
+    );
+
     #[test]
     fn max_pool2d_matches_reference() {
         let mut rng = Rng::fresh("max_pool2d_matches_reference");
-        // (n, c, h, w, kernel, stride attr, padding)
-        type Case = (
-            usize,
-            usize,
-            usize,
-            usize,
-            [usize; 2],
-            Option<[usize; 2]>,
-            [usize; 2],
-        );
-        let cases: &[Case] = &[
-            (2, 1, 13, 17, [2, 2], None, [0, 0]),
-            (2, 3, 13, 17, [3, 3], Some([2, 2]), [1, 1]),
-            (1, 5, 8, 11, [3, 2], Some([1, 1]), [1, 1]),
-            (2, 7, 9, 10, [5, 3], None, [2, 0]),
-            (1, 2, 1, 7, [1, 3], Some([1, 1]), [0, 1]),
-            (1, 1, 1, 1, [1, 1], None, [0, 0]),
+        let cases: &[PoolCase] = &[
+            (2, 1, 13, 17, [2, 2], None, [0, 0], [1, 1], false),
+            (2, 3, 13, 17, [3, 3], Some([2, 2]), [1, 1], [1, 1], false),
+            (1, 5, 8, 11, [3, 2], Some([1, 1]), [1, 1], [1, 1], false),
+            (2, 7, 9, 10, [5, 3], None, [2, 0], [1, 1], false),
+            (1, 2, 1, 7, [1, 3], Some([1, 1]), [0, 1], [1, 1], false),
+            (1, 1, 1, 1, [1, 1], None, [0, 0], [1, 1], false),
+            // ceil_mode: partial last windows, and the "starts inside" rule (13, k3 s2 p1).
+            (2, 3, 13, 17, [2, 2], None, [0, 0], [1, 1], true),
+            (1, 5, 13, 10, [3, 3], Some([2, 2]), [1, 1], [1, 1], true),
+            (2, 1, 1, 1, [2, 2], None, [0, 0], [1, 1], true),
+            (1, 13, 6, 9, [3, 2], Some([3, 3]), [1, 1], [1, 1], true),
+            // Dilation, with padding (taps skip into the image) and with ceil_mode.
+            (2, 3, 11, 13, [3, 3], Some([1, 1]), [1, 1], [2, 2], false),
+            (1, 7, 12, 9, [3, 2], Some([2, 1]), [1, 1], [3, 2], false),
+            (2, 1, 9, 14, [3, 3], Some([2, 2]), [1, 1], [2, 3], true),
+            (1, 1, 5, 5, [2, 2], Some([2, 2]), [1, 1], [4, 4], true),
         ];
-        for &(n, c, h, w, k, s, p) in cases {
+        for &(n, c, h, w, k, s, p, d, ceil) in cases {
             let stride = s.unwrap_or(k);
-            let ho = (h + 2 * p[0] - k[0]) / stride[0] + 1;
-            let wo = (w + 2 * p[1] - k[1]) / stride[1] + 1;
+            let ho = out_size(h, k[0], stride[0], p[0], d[0], ceil);
+            let wo = out_size(w, k[1], stride[1], p[1], d[1], ceil);
             // Negative values so that −∞ padding (not 0) matters.
             let x = Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, -10.0, -1.0)).unwrap();
-            let mut attrs = json!({"kernel": k, "padding": p});
+            let mut attrs = json!({"kernel": k, "padding": p, "dilation": d, "ceil_mode": ceil});
             if let Some(s) = s {
                 attrs["stride"] = json!(s);
             }
@@ -377,6 +558,7 @@ mod tests {
                         k,
                         stride,
                         p,
+                        d,
                         ho,
                         wo,
                     )
@@ -390,9 +572,96 @@ mod tests {
         }
     }
 
+    #[test]
+    fn avg_pool2d_matches_reference() {
+        let mut rng = Rng::fresh("avg_pool2d_matches_reference");
+        let cases: &[PoolCase] = &[
+            (2, 1, 13, 17, [2, 2], None, [0, 0], [1, 1], false),
+            (2, 3, 13, 17, [3, 3], Some([2, 2]), [1, 1], [1, 1], false),
+            (1, 5, 8, 11, [3, 2], Some([1, 1]), [1, 1], [1, 1], false),
+            (2, 7, 9, 10, [5, 3], None, [2, 0], [1, 1], false),
+            (1, 1, 1, 1, [1, 1], None, [0, 0], [1, 1], false),
+            (2, 3, 13, 17, [2, 2], None, [0, 0], [1, 1], true),
+            (1, 5, 13, 10, [3, 3], Some([2, 2]), [1, 1], [1, 1], true),
+            (2, 1, 1, 1, [2, 2], None, [0, 0], [1, 1], true),
+            (1, 13, 6, 9, [3, 2], Some([3, 3]), [1, 1], [1, 1], true),
+            (2, 3, 7, 7, [7, 7], None, [3, 3], [1, 1], true),
+        ];
+        for &(n, c, h, w, k, s, p, _, ceil) in cases {
+            for count_include_pad in [true, false] {
+                let stride = s.unwrap_or(k);
+                let ho = out_size(h, k[0], stride[0], p[0], 1, ceil);
+                let wo = out_size(w, k[1], stride[1], p[1], 1, ceil);
+                let x = Tensor::new(vec![n, c, h, w], rng.vec(n * c * h * w, -2.0, 5.0)).unwrap();
+                let mut attrs = json!({"kernel": k, "padding": p, "ceil_mode": ceil,
+                    "count_include_pad": count_include_pad});
+                if let Some(s) = s {
+                    attrs["stride"] = json!(s);
+                }
+                let got = run_op(
+                    "avg_pool2d",
+                    attrs.clone(),
+                    &[],
+                    std::slice::from_ref(&x),
+                    1,
+                )
+                .unwrap();
+                let mut want = Vec::new();
+                for pl in 0..n * c {
+                    want.extend(avg_ref(
+                        &x.data[pl * h * w..(pl + 1) * h * w],
+                        h,
+                        w,
+                        k,
+                        stride,
+                        p,
+                        count_include_pad,
+                        ho,
+                        wo,
+                    ));
+                }
+                let want = Tensor::new(vec![n, c, ho, wo], want).unwrap();
+                assert_close(&format!("n{n} c{c} {h}x{w} {attrs}"), &got[0], &want, 1e-6);
+            }
+        }
+    }
+
+    /// Outputs of PyTorch 2.x `F.avg_pool2d` / `F.max_pool2d` on x = arange(1, 31) as 5x6
+    /// (max pooling on −x), printed as f32.
+    #[test]
+    fn pools_match_torch_values() {
+        let x: Vec<f32> = (1..=30).map(|v| v as f32).collect();
+        let neg: Vec<f32> = x.iter().map(|v| -v).collect();
+        #[rustfmt::skip]
+        let cases: Vec<(&str, serde_json::Value, [usize; 2], Vec<f32>)> = vec![
+            ("avg_pool2d", json!({"kernel": [3, 3], "stride": [2, 2], "padding": [1, 1], "ceil_mode": true}),
+                [3, 4], vec![2.0, 4.0, 5.333_333_5, 3.0, 9.0, 15.0, 17.0, 9.0, 10.0, 16.0, 17.333_334, 9.0]),
+            ("avg_pool2d", json!({"kernel": 3, "stride": 2, "padding": 1, "ceil_mode": true, "count_include_pad": false}),
+                [3, 4], vec![4.5, 6.0, 8.0, 9.0, 13.5, 15.0, 17.0, 18.0, 22.5, 24.0, 26.0, 27.0]),
+            ("avg_pool2d", json!({"kernel": [2, 2], "ceil_mode": true}),
+                [3, 3], vec![4.5, 6.5, 8.5, 16.5, 18.5, 20.5, 25.5, 27.5, 29.5]),
+            ("avg_pool2d", json!({"kernel": [3, 2], "stride": [2, 3], "padding": [1, 1], "ceil_mode": true}),
+                [3, 3], vec![1.333_333_4, 4.333_333_5, 3.0, 6.5, 15.5, 9.0, 7.333_333_5, 16.333_334, 9.0]),
+            ("max_pool2d", json!({"kernel": [3, 3], "stride": [2, 2], "padding": [1, 1], "dilation": [2, 2], "ceil_mode": true}),
+                [2, 3], vec![-8.0, -8.0, -10.0, -8.0, -8.0, -10.0]),
+            ("max_pool2d", json!({"kernel": [2, 2], "ceil_mode": true}),
+                [3, 3], vec![-1.0, -3.0, -5.0, -13.0, -15.0, -17.0, -25.0, -27.0, -29.0]),
+            ("max_pool2d", json!({"kernel": [2, 3], "stride": [3, 2], "padding": [1, 1], "dilation": [2, 1]}),
+                [2, 3], vec![-7.0, -8.0, -10.0, -13.0, -14.0, -16.0]),
+        ];
+        for (op, attrs, [ho, wo], want) in cases {
+            let input = if op == "max_pool2d" { &neg } else { &x };
+            let t = Tensor::new(vec![1, 1, 5, 6], input.clone()).unwrap();
+            let got = run_op(op, attrs.clone(), &[], &[t], 1).unwrap();
+            let want = Tensor::new(vec![1, 1, ho, wo], want).unwrap();
+            assert_close(&format!("{op} {attrs}"), &got[0], &want, 1e-7);
+        }
+    }
+
     fn err(op: &str, attrs: serde_json::Value, shapes: &[&[usize]]) -> String {
         let ins: Vec<Tensor> = shapes.iter().map(|s| Tensor::zeros(s.to_vec())).collect();
-        match run_op(op, attrs, &[], &ins, if op == "max_pool2d" { 1 } else { 2 }) {
+        let outputs = if op == "conf_max_pool2d" { 2 } else { 1 };
+        match run_op(op, attrs, &[], &ins, outputs) {
             Ok(_) => panic!("{op}: expected an error"),
             Err(e) => e.to_string(),
         }
@@ -446,5 +715,36 @@ mod tests {
         assert!(e.contains("unknown attribute 'conf_scale'"), "{e}");
         let e = err("max_pool2d", json!({"kernel": [0, 2]}), &[&[1, 1, 8, 8]]);
         assert!(e.contains("kernel"), "{e}");
+    }
+
+    #[test]
+    fn avg_pool2d_rejects_bad_shapes_and_attrs() {
+        let e = err(
+            "avg_pool2d",
+            json!({"kernel": [3, 3], "padding": [1, 2]}),
+            &[&[1, 1, 8, 8]],
+        );
+        assert!(e.contains("at most half"), "{e}");
+        let e = err("avg_pool2d", json!({"kernel": [5, 5]}), &[&[1, 1, 8, 4]]);
+        assert!(e.contains("smaller than the window"), "{e}");
+        let e = err("avg_pool2d", json!({"dilation": [2, 2]}), &[&[1, 1, 8, 8]]);
+        assert!(e.contains("unknown attribute 'dilation'"), "{e}");
+        let e = err(
+            "avg_pool2d",
+            json!({"count_include_pad": 1}),
+            &[&[1, 1, 8, 8]],
+        );
+        assert!(e.contains("count_include_pad"), "{e}");
+        let e = err("max_pool2d", json!({"dilation": [0, 1]}), &[&[1, 1, 8, 8]]);
+        assert!(e.contains("dilation"), "{e}");
+        let e = err("max_pool2d", json!({"ceil_mode": "yes"}), &[&[1, 1, 8, 8]]);
+        assert!(e.contains("ceil_mode"), "{e}");
+        // Dilation makes the window larger than the padded input: PyTorch's "too small".
+        let e = err(
+            "max_pool2d",
+            json!({"kernel": 3, "stride": 1, "padding": 1, "dilation": 3}),
+            &[&[1, 1, 2, 2]],
+        );
+        assert!(e.contains("smaller than the window 7"), "{e}");
     }
 }
