@@ -15,6 +15,7 @@ pub mod nconv;
 pub mod pad;
 pub mod pool;
 pub mod propagation;
+pub mod reduce;
 pub mod upsample;
 
 pub use attrs::Attrs;
@@ -215,6 +216,10 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("upsample_bilinear", upsample::build_upsample_bilinear),
     ("pad", pad::build_pad),
     ("concat", concat::build_concat),
+    ("reduce_mean", reduce::build_reduce),
+    ("reduce_sum", reduce::build_reduce),
+    ("reduce_max", reduce::build_reduce),
+    ("softmax", reduce::build_softmax),
     ("add", elementwise::build_binary),
     ("sub", elementwise::build_binary),
     ("mul", elementwise::build_binary),
