@@ -175,6 +175,27 @@ pub fn run_op(
     )
 }
 
+/// Like [`run_op`], but declares each graph input with the rank of the tensor given for it and
+/// the outputs with the ranks `out_ranks` (one per output), for ops that are not 4-D.
+pub fn run_op_ranks(
+    op: &str,
+    attrs: serde_json::Value,
+    params: &[(&str, ParamTensor)],
+    inputs: &[Tensor],
+    out_ranks: &[usize],
+) -> crate::Result<Vec<Tensor>> {
+    let mut g = one_node_graph(op, inputs.len(), out_ranks.len(), attrs, params);
+    for (i, (decl, t)) in g.inputs.iter_mut().zip(inputs).enumerate() {
+        decl.shape = (0..t.shape.len())
+            .map(|d| Dim::Sym(format!("i{i}d{d}")))
+            .collect();
+    }
+    for (i, (decl, &rank)) in g.outputs.iter_mut().zip(out_ranks).enumerate() {
+        decl.shape = (0..rank).map(|d| Dim::Sym(format!("o{i}d{d}"))).collect();
+    }
+    run_graph(g, inputs)
+}
+
 /// Asserts relative L2 ≤ `tol`, with a message naming the case.
 pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
     assert_eq!(got.shape, want.shape, "{case}: shape");

@@ -34,6 +34,14 @@ impl Tensor {
     }
 }
 
+/// Where a recorded copy reads from.
+enum CopySrc {
+    /// A session buffer, by index.
+    Tensor(usize),
+    /// A parameter buffer the op uploaded at build time.
+    Param(Arc<wgpu::Buffer>),
+}
+
 enum Recorded {
     Dispatch {
         node: usize,
@@ -42,7 +50,7 @@ enum Recorded {
         workgroups: [u32; 3],
     },
     Copy {
-        src: usize,
+        src: CopySrc,
         src_offset: u64,
         dst: usize,
         dst_offset: u64,
@@ -234,7 +242,11 @@ impl<'m> Session<'m> {
                     dst_offset,
                     size,
                 } => {
-                    let (Some(s), Some(d)) = (buf_index(node, &src), buf_index(node, &dst)) else {
+                    let s = match &src {
+                        Bind::Param(p) => Some(CopySrc::Param(p.clone())),
+                        other => buf_index(node, other).map(CopySrc::Tensor),
+                    };
+                    let (Some(s), Some(d)) = (s, buf_index(node, &dst)) else {
                         return Err(Error::Gpu(format!(
                             "node '{name}': a copy names a tensor the node does not have"
                         )));
@@ -321,8 +333,12 @@ impl<'m> Session<'m> {
                     dst_offset,
                     size,
                 } => {
+                    let src = match src {
+                        CopySrc::Tensor(i) => &self.buffers[*i],
+                        CopySrc::Param(p) => p.as_ref(),
+                    };
                     encoder.copy_buffer_to_buffer(
-                        &self.buffers[*src],
+                        src,
                         *src_offset,
                         &self.buffers[*dst],
                         *dst_offset,

@@ -16,6 +16,7 @@ pub mod pad;
 pub mod pool;
 pub mod propagation;
 pub mod reduce;
+pub mod shape;
 pub mod upsample;
 
 pub use attrs::Attrs;
@@ -48,7 +49,7 @@ pub enum Step {
         binds: Vec<Bind>,
         workgroups: [u32; 3],
     },
-    /// A buffer-to-buffer copy, in bytes.
+    /// A buffer-to-buffer copy, in bytes. `src` may be a parameter; `dst` is a tensor.
     Copy {
         src: Bind,
         src_offset: u64,
@@ -193,7 +194,10 @@ pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc
     let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        // COPY_SRC: `constant` copies its parameter into a tensor.
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
     });
     if !data.is_empty() {
@@ -216,6 +220,9 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("upsample_bilinear", upsample::build_upsample_bilinear),
     ("pad", pad::build_pad),
     ("concat", concat::build_concat),
+    ("constant", shape::build_constant),
+    ("reshape", shape::build_reshape),
+    ("slice", shape::build_slice),
     ("reduce_mean", reduce::build_reduce),
     ("reduce_sum", reduce::build_reduce),
     ("reduce_max", reduce::build_reduce),
