@@ -1,10 +1,11 @@
 //! Spatial resampling (`shaders/upsample.wgsl`): `upsample_nearest` to an explicit size, a
-//! reference tensor's size or an integer scale, and `upsample_bilinear` with integer scale
-//! factors. Bilinear follows PyTorch's `F.interpolate` arithmetic, f32 rounding included;
+//! reference tensor's size or an integer scale, and `upsample_bilinear` to an explicit size, a
+//! reference tensor's size or any scale. Bilinear follows PyTorch's `F.interpolate` arithmetic,
+//! f32 rounding included;
 //! nearest uses the SPEC's exact integer rule `src = floor(dst·in/out)`, which equals PyTorch's
 //! f32 formula except at rare size pairs (e.g. 26→22 at dst 11, where PyTorch gives one less).
 
-use super::{fbits, grid_1d, nchw, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::{grid_1d, nchw, numel, words, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
@@ -137,32 +138,97 @@ impl Op for Nearest {
     }
 }
 
+/// How `upsample_bilinear` gets its output size, and with it the source-index ratio.
+#[derive(Clone, Copy, Debug)]
+enum BilinearSize {
+    /// The second input's H, W; ratio in/out.
+    Like,
+    /// Attribute `size` [h, w]; ratio in/out.
+    Size([usize; 2]),
+    /// Attribute `scale` [sh, sw]: floor(H·sh), floor(W·sw); ratio 1/scale (PyTorch with
+    /// `scale_factor` and `recompute_scale_factor` unset).
+    Scale([f64; 2]),
+}
+
 struct Bilinear {
     kernel: Arc<Kernel>,
-    scale: [usize; 2],
+    size: BilinearSize,
     align_corners: bool,
 }
 
-/// `upsample_bilinear`: x → y, attributes `scale` [sh, sw] (integers ≥ 1, default [2, 2]) and
-/// `align_corners` (default false).
+/// The WGSL `BilinearParams`.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct BilinearParams {
+    n: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    ratio_h: f32,
+    ratio_w: f32,
+    align_corners: u32,
+}
+
+/// `upsample_bilinear`: x [, like] → y. At most one of `like`, `size` [h, w] and `scale`
+/// [sh, sw] (positive numbers; default [2, 2]) sets the size; `align_corners` (default false).
 pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
-    ctx.expect_arity(1..=1, 1)?;
+    ctx.expect_arity(1..=2, 1)?;
     ctx.expect_params(&[], &[])?;
     let attrs = ctx.attrs();
-    let scale = attrs.pair("scale", 2, 1)?;
+    let size = if attrs.has("size") {
+        Some(attrs.pair("size", 1, 1)?)
+    } else {
+        None
+    };
+    let scale = if attrs.has("scale") {
+        Some(attrs.f64s("scale", 2, &[2.0, 2.0])?)
+    } else {
+        None
+    };
     let align_corners = attrs.bool("align_corners", false)?;
     attrs.finish("upsample_bilinear")?;
+    if let Some(s) = &scale {
+        if s.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(ctx.err(format!(
+                "attribute 'scale' must be positive numbers, got {s:?}"
+            )));
+        }
+    }
+    let like = ctx.node.inputs.len() == 2;
+    let size = match (like, size, &scale) {
+        (true, None, None) => BilinearSize::Like,
+        (false, Some(s), None) => BilinearSize::Size(s),
+        (false, None, Some(s)) => BilinearSize::Scale([s[0], s[1]]),
+        (false, None, None) => BilinearSize::Scale([2.0, 2.0]),
+        _ => {
+            let mut given = Vec::new();
+            if like {
+                given.push("a second input (like)");
+            }
+            if size.is_some() {
+                given.push("attribute 'size'");
+            }
+            if scale.is_some() {
+                given.push("attribute 'scale'");
+            }
+            return Err(ctx.err(format!(
+                "the output size is set by {}: give at most one of like, size, scale",
+                given.join(" and ")
+            )));
+        }
+    };
     let kernel = ctx.kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
     Ok(Box::new(Bilinear {
         kernel,
-        scale,
+        size,
         align_corners,
     }))
 }
 
 impl Bilinear {
-    /// PyTorch `area_pixel_compute_scale` for one axis, in f32.
-    fn ratio(&self, size: usize, out: usize, scale: usize) -> f32 {
+    /// PyTorch `area_pixel_compute_scale` for axis `axis` (0 = H), in f32.
+    fn ratio(&self, axis: usize, size: usize, out: usize) -> f32 {
         if self.align_corners {
             if out > 1 {
                 (size - 1) as f32 / (out - 1) as f32
@@ -170,7 +236,10 @@ impl Bilinear {
                 0.0
             }
         } else {
-            (1.0 / scale as f64) as f32
+            match self.size {
+                BilinearSize::Scale(s) => (1.0 / s[axis]) as f32,
+                _ => size as f32 / out as f32,
+            }
         }
     }
 }
@@ -178,9 +247,25 @@ impl Bilinear {
 impl Op for Bilinear {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let [n, c, h, w] = nchw(&inputs[0], "input x")?;
-        let [sh, sw] = self.scale;
-        let (Some(oh), Some(ow)) = (h.checked_mul(sh), w.checked_mul(sw)) else {
-            return Err(format!("scale [{sh}, {sw}] of {h}x{w} overflows"));
+        let (oh, ow) = match self.size {
+            BilinearSize::Like => {
+                let [_, _, lh, lw] = nchw(&inputs[1], "input like")?;
+                (lh, lw)
+            }
+            BilinearSize::Size([sh, sw]) => (sh, sw),
+            BilinearSize::Scale([sh, sw]) => {
+                // PyTorch: floor(float(in) * scale), in double.
+                let (oh, ow) = ((h as f64 * sh).floor(), (w as f64 * sw).floor());
+                if oh > MAX_SIDE as f64 || ow > MAX_SIDE as f64 {
+                    return Err(format!("scale [{sh}, {sw}] of {h}x{w} gives {oh}x{ow}, which exceeds {MAX_SIDE} along an axis"));
+                }
+                if oh < 1.0 || ow < 1.0 {
+                    return Err(format!(
+                        "scale [{sh}, {sw}] of {h}x{w} gives an empty output {oh}x{ow}"
+                    ));
+                }
+                (oh as usize, ow as usize)
+            }
         };
         check_out(oh, ow)?;
         let out = vec![n, c, oh, ow];
@@ -198,22 +283,19 @@ impl Op for Bilinear {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         let n = numel(&outputs[0]);
-        let (rh, rw) = (
-            self.ratio(h, oh, self.scale[0]),
-            self.ratio(w, ow, self.scale[1]),
-        );
+        let params = BilinearParams {
+            n: n as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            out_h: oh as u32,
+            out_w: ow as u32,
+            ratio_h: self.ratio(0, h, oh),
+            ratio_w: self.ratio(1, w, ow),
+            align_corners: self.align_corners as u32,
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![
-                n as u32,
-                h as u32,
-                w as u32,
-                oh as u32,
-                ow as u32,
-                fbits(rh),
-                fbits(rw),
-                self.align_corners as u32,
-            ],
+            uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, 256),
         }]
@@ -247,9 +329,22 @@ mod tests {
         y
     }
 
+    /// How a test case's bilinear ratio is formed (PyTorch `area_pixel_compute_scale`).
+    #[derive(Clone, Copy, Debug)]
+    enum Ratio {
+        /// `scale_factor` given: 1/scale.
+        Scale(f64),
+        /// An output size: in/out.
+        Size,
+    }
+
     /// PyTorch bilinear taps for one axis: (i0, i1, lambda1), computed in f32 like PyTorch.
-    fn bilinear_axis(size: usize, scale: usize, align_corners: bool) -> Vec<(usize, usize, f64)> {
-        let out = size * scale;
+    fn bilinear_axis(
+        size: usize,
+        out: usize,
+        ratio: Ratio,
+        align_corners: bool,
+    ) -> Vec<(usize, usize, f64)> {
         let ratio: f32 = if align_corners {
             if out > 1 {
                 (size - 1) as f32 / (out - 1) as f32
@@ -257,7 +352,10 @@ mod tests {
                 0.0
             }
         } else {
-            (1.0 / scale as f64) as f32
+            match ratio {
+                Ratio::Scale(s) => (1.0 / s) as f32,
+                Ratio::Size => size as f32 / out as f32,
+            }
         };
         (0..out)
             .map(|d| {
@@ -274,11 +372,11 @@ mod tests {
             .collect()
     }
 
-    fn bilinear_ref(x: &Tensor, scale: [usize; 2], align_corners: bool) -> Tensor {
+    fn bilinear_ref(x: &Tensor, out: [usize; 2], ratio: [Ratio; 2], align_corners: bool) -> Tensor {
         let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
         let (ah, aw) = (
-            bilinear_axis(h, scale[0], align_corners),
-            bilinear_axis(w, scale[1], align_corners),
+            bilinear_axis(h, out[0], ratio[0], align_corners),
+            bilinear_axis(w, out[1], ratio[1], align_corners),
         );
         let (oh, ow) = (ah.len(), aw.len());
         let mut y = Tensor::zeros(vec![n, c, oh, ow]);
@@ -293,6 +391,16 @@ mod tests {
             }
         }
         y
+    }
+
+    /// The integer-scale reference of the original op.
+    fn bilinear_scale_ref(x: &Tensor, scale: [usize; 2], align_corners: bool) -> Tensor {
+        bilinear_ref(
+            x,
+            [x.shape[2] * scale[0], x.shape[3] * scale[1]],
+            [Ratio::Scale(scale[0] as f64), Ratio::Scale(scale[1] as f64)],
+            align_corners,
+        )
     }
 
     fn random(rng: &mut Rng, shape: [usize; 4]) -> Tensor {
@@ -424,7 +532,7 @@ mod tests {
                     1,
                 )
                 .unwrap();
-                let want = bilinear_ref(&x, scale.unwrap_or([2, 2]), align_corners);
+                let want = bilinear_scale_ref(&x, scale.unwrap_or([2, 2]), align_corners);
                 assert_close(&format!("bilinear {shape:?} {attrs}"), &got[0], &want, 1e-6);
             }
         }
@@ -472,10 +580,151 @@ mod tests {
             // Our own reference agrees with torch as well.
             assert_close(
                 &format!("reference vs torch {attrs}"),
-                &bilinear_ref(&x, scale, align_corners),
+                &bilinear_scale_ref(&x, scale, align_corners),
                 &want,
                 1e-6,
             );
+        }
+    }
+
+    /// Any output size: from `size`, from `like`, or from a non-integer `scale` (output
+    /// floor(in·scale), ratio 1/scale), up and down, both corner conventions.
+    #[test]
+    fn upsample_bilinear_any_size_matches_reference() {
+        let mut rng = Rng::fresh("upsample_bilinear_any_size_matches_reference");
+        // (x shape, attrs, like shape, output H, W, ratios)
+        type Case = (
+            [usize; 4],
+            Value,
+            Option<[usize; 4]>,
+            [usize; 2],
+            [Ratio; 2],
+        );
+        let (sz, sc) = (Ratio::Size, Ratio::Scale);
+        let cases: Vec<Case> = vec![
+            (
+                [2, 3, 5, 7],
+                json!({"size": [13, 4]}),
+                None,
+                [13, 4],
+                [sz, sz],
+            ),
+            (
+                [1, 5, 9, 11],
+                json!({"size": [1, 1]}),
+                None,
+                [1, 1],
+                [sz, sz],
+            ),
+            (
+                [2, 1, 1, 1],
+                json!({"size": [3, 5]}),
+                None,
+                [3, 5],
+                [sz, sz],
+            ),
+            (
+                [2, 7, 57, 38],
+                json!({}),
+                Some([1, 1, 114, 76]),
+                [114, 76],
+                [sz, sz],
+            ),
+            (
+                [1, 13, 6, 4],
+                json!({}),
+                Some([2, 3, 5, 9]),
+                [5, 9],
+                [sz, sz],
+            ),
+            (
+                [2, 3, 5, 7],
+                json!({"scale": 1.5}),
+                None,
+                [7, 10],
+                [sc(1.5), sc(1.5)],
+            ),
+            (
+                [1, 5, 9, 10],
+                json!({"scale": [0.5, 0.7]}),
+                None,
+                [4, 7],
+                [sc(0.5), sc(0.7)],
+            ),
+            (
+                [2, 1, 3, 4],
+                json!({"scale": [2.3, 3.0]}),
+                None,
+                [6, 12],
+                [sc(2.3), sc(3.0)],
+            ),
+            (
+                [1, 3, 7, 1],
+                json!({"scale": [1.0, 4.5]}),
+                None,
+                [7, 4],
+                [sc(1.0), sc(4.5)],
+            ),
+        ];
+        for (shape, attrs, like, out, ratio) in cases {
+            for align_corners in [false, true] {
+                let x = random(&mut rng, shape);
+                let mut ins = vec![x.clone()];
+                if let Some(l) = like {
+                    ins.push(random(&mut rng, l));
+                }
+                let mut attrs = attrs.clone();
+                attrs["align_corners"] = json!(align_corners);
+                let got = run_op("upsample_bilinear", attrs.clone(), &[], &ins, 1).unwrap();
+                let want = bilinear_ref(&x, out, ratio, align_corners);
+                assert_close(
+                    &format!("bilinear {shape:?} {attrs} like {like:?}"),
+                    &got[0],
+                    &want,
+                    1e-6,
+                );
+            }
+        }
+    }
+
+    /// Outputs of PyTorch 2.x `F.interpolate(x, mode="bilinear", ...)` for
+    /// x = [[0, 1, 4], [9, 16, 25]] with sizes and non-integer scale factors, printed as f32.
+    #[test]
+    fn upsample_bilinear_any_size_matches_torch_values() {
+        let x = Tensor::new(vec![1, 1, 2, 3], vec![0., 1., 4., 9., 16., 25.]).unwrap();
+        #[rustfmt::skip]
+        let cases: Vec<(Value, [usize; 2], Vec<f64>)> = vec![
+            (json!({"scale": 1.5}), [3, 4], vec![0.0, 0.5, 1.500000238418579, 3.5, 4.5, 6.5, 9.5, 13.5, 9.0, 12.5, 17.5, 23.5]),
+            (json!({"scale": [2.5, 1.7]}), [5, 5], vec![0.0, 0.3823529779911041, 0.9705883264541626, 2.6764707565307617, 4.0,
+                0.9000000953674316, 1.5117648839950562, 2.452941417694092, 4.511765003204346, 6.100000381469727,
+                4.5, 6.029412269592285, 8.382352828979492, 11.852941513061523, 14.5,
+                8.100000381469727, 10.547060012817383, 14.311766624450684, 19.19411849975586, 22.899999618530273,
+                9.0, 11.676470756530762, 15.79411792755127, 21.02941131591797, 25.000001907348633]),
+            (json!({"scale": [0.5, 0.7]}), [1, 2], vec![5.357142925262451, 12.35714340209961]),
+            (json!({"size": [1, 2]}), [1, 2], vec![5.5, 13.0]),
+            (json!({"size": [5, 4]}), [5, 4], vec![0.0, 0.625, 2.125, 4.0, 0.9000000953674316, 1.9000000953674316,
+                3.8499999046325684, 6.099999904632568, 4.5, 7.0, 10.75, 14.5, 8.100000381469727, 12.100000381469727,
+                17.649999618530273, 22.899999618530273, 9.0, 13.375, 19.374998092651367, 25.0]),
+            (json!({"size": [5, 4], "align_corners": true}), [5, 4], vec![0.0, 0.6666666865348816, 2.0, 4.0,
+                2.25, 3.9166667461395264, 6.25, 9.25, 4.5, 7.1666669845581055, 10.5, 14.5,
+                6.75, 10.416666030883789, 14.750000953674316, 19.75, 9.0, 13.666666984558105, 19.0, 25.0]),
+            (json!({"scale": 2.3, "align_corners": true}), [4, 6], vec![0.0, 0.4000000059604645, 0.800000011920929,
+                1.6000001430511475, 2.8000001907348633, 4.0, 3.0, 4.200000286102295, 5.400000095367432, 7.0, 9.0, 11.0,
+                6.0, 8.0, 10.0, 12.399999618530273, 15.200000762939453, 18.0,
+                9.0, 11.800000190734863, 14.600000381469727, 17.799999237060547, 21.400001525878906, 25.0]),
+        ];
+        for (attrs, [oh, ow], want) in cases {
+            let got = run_op(
+                "upsample_bilinear",
+                attrs.clone(),
+                &[],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
+            let want =
+                Tensor::new(vec![1, 1, oh, ow], want.iter().map(|&v| v as f32).collect()).unwrap();
+            assert_close(&format!("torch {attrs}"), &got[0], &want, 1e-6);
         }
     }
 
@@ -526,6 +775,12 @@ mod tests {
                 json!({}),
                 vec![Tensor::zeros(vec![2, 3, 4])],
                 "x",
+            ),
+            (
+                "upsample_bilinear",
+                json!({}),
+                vec![x.clone(), Tensor::zeros(vec![6, 8, 1])],
+                "like",
             ),
         ] {
             match run_any_rank(op, attrs.clone(), &ins) {
@@ -609,28 +864,49 @@ mod tests {
     #[test]
     fn upsample_bilinear_rejects_bad_attributes_and_inputs() {
         let x = Tensor::zeros(vec![1, 2, 3, 4]);
+        let one = std::slice::from_ref(&x);
         expect_err(
             "upsample_bilinear",
             json!({"scale": [0, 2]}),
-            std::slice::from_ref(&x),
-            &["scale"],
+            one,
+            &["scale", "positive"],
         );
         expect_err(
             "upsample_bilinear",
-            json!({"scale": [2.5, 2]}),
-            std::slice::from_ref(&x),
-            &["scale"],
+            json!({"scale": [-1.5, 2]}),
+            one,
+            &["scale", "positive"],
         );
+        expect_err("upsample_bilinear", json!({"scale": "2"}), one, &["scale"]);
+        expect_err(
+            "upsample_bilinear",
+            json!({"scale": [0.1, 1]}),
+            one,
+            &["empty"],
+        );
+        expect_err("upsample_bilinear", json!({"size": [0, 2]}), one, &["size"]);
         expect_err(
             "upsample_bilinear",
             json!({"align_corners": 1}),
-            std::slice::from_ref(&x),
+            one,
             &["align_corners"],
         );
         expect_err(
             "upsample_bilinear",
-            json!({}),
+            json!({"size": [4, 4], "scale": 2}),
+            one,
+            &["size", "scale", "at most one"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({"size": [4, 4]}),
             &[x.clone(), x.clone()],
+            &["like", "size", "at most one"],
+        );
+        expect_err(
+            "upsample_bilinear",
+            json!({}),
+            &[x.clone(), x.clone(), x.clone()],
             &["inputs"],
         );
     }
