@@ -1,7 +1,9 @@
-//! `pad` (`shaders/pad.wgsl`): constant padding along H and W, by explicit amounts or up to the
-//! size of a second input (as UNets do before concatenating an upsampled map with a skip).
+//! `pad` (`shaders/pad.wgsl`): padding along H and W by explicit amounts or up to the size of a
+//! second input (as UNets do before concatenating an upsampled map with a skip), in PyTorch's
+//! `F.pad` modes `constant`, `reflect`, `replicate` and `circular`. Negative amounts crop
+//! (constant mode only).
 
-use super::{fbits, grid_1d, nchw, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::{grid_1d, nchw, numel, words, Bind, BuildCtx, Op, Shape, Step};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
@@ -12,28 +14,77 @@ const WGSL: &str = include_str!("../../shaders/pad.wgsl");
 /// Where the padding amounts come from.
 #[derive(Clone, Copy, Debug)]
 enum Pads {
-    /// Attribute `pads` [top, bottom, left, right].
-    Fixed([usize; 4]),
+    /// Attribute `pads` [top, bottom, left, right]; negative crops.
+    Fixed([i64; 4]),
     /// Centre `x` in the second input's H, W (extra row/column at the bottom/right).
     Like,
+}
+
+/// PyTorch `F.pad` modes, in the shader's `PAD_MODE` order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mode {
+    Constant,
+    Reflect,
+    Replicate,
+    Circular,
 }
 
 struct Pad {
     kernel: Arc<Kernel>,
     pads: Pads,
+    mode: Mode,
+    value: f32,
+}
+
+/// The WGSL `PadParams`.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct PadParams {
+    n: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    top: i32,
+    left: i32,
     value: f32,
 }
 
 /// `pad`: x [, like] → y, attributes `pads` [top, bottom, left, right] (absent with `like`;
-/// default all 0) and `value` (default 0.0).
+/// default all 0; negative crops, constant mode only), `mode` (`"constant"`, `"reflect"`,
+/// `"replicate"`, `"circular"`; default constant) and `value` (default 0.0, constant mode).
 pub fn build_pad(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(1..=2, 1)?;
     ctx.expect_params(&[], &[])?;
     let attrs = ctx.attrs();
     let has_pads = attrs.has("pads");
-    let p = attrs.usizes("pads", 4, &[0, 0, 0, 0])?;
+    let p = attrs.i64s("pads", Some(4), &[0, 0, 0, 0])?;
+    let mode = match attrs.choice(
+        "mode",
+        &["constant", "reflect", "replicate", "circular"],
+        "constant",
+    )? {
+        "constant" => Mode::Constant,
+        "reflect" => Mode::Reflect,
+        "replicate" => Mode::Replicate,
+        _ => Mode::Circular,
+    };
+    let has_value = attrs.has("value");
     let value = attrs.f32("value", 0.0)?;
     attrs.finish("pad")?;
+    if has_value && mode != Mode::Constant {
+        return Err(ctx.err(format!(
+            "attribute 'value' only applies to mode \"constant\", not {mode:?}"
+        )));
+    }
+    if mode != Mode::Constant && p.iter().any(|&v| v < 0) {
+        return Err(ctx.err(format!(
+            "pads {p:?}: negative pads (cropping) are only supported in mode \"constant\""
+        )));
+    }
+    if p.iter().any(|v| v.unsigned_abs() > i32::MAX as u64) {
+        return Err(ctx.err(format!("pads {p:?} do not fit in 32 bits")));
+    }
     let pads = if ctx.node.inputs.len() == 2 {
         if has_pads {
             return Err(ctx.err(
@@ -44,17 +95,24 @@ pub fn build_pad(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     } else {
         Pads::Fixed([p[0], p[1], p[2], p[3]])
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, "pad_f32", &[])?;
+    let code = match mode {
+        Mode::Constant => 0,
+        Mode::Reflect => 1,
+        Mode::Replicate => 2,
+        Mode::Circular => 3,
+    };
+    let kernel = ctx.kernel(FAMILY, WGSL, "pad_f32", &[("PAD_MODE", code as f64)])?;
     Ok(Box::new(Pad {
         kernel,
         pads,
+        mode,
         value,
     }))
 }
 
 impl Pad {
     /// [top, bottom, left, right] for these input shapes.
-    fn amounts(&self, inputs: &[Shape]) -> std::result::Result<[usize; 4], String> {
+    fn amounts(&self, inputs: &[Shape]) -> std::result::Result<[i64; 4], String> {
         let [_, _, h, w] = nchw(&inputs[0], "input x")?;
         match self.pads {
             Pads::Fixed(p) => Ok(p),
@@ -65,7 +123,7 @@ impl Pad {
                         "input like is {lh}x{lw}, smaller than x ({h}x{w}): pad cannot crop"
                     ));
                 }
-                let (dh, dw) = (lh - h, lw - w);
+                let (dh, dw) = ((lh - h) as i64, (lw - w) as i64);
                 Ok([dh / 2, dh - dh / 2, dw / 2, dw - dw / 2])
             }
         }
@@ -76,15 +134,37 @@ impl Op for Pad {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let [n, c, h, w] = nchw(&inputs[0], "input x")?;
         let [t, b, l, r] = self.amounts(inputs)?;
-        let (Some(oh), Some(ow)) = (
-            h.checked_add(t).and_then(|v| v.checked_add(b)),
-            w.checked_add(l).and_then(|v| v.checked_add(r)),
-        ) else {
-            return Err(format!("pads [{t}, {b}, {l}, {r}] overflow"));
-        };
-        let out = vec![n, c, oh, ow];
-        if numel(&out) > u32::MAX as usize || oh > u32::MAX as usize || ow > u32::MAX as usize {
-            return Err(format!("output {out:?} has more than 2^32 - 1 elements"));
+        for (axis, size, lo, hi) in [("H", h, t, b), ("W", w, l, r)] {
+            let size = size as i64;
+            match self.mode {
+                Mode::Reflect if lo >= size || hi >= size => {
+                    return Err(format!(
+                        "reflect padding needs pads smaller than the padded size: pads [{lo}, {hi}] along {axis} of size {size}"
+                    ))
+                }
+                Mode::Circular if lo > size || hi > size => {
+                    return Err(format!(
+                        "circular padding wraps around at most once: pads [{lo}, {hi}] along {axis} of size {size}"
+                    ))
+                }
+                _ => {}
+            }
+        }
+        let (oh, ow) = (h as i64 + t + b, w as i64 + l + r);
+        if oh < 1 || ow < 1 {
+            return Err(format!(
+                "pads [{t}, {b}, {l}, {r}] crop the {h}x{w} input to nothing ({oh}x{ow})"
+            ));
+        }
+        let out = vec![n, c, oh as usize, ow as usize];
+        if numel(&out) > u32::MAX as usize
+            || oh > i32::MAX as i64
+            || ow > i32::MAX as i64
+            || numel(&inputs[0]) > u32::MAX as usize
+        {
+            return Err(format!(
+                "output {out:?} has more than 2^31 - 1 elements along an axis or 2^32 - 1 in all"
+            ));
         }
         Ok(vec![out])
     }
@@ -95,18 +175,19 @@ impl Op for Pad {
         // Shapes were checked by output_shapes.
         let [t, _, l, _] = self.amounts(inputs).unwrap_or([0; 4]);
         let n = numel(&outputs[0]);
+        let params = PadParams {
+            n: n as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            out_h: oh as u32,
+            out_w: ow as u32,
+            top: t as i32,
+            left: l as i32,
+            value: self.value,
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![
-                n as u32,
-                h as u32,
-                w as u32,
-                oh as u32,
-                ow as u32,
-                t as u32,
-                l as u32,
-                fbits(self.value),
-            ],
+            uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, 256),
         }]
@@ -119,14 +200,36 @@ mod tests {
     use crate::testing::{run_op, Rng};
     use serde_json::{json, Value};
 
-    fn pad_ref(x: &Tensor, [t, b, l, r]: [usize; 4], value: f32) -> Tensor {
+    /// PyTorch `F.pad` on the last two dims, written per mode; negative pads crop.
+    fn pad_ref(x: &Tensor, [t, b, l, r]: [i64; 4], mode: &str, value: f32) -> Tensor {
         let [n, c, h, w] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
-        let (oh, ow) = (h + t + b, w + l + r);
-        let mut y = Tensor::new(vec![n, c, oh, ow], vec![value; n * c * oh * ow]).unwrap();
+        let (oh, ow) = ((h as i64 + t + b) as usize, (w as i64 + l + r) as usize);
+        let src = |i: i64, size: usize| -> Option<usize> {
+            let s = size as i64;
+            let j = match mode {
+                "reflect" => {
+                    let j = i.abs();
+                    if j >= s {
+                        2 * (s - 1) - j
+                    } else {
+                        j
+                    }
+                }
+                "replicate" => i.clamp(0, s - 1),
+                "circular" => i.rem_euclid(s),
+                _ => i,
+            };
+            (0..s).contains(&j).then_some(j as usize)
+        };
+        let mut y = Tensor::zeros(vec![n, c, oh, ow]);
         for p in 0..n * c {
-            for i in 0..h {
-                for j in 0..w {
-                    y.data[(p * oh + i + t) * ow + j + l] = x.data[(p * h + i) * w + j];
+            for i in 0..oh {
+                for j in 0..ow {
+                    let v = match (src(i as i64 - t, h), src(j as i64 - l, w)) {
+                        (Some(si), Some(sj)) => x.data[(p * h + si) * w + sj],
+                        _ => value,
+                    };
+                    y.data[(p * oh + i) * ow + j] = v;
                 }
             }
         }
@@ -136,14 +239,22 @@ mod tests {
     #[test]
     fn pad_matches_reference() {
         let mut rng = Rng::fresh("pad_matches_reference");
-        // (x shape, attrs, like shape, expected [top, bottom, left, right], value)
-        type Case = ([usize; 4], Value, Option<[usize; 4]>, [usize; 4], f32);
+        // (x shape, attrs, like shape, expected [top, bottom, left, right], mode, value)
+        type Case = (
+            [usize; 4],
+            Value,
+            Option<[usize; 4]>,
+            [i64; 4],
+            &'static str,
+            f32,
+        );
         let cases: Vec<Case> = vec![
             (
                 [2, 3, 5, 7],
                 json!({"pads": [1, 2, 0, 3]}),
                 None,
                 [1, 2, 0, 3],
+                "constant",
                 0.0,
             ),
             (
@@ -151,16 +262,42 @@ mod tests {
                 json!({"pads": [2, 0, 3, 1], "value": 1.5}),
                 None,
                 [2, 0, 3, 1],
+                "constant",
                 1.5,
             ),
-            ([2, 1, 1, 9], json!({"pads": 2}), None, [2, 2, 2, 2], 0.0),
-            ([1, 7, 3, 3], json!({}), None, [0, 0, 0, 0], 0.0),
+            (
+                [2, 1, 1, 9],
+                json!({"pads": 2}),
+                None,
+                [2, 2, 2, 2],
+                "constant",
+                0.0,
+            ),
+            ([1, 7, 3, 3], json!({}), None, [0, 0, 0, 0], "constant", 0.0),
+            // Negative pads crop (constant mode), also mixed with padding.
+            (
+                [2, 3, 5, 7],
+                json!({"pads": [-1, -2, 1, -3], "mode": "constant", "value": -1.0}),
+                None,
+                [-1, -2, 1, -3],
+                "constant",
+                -1.0,
+            ),
+            (
+                [1, 1, 4, 4],
+                json!({"pads": [-3, 0, 0, -3]}),
+                None,
+                [-3, 0, 0, -3],
+                "constant",
+                0.0,
+            ),
             // Pad to like: odd differences put the extra row/column at the bottom/right.
             (
                 [2, 13, 5, 7],
                 json!({}),
                 Some([1, 1, 8, 12]),
                 [1, 2, 2, 3],
+                "constant",
                 0.0,
             ),
             (
@@ -168,6 +305,7 @@ mod tests {
                 json!({"value": 1.5}),
                 Some([2, 5, 6, 7]),
                 [0, 1, 0, 0],
+                "constant",
                 1.5,
             ),
             (
@@ -175,6 +313,7 @@ mod tests {
                 json!({"value": -2.0}),
                 Some([1, 3, 4, 5]),
                 [1, 2, 2, 2],
+                "constant",
                 -2.0,
             ),
             (
@@ -182,10 +321,78 @@ mod tests {
                 json!({}),
                 Some([1, 2, 4, 4]),
                 [0, 0, 0, 0],
+                "constant",
+                0.0,
+            ),
+            // reflect: up to size - 1 on each side.
+            (
+                [2, 3, 5, 7],
+                json!({"pads": [4, 4, 6, 6], "mode": "reflect"}),
+                None,
+                [4, 4, 6, 6],
+                "reflect",
+                0.0,
+            ),
+            (
+                [1, 5, 3, 2],
+                json!({"pads": [1, 2, 0, 1], "mode": "reflect"}),
+                None,
+                [1, 2, 0, 1],
+                "reflect",
+                0.0,
+            ),
+            (
+                [1, 1, 1, 5],
+                json!({"pads": [0, 0, 2, 3], "mode": "reflect"}),
+                None,
+                [0, 0, 2, 3],
+                "reflect",
+                0.0,
+            ),
+            (
+                [2, 7, 5, 7],
+                json!({"mode": "reflect"}),
+                Some([1, 1, 8, 10]),
+                [1, 2, 1, 2],
+                "reflect",
+                0.0,
+            ),
+            // replicate: any amount.
+            (
+                [2, 3, 5, 7],
+                json!({"pads": [9, 1, 0, 12], "mode": "replicate"}),
+                None,
+                [9, 1, 0, 12],
+                "replicate",
+                0.0,
+            ),
+            (
+                [1, 13, 1, 1],
+                json!({"pads": 3, "mode": "replicate"}),
+                None,
+                [3, 3, 3, 3],
+                "replicate",
+                0.0,
+            ),
+            // circular: up to the size on each side.
+            (
+                [2, 3, 5, 7],
+                json!({"pads": [5, 2, 7, 1], "mode": "circular"}),
+                None,
+                [5, 2, 7, 1],
+                "circular",
+                0.0,
+            ),
+            (
+                [1, 1, 1, 3],
+                json!({"pads": [1, 1, 3, 3], "mode": "circular"}),
+                None,
+                [1, 1, 3, 3],
+                "circular",
                 0.0,
             ),
         ];
-        for (shape, attrs, like, amounts, value) in cases {
+        for (shape, attrs, like, amounts, mode, value) in cases {
             let x =
                 Tensor::new(shape.to_vec(), rng.vec(shape.iter().product(), -2.0, 2.0)).unwrap();
             let mut ins = vec![x.clone()];
@@ -193,7 +400,7 @@ mod tests {
                 ins.push(Tensor::new(l.to_vec(), rng.vec(l.iter().product(), -2.0, 2.0)).unwrap());
             }
             let got = run_op("pad", attrs.clone(), &[], &ins, 1).unwrap();
-            let want = pad_ref(&x, amounts, value);
+            let want = pad_ref(&x, amounts, mode, value);
             assert_eq!(
                 got[0].shape, want.shape,
                 "{shape:?} {attrs} like {like:?}: shape"
@@ -202,6 +409,29 @@ mod tests {
                 got[0].data, want.data,
                 "{shape:?} {attrs} like {like:?}: padding is a copy, must be exact"
             );
+        }
+    }
+
+    /// Outputs of PyTorch 2.x `F.pad(x, (left, right, top, bottom), mode)` for
+    /// x = arange(6) as 2x3.
+    #[test]
+    fn pad_matches_torch_values() {
+        let x = Tensor::new(vec![1, 1, 2, 3], (0..6).map(|v| v as f32).collect()).unwrap();
+        #[rustfmt::skip]
+        let cases: Vec<(Value, [usize; 2], Vec<f32>)> = vec![
+            (json!({"pads": [1, 0, 2, 1], "mode": "reflect"}), [3, 6],
+                vec![5., 4., 3., 4., 5., 4., 2., 1., 0., 1., 2., 1., 5., 4., 3., 4., 5., 4.]),
+            (json!({"pads": [1, 1, 1, 2], "mode": "replicate"}), [4, 6],
+                vec![0., 0., 1., 2., 2., 2., 0., 0., 1., 2., 2., 2., 3., 3., 4., 5., 5., 5., 3., 3., 4., 5., 5., 5.]),
+            (json!({"pads": [2, 1, 3, 1], "mode": "circular"}), [5, 7],
+                vec![0., 1., 2., 0., 1., 2., 0., 3., 4., 5., 3., 4., 5., 3., 0., 1., 2., 0., 1., 2., 0.,
+                     3., 4., 5., 3., 4., 5., 3., 0., 1., 2., 0., 1., 2., 0.]),
+            (json!({"pads": [0, -1, -1, 1], "value": 9.0}), [1, 3], vec![1., 2., 9.]),
+        ];
+        for (attrs, [oh, ow], want) in cases {
+            let got = run_op("pad", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+            assert_eq!(got[0].shape, vec![1, 1, oh, ow], "{attrs}");
+            assert_eq!(got[0].data, want, "{attrs}");
         }
     }
 
@@ -248,21 +478,53 @@ mod tests {
     #[test]
     fn pad_rejects_bad_attributes() {
         let x = Tensor::zeros(vec![1, 2, 5, 7]);
+        let one = std::slice::from_ref(&x);
         expect_err(
-            json!({"pads": [1, 1, 1, 1], "mode": "reflect"}),
-            std::slice::from_ref(&x),
-            &["unknown attribute 'mode'"],
+            json!({"pads": [1, 1, 1, 1], "mode": "symmetric"}),
+            one,
+            &["mode"],
         );
         expect_err(
-            json!({"pads": [1, -1, 1, 1]}),
-            std::slice::from_ref(&x),
-            &["pads"],
+            json!({"pads": [1, 1, 1, 1], "fill": 0}),
+            one,
+            &["unknown attribute 'fill'"],
         );
-        expect_err(json!({"pads": [1, 1]}), std::slice::from_ref(&x), &["pads"]);
+        expect_err(json!({"pads": [1, 1]}), one, &["pads"]);
+        expect_err(json!({"pads": [1, 1.5, 1, 1]}), one, &["pads"]);
         expect_err(
             json!({"pads": [1, 1, 1, 1], "value": "zero"}),
-            std::slice::from_ref(&x),
+            one,
             &["value"],
         );
+        expect_err(
+            json!({"pads": [1, 1, 1, 1], "mode": "reflect", "value": 0.0}),
+            one,
+            &["value", "constant"],
+        );
+        for mode in ["reflect", "replicate", "circular"] {
+            expect_err(
+                json!({"pads": [1, -1, 1, 1], "mode": mode}),
+                one,
+                &["negative", "constant"],
+            );
+        }
+        // reflect needs pad < size, circular pad <= size.
+        expect_err(
+            json!({"pads": [5, 0, 0, 0], "mode": "reflect"}),
+            one,
+            &["reflect", "along H of size 5"],
+        );
+        expect_err(
+            json!({"pads": [0, 0, 1, 7], "mode": "reflect"}),
+            one,
+            &["reflect", "along W of size 7"],
+        );
+        expect_err(
+            json!({"pads": [6, 0, 0, 0], "mode": "circular"}),
+            one,
+            &["circular", "along H"],
+        );
+        // Cropping everything away.
+        expect_err(json!({"pads": [-3, -2, 0, 0]}), one, &["crop", "nothing"]);
     }
 }
