@@ -15,6 +15,8 @@ pub mod nconv;
 pub mod pad;
 pub mod pool;
 pub mod propagation;
+pub mod reduce;
+pub mod shape;
 pub mod upsample;
 
 pub use attrs::Attrs;
@@ -47,7 +49,7 @@ pub enum Step {
         binds: Vec<Bind>,
         workgroups: [u32; 3],
     },
-    /// A buffer-to-buffer copy, in bytes.
+    /// A buffer-to-buffer copy, in bytes. `src` may be a parameter; `dst` is a tensor.
     Copy {
         src: Bind,
         src_offset: u64,
@@ -192,7 +194,10 @@ pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc
     let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        // COPY_SRC: `constant` copies its parameter into a tensor.
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
     });
     if !data.is_empty() {
@@ -210,10 +215,18 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("nconv2d", nconv::build_nconv2d),
     ("conf_max_pool2d", pool::build_conf_max_pool2d),
     ("max_pool2d", pool::build_max_pool2d),
+    ("avg_pool2d", pool::build_avg_pool2d),
     ("upsample_nearest", upsample::build_upsample_nearest),
     ("upsample_bilinear", upsample::build_upsample_bilinear),
     ("pad", pad::build_pad),
     ("concat", concat::build_concat),
+    ("constant", shape::build_constant),
+    ("reshape", shape::build_reshape),
+    ("slice", shape::build_slice),
+    ("reduce_mean", reduce::build_reduce),
+    ("reduce_sum", reduce::build_reduce),
+    ("reduce_max", reduce::build_reduce),
+    ("softmax", reduce::build_softmax),
     ("add", elementwise::build_binary),
     ("sub", elementwise::build_binary),
     ("mul", elementwise::build_binary),
@@ -223,6 +236,14 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("softplus", elementwise::build_unary),
     ("greater", elementwise::build_unary),
     ("scale", elementwise::build_unary),
+    ("leaky_relu", elementwise::build_unary),
+    ("elu", elementwise::build_unary),
+    ("tanh", elementwise::build_unary),
+    ("gelu", elementwise::build_unary),
+    ("abs", elementwise::build_unary),
+    ("exp", elementwise::build_unary),
+    ("sqrt", elementwise::build_unary),
+    ("clamp", elementwise::build_unary),
     ("dilate", morphology::build_morphology),
     ("erode", morphology::build_morphology),
     ("median_blur", filters::build_median_blur),
@@ -303,6 +324,11 @@ pub fn window_out_2d(
     let wo = window_out(hw[1], k[1], stride[1], padding[1], dilation[1])
         .map_err(|e| format!("along W: {e}"))?;
     Ok([ho, wo])
+}
+
+/// A `#[repr(C)]` uniform struct as the words `Step::Dispatch` binds.
+pub fn words<T: bytemuck::Pod>(params: &T) -> Vec<u32> {
+    bytemuck::pod_collect_to_vec(bytemuck::bytes_of(params))
 }
 
 /// f32 as a uniform word.
