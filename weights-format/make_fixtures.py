@@ -14,7 +14,6 @@ tolerance is reachable by a float32 engine. Seeds are fixed (derived from the fi
 """
 
 import argparse
-import glob
 import json
 import os
 import sys
@@ -129,6 +128,7 @@ class Fixture:
                                               "description": self.description})}
         path = os.path.join(OUT_DIR, f"{self.name}.safetensors")
         self.g.write(path, extra_tensors=extra, extra_metadata=meta)
+        WRITTEN.append(path)
         worst = max(f32_errs.values())
         print(f"{os.path.getsize(path):7d} B  {self.name}  (f32 vs f64 rel_l2 {worst:.1e})")
         return path
@@ -158,6 +158,7 @@ class NetFixture(Fixture):
         path = os.path.join(OUT_DIR, f"{self.name}.safetensors")
         export(net32, {"sparse_depth": x0}, path, provenance=provenance(self.name, self.description, "metres"),
                extra_tensors=extra, extra_metadata=meta)
+        WRITTEN.append(path)
         print(f"{os.path.getsize(path):7d} B  {self.name}  (exported network)")
         return path
 
@@ -172,6 +173,7 @@ def errs_check(tolerance, name, out32, out64):
 
 
 OUT_DIR = None
+WRITTEN = []
 
 
 # --- cases ----------------------------------------------------------------------------------------
@@ -680,8 +682,8 @@ def main():
     args = ap.parse_args()
     OUT_DIR = os.path.normpath(args.out)
     os.makedirs(OUT_DIR, exist_ok=True)
-    for old in glob.glob(os.path.join(OUT_DIR, "*__*.safetensors")):
-        os.remove(old)
+    # Other generators (make_propagation_fixtures.py, reference/ipbasic.py) write into the same
+    # folder: nothing is deleted here, each case overwrites its own file.
     torch.set_num_threads(1)  # deterministic summation order
     conv_cases()
     nconv_cases()
@@ -690,9 +692,8 @@ def main():
     eltwise_cases()
     exporter_op_cases()
     net_cases()
-    files = glob.glob(os.path.join(OUT_DIR, "*.safetensors"))
-    total = sum(os.path.getsize(p) for p in files)
-    print(f"{len(files)} fixtures, {total} bytes in {OUT_DIR}")
+    total = sum(os.path.getsize(p) for p in WRITTEN)
+    print(f"{len(WRITTEN)} fixtures written, {total} bytes in {OUT_DIR}")
 
 
 if __name__ == "__main__":
