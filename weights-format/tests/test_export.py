@@ -45,7 +45,7 @@ class Up(nn.Module):
         self.conv = nn.ConvTranspose2d(4, 4, 2, stride=2) if transposed else nn.Conv2d(4, 4, 3, padding=1)
 
     def forward(self, x):
-        return self.conv(x)
+        return self.conv(x)  # MARK-up
 
 
 class Decoder(nn.Module):
@@ -76,9 +76,18 @@ class CumsumNet(nn.Module):
         return self.head(torch.cumsum(x, 2))  # MARK-cumsum
 
 
-class ArgmaxNet(nn.Module):
+class ArgmaxHead(nn.Module):
     def forward(self, x):
         return x + torch.argmax(x, 1, keepdim=True)  # MARK-argmax
+
+
+class ArgmaxNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.head = ArgmaxHead()
+
+    def forward(self, x):
+        return self.head(x)
 
 
 class Gate(nn.Module):
@@ -132,8 +141,8 @@ class ErrorTests(unittest.TestCase):
 
     def test_unsupported_layer_names_module_path_and_layer(self):
         msg = self.export_error(WithDecoder())
-        self.assertIn("decoder.up3.conv", msg)
-        self.assertIn("ConvTranspose2d", msg)
+        self.assertTrue(msg.startswith("decoder.up3.conv: ConvTranspose2d"), msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-up')}", msg)
 
     def test_unsupported_function_names_path_op_and_line(self):
         msg = self.export_error(CumsumNet())
@@ -143,11 +152,11 @@ class ErrorTests(unittest.TestCase):
 
     def test_non_f32_tensor_is_refused_with_the_op(self):
         msg = self.export_error(ArgmaxNet())
-        self.assertIn("torch.argmax", msg)
+        self.assertTrue(msg.startswith("head: torch.argmax"), msg)
         self.assertIn("int64", msg)
         self.assertIn(f"{THIS}:{line_of('MARK-argmax')}", msg)
         msg = self.export_error(HalfNet())
-        self.assertIn("Tensor.half", msg)
+        self.assertTrue(msg.startswith("<root>: Tensor.half"), msg)
         self.assertIn("float16", msg)
         self.assertIn(f"{THIS}:{line_of('MARK-half')}", msg)
 
@@ -165,7 +174,7 @@ class ErrorTests(unittest.TestCase):
 
     def test_data_dependent_control_flow_names_module_and_line(self):
         msg = self.export_error(BranchNet())
-        self.assertIn("gate", msg)
+        self.assertTrue(msg.startswith("gate: cannot export data-dependent control flow"), msg)
         self.assertIn("control flow", msg)
         self.assertIn(f"{THIS}:{line_of('MARK-branch')}", msg)
 
