@@ -1,5 +1,8 @@
 // Elementwise ops: unary maps, broadcasting binary ops and per-channel affine (batch norm).
-// Linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid (see ops::grid_1d).
+// Linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid (see ops::grid_1d).
+
+// Invocations per workgroup, set by the Rust side (ops::elementwise::WG).
+override WG_SIZE: u32;
 
 // ---- unary ----------------------------------------------------------------------------------
 struct UnaryParams {
@@ -135,10 +138,10 @@ fn gelu_tanh_f32(x: f32) -> f32 {
     return x / (1.0 + exp(-2.0 * u));
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn unary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= un.n) {
         return;
     }
@@ -186,10 +189,10 @@ override BINARY_OP: u32 = 0u;
 @group(0) @binding(2) var<storage, read> bin_b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> bin_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn binary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= bin.n) {
         return;
     }
@@ -225,10 +228,10 @@ struct AffineParams {
 @group(0) @binding(3) var<storage, read> aff_shift: array<f32>;
 @group(0) @binding(4) var<storage, read_write> aff_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn channel_affine_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= aff.n) {
         return;
     }

@@ -2,14 +2,17 @@
 //! same shader entry point with the same `override` constants.
 
 use crate::error::Result;
+use crate::ops::KernelDef;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-/// A compiled compute pipeline and the layout of its bind group 0.
+/// A compiled compute pipeline, the layout of its bind group 0 and the contract it was built
+/// from (uniform struct, binding count, workgroup size).
 pub struct Kernel {
     pub label: String,
     pub pipeline: wgpu::ComputePipeline,
     pub layout: wgpu::BindGroupLayout,
+    pub def: Option<&'static KernelDef>,
 }
 
 type Key = (&'static str, &'static str, Vec<(String, u64)>);
@@ -30,6 +33,7 @@ impl PipelineCache {
         wgsl: &'static str,
         entry: &'static str,
         constants: &[(&str, f64)],
+        def: Option<&'static KernelDef>,
     ) -> Result<Arc<Kernel>> {
         let key: Key = (
             family,
@@ -96,6 +100,7 @@ impl PipelineCache {
             label,
             pipeline,
             layout,
+            def,
         });
         kernels.insert(key, kernel.clone());
         Ok(kernel)

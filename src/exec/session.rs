@@ -34,6 +34,40 @@ impl Tensor {
     }
 }
 
+/// Checks a dispatch against its kernel's definition: the uniform struct and the number of
+/// bindings (the uniform plus `binds`).
+fn check_contract(
+    node: &str,
+    kernel: &crate::device::Kernel,
+    uniform: &crate::ops::Uniform,
+    binds: usize,
+) -> Result<()> {
+    let Some(def) = kernel.def else {
+        return Ok(());
+    };
+    if uniform.name() != def.uniform.name || uniform.bytes().len() != def.uniform.size {
+        return Err(Error::Gpu(format!(
+            "node '{node}': {}/{} takes uniform {} ({} bytes), the op gave {} ({} bytes)",
+            def.family,
+            def.entry,
+            def.uniform.name,
+            def.uniform.size,
+            uniform.name(),
+            uniform.bytes().len()
+        )));
+    }
+    if binds + 1 != def.bindings as usize {
+        return Err(Error::Gpu(format!(
+            "node '{node}': {}/{} uses {} bindings, the op bound {} (uniform + {binds})",
+            def.family,
+            def.entry,
+            def.bindings,
+            binds + 1
+        )));
+    }
+    Ok(())
+}
+
 /// Where a recorded copy reads from.
 enum CopySrc {
     /// A session buffer, by index.
@@ -149,23 +183,35 @@ impl<'m> Session<'m> {
             let outs: Vec<Shape> = node.outputs.iter().map(|t| shapes[t.0].clone()).collect();
             encoded.extend(node.op.encode(&ins, &outs).into_iter().map(|s| (i, s)));
         }
+        for (node, step) in &encoded {
+            if let Step::Dispatch {
+                kernel,
+                uniform,
+                binds,
+                ..
+            } = step
+            {
+                check_contract(&model.nodes[*node].name, kernel, uniform, binds.len())?;
+            }
+        }
         let mut uniform_bytes: Vec<u8> = Vec::new();
         let mut uniform_offsets = Vec::new();
         for (_, step) in &encoded {
-            if let Step::Dispatch { uniform, .. } = step {
-                if uniform.is_empty() {
-                    uniform_offsets.push(None);
-                    continue;
-                }
-                let off = uniform_bytes.len().div_ceil(align) * align;
-                uniform_bytes.resize(off, 0);
-                uniform_bytes.extend_from_slice(bytemuck::cast_slice(uniform));
-                uniform_bytes.resize(off + (uniform.len() * 4).div_ceil(16) * 16, 0);
-                uniform_offsets.push(Some((
-                    off as u64,
-                    ((uniform.len() * 4).div_ceil(16) * 16) as u64,
-                )));
+            let bytes: &[u8] = match step {
+                Step::Dispatch { uniform, .. } => uniform.bytes(),
+                Step::LegacyDispatch { uniform, .. } => bytemuck::cast_slice(uniform),
+                Step::Copy { .. } => continue,
+            };
+            if bytes.is_empty() {
+                uniform_offsets.push(None);
+                continue;
             }
+            let off = uniform_bytes.len().div_ceil(align) * align;
+            let size = bytes.len().div_ceil(16) * 16;
+            uniform_bytes.resize(off, 0);
+            uniform_bytes.extend_from_slice(bytes);
+            uniform_bytes.resize(off + size, 0);
+            uniform_offsets.push(Some((off as u64, size as u64)));
         }
         let uniforms = (!uniform_bytes.is_empty()).then(|| {
             let b = device.create_buffer(&wgpu::BufferDescriptor {
@@ -192,6 +238,12 @@ impl<'m> Session<'m> {
             let name = &model.nodes[node].name;
             match step {
                 Step::Dispatch {
+                    kernel,
+                    binds,
+                    workgroups,
+                    ..
+                }
+                | Step::LegacyDispatch {
                     kernel,
                     binds,
                     workgroups,

@@ -214,16 +214,16 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         "conv2d_direct_f32"
     };
     let kernel = Tiling {
-        kernel: ctx.kernel(FAMILY, WGSL, entry, &constants(0, 1))?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, entry, &constants(0, 1))?,
         rt: 1,
     };
     let kernel_x4 = match (x4, r2) {
         (true, true) => Some(Tiling {
-            kernel: ctx.kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?,
+            kernel: ctx.legacy_kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?,
             rt: 2,
         }),
         (true, false) => Some(Tiling {
-            kernel: ctx.kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?,
+            kernel: ctx.legacy_kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?,
             rt: 1,
         }),
         _ => None,
@@ -385,7 +385,7 @@ impl Op for Conv2d {
                     ch.cic as u32,
                     flags,
                 ];
-                Step::Dispatch {
+                Step::LegacyDispatch {
                     kernel: tiling.kernel.clone(),
                     uniform,
                     binds: vec![

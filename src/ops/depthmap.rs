@@ -39,7 +39,7 @@ pub fn build_invert_valid(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let max = finite(ctx, "max", attrs.f32("max", 100.0)?)?;
     attrs.finish("invert_valid")?;
     Ok(Box::new(InvertValid {
-        kernel: ctx.kernel(FAMILY, WGSL, "invert_valid_f32", &[])?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, "invert_valid_f32", &[])?,
         threshold,
         max,
     }))
@@ -54,7 +54,7 @@ impl Op for InvertValid {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let n = numel(&inputs[0]);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![n as u32, fbits(self.threshold), fbits(self.max), 0],
             binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -84,7 +84,7 @@ pub fn build_select(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let threshold = finite(ctx, "threshold", attrs.f32("threshold", 0.1)?)?;
     attrs.finish("select")?;
     Ok(Box::new(Select {
-        kernel: ctx.kernel(FAMILY, WGSL, "select_f32", &[])?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, "select_f32", &[])?,
         replace_valid: mode == "replace_valid",
         threshold,
         n_inputs: ctx.node.inputs.len(),
@@ -119,7 +119,7 @@ impl Op for Select {
         } else {
             Bind::Input(0)
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![
                 n as u32,
@@ -153,7 +153,7 @@ pub fn build_column_fill_up(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let mode = attrs.choice("mode", &["value", "mask"], "value")?;
     attrs.finish("column_fill_up")?;
     Ok(Box::new(ColumnFillUp {
-        kernel: ctx.kernel(FAMILY, WGSL, "column_fill_up_f32", &[])?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, "column_fill_up_f32", &[])?,
         mask: mode == "mask",
         threshold,
     }))
@@ -170,7 +170,7 @@ impl Op for ColumnFillUp {
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
         let columns = n * c * w;
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![
                 columns as u32,

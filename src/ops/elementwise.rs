@@ -1,29 +1,82 @@
 //! Elementwise ops (`shaders/elementwise.wgsl`): unary maps (`relu`, `sigmoid`, `softplus`,
-//! `greater`, `scale`, `leaky_relu`, `elu`, `tanh`, `gelu`, `abs`, `exp`, `sqrt`, `clamp`), binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`) and
-//! `batch_norm` when it could not be folded into a convolution.
+//! `greater`, `scale`, `leaky_relu`, `elu`, `tanh`, `gelu`, `abs`, `exp`, `sqrt`, `clamp`),
+//! binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`) and `batch_norm` when it
+//! could not be folded into a convolution.
 
-use super::{grid_1d, numel, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{grid_1d, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "elementwise";
 const WGSL: &str = include_str!("../../shaders/elementwise.wgsl");
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`).
+const WG: u32 = 256;
+
+uniform_struct! {
+    struct UnaryParams {
+        n: u32,
+        a: f32,
+        b: f32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct BinaryParams {
+        n: u32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+        dims: [u32; 4],
+        a_strides: [u32; 4],
+        b_strides: [u32; 4],
+    }
+}
+
+uniform_struct! {
+    struct AffineParams {
+        n: u32,
+        channels: u32,
+        plane: u32,
+        _pad: u32,
+    }
+}
+
+static UNARY: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "unary_f32",
+    uniform: UniformDecl::of::<UnaryParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static BINARY: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "binary_f32",
+    uniform: UniformDecl::of::<BinaryParams>(),
+    bindings: 4,
+    workgroup_size: WG,
+};
+
+static CHANNEL_AFFINE: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "channel_affine_f32",
+    uniform: UniformDecl::of::<AffineParams>(),
+    bindings: 5,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&UNARY, &BINARY, &CHANNEL_AFFINE];
 
 struct Unary {
     kernel: Arc<Kernel>,
     a: f32,
     b: f32,
-}
-
-/// The WGSL `UnaryParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct UnaryParams {
-    n: u32,
-    a: f32,
-    b: f32,
-    _pad: u32,
 }
 
 /// `relu`, `sigmoid`, `softplus` (beta, threshold), `greater` (value), `scale` (factor, offset),
@@ -69,7 +122,7 @@ pub fn build_unary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         other => return Err(ctx.err(format!("'{other}' is not a unary elementwise op"))),
     };
     attrs.finish(&ctx.node.op)?;
-    let kernel = ctx.kernel(FAMILY, WGSL, "unary_f32", &[("UNARY_OP", code as f64)])?;
+    let kernel = ctx.kernel(&UNARY, &[("UNARY_OP", code as f64)])?;
     Ok(Box::new(Unary { kernel, a, b }))
 }
 
@@ -90,9 +143,9 @@ impl Op for Unary {
         };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, 256),
+            workgroups: grid_1d(n, WG),
         }]
     }
 }
@@ -112,7 +165,7 @@ pub fn build_binary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         "mul" => 2,
         _ => 3,
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, "binary_f32", &[("BINARY_OP", code as f64)])?;
+    let kernel = ctx.kernel(&BINARY, &[("BINARY_OP", code as f64)])?;
     Ok(Box::new(Binary { kernel }))
 }
 
@@ -161,15 +214,20 @@ impl Op for Binary {
         for (i, &d) in out.iter().enumerate() {
             dims[4 - out.len() + i] = d as u32;
         }
-        let mut uniform = vec![n as u32, 0, 0, 0];
-        uniform.extend_from_slice(&dims);
-        uniform.extend_from_slice(&broadcast_strides(&inputs[0], out));
-        uniform.extend_from_slice(&broadcast_strides(&inputs[1], out));
+        let params = BinaryParams {
+            n: n as u32,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+            dims,
+            a_strides: broadcast_strides(&inputs[0], out),
+            b_strides: broadcast_strides(&inputs[1], out),
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform,
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Input(1), Bind::Output(0)],
-            workgroups: grid_1d(n, 256),
+            workgroups: grid_1d(n, WG),
         }]
     }
 }
@@ -211,7 +269,7 @@ pub fn build_batch_norm(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         .map(|i| (beta[i] as f64 - mean[i] as f64 * scale[i] as f64) as f32)
         .collect();
     Ok(Box::new(ChannelAffine {
-        kernel: ctx.kernel(FAMILY, WGSL, "channel_affine_f32", &[])?,
+        kernel: ctx.kernel(&CHANNEL_AFFINE, &[])?,
         channels: c,
         scale: ctx.upload("scale", &scale)?,
         shift: ctx.upload("shift", &shift)?,
@@ -233,9 +291,15 @@ impl Op for ChannelAffine {
         let x = &inputs[0];
         let n = numel(x);
         let plane: usize = x[2..].iter().product();
+        let params = AffineParams {
+            n: n as u32,
+            channels: self.channels as u32,
+            plane: plane.max(1) as u32,
+            _pad: 0,
+        };
         vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, self.channels as u32, plane.max(1) as u32, 0],
+            uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Param(self.scale.clone()),
@@ -356,7 +420,15 @@ mod tests {
                 1e-6,
             ),
             ("tanh", json!({}), (-6.0, 6.0), Box::new(libm::tanh), 1e-6),
-            ("gelu", json!({}), (-6.0, 6.0), Box::new(gelu_ref), 1e-6),
+            (
+                "gelu",
+                json!({}),
+                (-6.0, 6.0),
+                Box::new(gelu_ref),
+                // Tiny outputs for x near −6 (single elements on the 1×1 shape): the erfc tail's
+                // exp(−z²) is good to ~z²·eps relative.
+                3e-6,
+            ),
             (
                 "gelu",
                 json!({"approximate": "none"}),
@@ -408,7 +480,7 @@ mod tests {
     }
 
     /// Every unary op against an f64 reference (libm for erf, expm1, tanh), relative L2 1e-6
-    /// (gelu tanh: 3e-6), including single elements.
+    /// (gelu: 3e-6), including single elements.
     #[test]
     fn unary_matches_reference() {
         let mut rng = Rng::fresh("unary_matches_reference");

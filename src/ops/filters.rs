@@ -41,7 +41,7 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     };
     Ok(Box::new(Median {
-        kernel: ctx.kernel(FAMILY, WGSL, entry, &[])?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, entry, &[])?,
         ksize,
     }))
 }
@@ -55,7 +55,7 @@ impl Op for Median {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let total = numel(&inputs[0]);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
             binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -138,7 +138,7 @@ pub fn build_gaussian_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("GB_RW", (ksize[1] / 2) as f64),
     ];
     Ok(Box::new(Gaussian {
-        kernel: ctx.kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?,
         weights: ctx.upload("weights", &w)?,
         ksize,
     }))
@@ -153,7 +153,7 @@ impl Op for Gaussian {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let total = numel(&inputs[0]);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
             binds: vec![
@@ -221,7 +221,7 @@ pub fn build_bilateral_filter(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
     let color_coeff = (-0.5 / (sigma_color as f64 * sigma_color as f64)) as f32;
     let kernel = |multi: bool| {
-        ctx.kernel(
+        ctx.legacy_kernel(
             FAMILY,
             WGSL,
             "bilateral_filter_f32",
@@ -247,7 +247,7 @@ impl Op for Bilateral {
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let x = &inputs[0];
         let total = numel(x);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: if x[1] > 1 {
                 self.kernel_multi.clone()
             } else {

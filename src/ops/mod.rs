@@ -10,6 +10,7 @@ pub mod conv;
 pub mod depthmap;
 pub mod elementwise;
 pub mod filters;
+pub mod kernel;
 pub mod morphology;
 pub mod nconv;
 pub mod pad;
@@ -20,6 +21,7 @@ pub mod shape;
 pub mod upsample;
 
 pub use attrs::Attrs;
+pub use kernel::{KernelDef, Uniform, UniformDecl, UniformStruct, WG_SIZE};
 
 use crate::device::{Context, Kernel};
 use crate::error::{Error, Result};
@@ -42,8 +44,16 @@ pub enum Bind {
 
 /// One unit of GPU work recorded for a node.
 pub enum Step {
-    /// A compute dispatch. `uniform` (u32 words; f32 as bits) is bound at binding 0 when non-empty.
+    /// A compute dispatch: `uniform` at binding 0, `binds` at 1, 2, …; both must match the
+    /// kernel's [`KernelDef`] (checked when the session is created).
     Dispatch {
+        kernel: Arc<Kernel>,
+        uniform: Uniform,
+        binds: Vec<Bind>,
+        workgroups: [u32; 3],
+    },
+    /// A dispatch with positional uniform words (families not converted yet).
+    LegacyDispatch {
         kernel: Arc<Kernel>,
         uniform: Vec<u32>,
         binds: Vec<Bind>,
@@ -167,8 +177,27 @@ impl<'a> BuildCtx<'a> {
         upload_f32(self.gpu, &format!("{}/{}", self.node.name, what), data)
     }
 
-    /// A kernel of shader family `family` (source `wgsl`), entry point `entry`.
+    /// The kernel `def` with these `override` constants, plus its `WG_SIZE`.
     pub fn kernel(
+        &self,
+        def: &'static KernelDef,
+        constants: &[(&str, f64)],
+    ) -> Result<Arc<Kernel>> {
+        if !kernels().iter().any(|k| std::ptr::eq(*k, def)) {
+            return Err(self.err(format!(
+                "kernel {}/{} is missing from ops::kernels(), so no test checks its contract",
+                def.family, def.entry
+            )));
+        }
+        let mut all: Vec<(&str, f64)> = constants.to_vec();
+        all.push((WG_SIZE, def.workgroup_size as f64));
+        self.gpu
+            .pipelines
+            .get(self.gpu, def.family, def.wgsl, def.entry, &all, Some(def))
+    }
+
+    /// A kernel without a contract (families not converted yet).
+    pub fn legacy_kernel(
         &self,
         family: &'static str,
         wgsl: &'static str,
@@ -177,7 +206,7 @@ impl<'a> BuildCtx<'a> {
     ) -> Result<Arc<Kernel>> {
         self.gpu
             .pipelines
-            .get(self.gpu, family, wgsl, entry, constants)
+            .get(self.gpu, family, wgsl, entry, constants, None)
     }
 }
 
@@ -272,9 +301,17 @@ pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
 }
 
-/// Workgroup counts covering `threads` invocations of a 1-D kernel with `wg` lanes, spread over
-/// x and y because one dimension is limited to 65535 groups. Kernels rebuild the linear index
-/// as `(wid.y * num_workgroups.x + wid.x) * wg + lid.x` and return when it is past the end.
+/// Every kernel definition the ops dispatch, by family: what `tests/shader_contracts.rs` checks
+/// against the shaders.
+pub fn kernels() -> Vec<&'static KernelDef> {
+    let families: &[&[&KernelDef]] = &[elementwise::KERNELS];
+    families.iter().flat_map(|f| f.iter().copied()).collect()
+}
+
+/// Workgroup counts covering `threads` invocations of a 1-D kernel with `wg` lanes (its
+/// `KernelDef::workgroup_size`), spread over x and y because one dimension is limited to 65535
+/// groups. Kernels rebuild the linear index as `(wid.y * num_workgroups.x + wid.x) * WG_SIZE +
+/// lid.x` and return when it is past the end.
 pub fn grid_1d(threads: usize, wg: u32) -> [u32; 3] {
     let groups = threads.div_ceil(wg as usize).max(1);
     let x = groups.min(65535);
@@ -326,7 +363,7 @@ pub fn window_out_2d(
     Ok([ho, wo])
 }
 
-/// A `#[repr(C)]` uniform struct as the words `Step::Dispatch` binds.
+/// A `#[repr(C)]` struct as positional words (families not converted yet).
 pub fn words<T: bytemuck::Pod>(params: &T) -> Vec<u32> {
     bytemuck::pod_collect_to_vec(bytemuck::bytes_of(params))
 }

@@ -238,14 +238,14 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let taps = fp.cells.iter().filter(|&&c| c).count();
     let plan = if fp.is_full() && fp.kh > 1 && fp.kw > 1 {
         Plan::Separable {
-            rows: ctx.kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
-            cols: ctx.kernel(FAMILY, WGSL, "morph_cols_inplace_f32", &consts)?,
+            rows: ctx.legacy_kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
+            cols: ctx.legacy_kernel(FAMILY, WGSL, "morph_cols_inplace_f32", &consts)?,
             rw: fp.kw / 2,
             rh: fp.kh / 2,
         }
     } else if let Some(spans) = fp.row_spans().filter(|s| s.len() <= MAX_SPANS) {
         Plan::Spans {
-            kernel: ctx.kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
+            kernel: ctx.legacy_kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
             spans,
             rw: fp.kw / 2,
         }
@@ -256,7 +256,7 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             .flat_map(|&(dy, dx)| [f32::from_bits(dy as u32), f32::from_bits(dx as u32)])
             .collect();
         Plan::Direct {
-            kernel: ctx.kernel(FAMILY, WGSL, "morph_direct_f32", &consts)?,
+            kernel: ctx.legacy_kernel(FAMILY, WGSL, "morph_direct_f32", &consts)?,
             offsets: ctx.upload("offsets", &flat)?,
             count: offs.len(),
             rh: fp.kh / 2,
@@ -283,7 +283,7 @@ fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) ->
         uniform[8 + 4 * k..8 + 4 * k + 3].copy_from_slice(&[s[0] as u32, s[1] as u32, s[2] as u32]);
     }
     let [_, y, z] = grid_rows(x);
-    Step::Dispatch {
+    Step::LegacyDispatch {
         kernel: kernel.clone(),
         uniform,
         binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -309,7 +309,7 @@ impl Op for Morph {
                 count,
                 rh,
                 rw,
-            } => vec![Step::Dispatch {
+            } => vec![Step::LegacyDispatch {
                 kernel: kernel.clone(),
                 uniform: vec![
                     numel(x) as u32,
@@ -334,7 +334,7 @@ impl Op for Morph {
                 let columns = n * c * w;
                 vec![
                     spans_step(rows, &[[0, -r, r]], *rw, x),
-                    Step::Dispatch {
+                    Step::LegacyDispatch {
                         kernel: cols.clone(),
                         uniform: vec![columns as u32, h as u32, w as u32, *rh as u32, 0, 0, 0, 0],
                         binds: vec![Bind::Output(0)],

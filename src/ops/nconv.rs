@@ -140,7 +140,7 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("WIDE", if wide { 1.0 } else { 0.0 }),
         ("SLIDE", if slide { 1.0 } else { 0.0 }),
     ];
-    let kernel = ctx.kernel(FAMILY, WGSL, "nconv2d_f32", &constants)?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "nconv2d_f32", &constants)?;
     Ok(Box::new(NConv2d {
         kernel,
         o,
@@ -216,7 +216,7 @@ impl Op for NConv2d {
             0,
         ];
         let [gx, gy, _] = grid_1d(total, WG);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform,
             binds: vec![

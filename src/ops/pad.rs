@@ -101,7 +101,7 @@ pub fn build_pad(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         Mode::Replicate => 2,
         Mode::Circular => 3,
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, "pad_f32", &[("PAD_MODE", code as f64)])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "pad_f32", &[("PAD_MODE", code as f64)])?;
     Ok(Box::new(Pad {
         kernel,
         pads,
@@ -185,7 +185,7 @@ impl Op for Pad {
             left: l as i32,
             value: self.value,
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],

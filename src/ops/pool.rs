@@ -169,7 +169,7 @@ pub fn build_conf_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if !scale.is_finite() {
         return Err(ctx.err(format!("conf_scale must be finite, got {scale}")));
     }
-    let kernel = ctx.kernel(FAMILY, WGSL, "conf_max_pool2d_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "conf_max_pool2d_f32", &[])?;
     Ok(Box::new(ConfMaxPool { kernel, win, scale }))
 }
 
@@ -190,7 +190,7 @@ impl Op for ConfMaxPool {
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let params = self.win.params(&inputs[0], &outputs[0], self.scale, false);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![
@@ -223,7 +223,7 @@ impl Op for Pool {
         let params = self
             .win
             .params(&inputs[0], &outputs[0], 1.0, self.count_include_pad);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -241,7 +241,7 @@ pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let win = Window::parse(ctx, &attrs, true, true)?;
     attrs.finish("max_pool2d")?;
-    let kernel = ctx.kernel(FAMILY, WGSL, "max_pool2d_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "max_pool2d_f32", &[])?;
     Ok(Box::new(Pool {
         kernel,
         win,
@@ -259,7 +259,7 @@ pub fn build_avg_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let win = Window::parse(ctx, &attrs, true, false)?;
     let count_include_pad = attrs.bool("count_include_pad", true)?;
     attrs.finish("avg_pool2d")?;
-    let kernel = ctx.kernel(FAMILY, WGSL, "avg_pool2d_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "avg_pool2d_f32", &[])?;
     Ok(Box::new(Pool {
         kernel,
         win,

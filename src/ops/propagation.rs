@@ -102,9 +102,9 @@ pub fn build_affinity_normalize(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("AFF_TANH", gamma.is_some() as u32 as f64),
         ("AFF_CONF", conf_code as f64),
     ];
-    let kernel = ctx.kernel(FAMILY, WGSL, "affinity_normalize_f32", &consts)?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "affinity_normalize_f32", &consts)?;
     let kernel4 = if conf_code == 0 && kernel_choice() != "scalar" {
-        Some(ctx.kernel(FAMILY, WGSL, "affinity_normalize4_f32", &consts[..2])?)
+        Some(ctx.legacy_kernel(FAMILY, WGSL, "affinity_normalize4_f32", &consts[..2])?)
     } else {
         None
     };
@@ -156,7 +156,7 @@ impl Op for AffinityNormalize {
             ]
         };
         if let Some(k4) = self.kernel4.as_ref().filter(|_| w % 4 == 0) {
-            return vec![Step::Dispatch {
+            return vec![Step::LegacyDispatch {
                 kernel: k4.clone(),
                 uniform: uniform(px / 4),
                 binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -169,7 +169,7 @@ impl Op for AffinityNormalize {
             Bind::Input(if inputs.len() > 2 { 2 } else { 0 }),
             Bind::Output(0),
         ];
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: uniform(px),
             binds,
@@ -203,10 +203,10 @@ pub fn build_kernel_trans(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let kernel4 = if kernel_choice() == "scalar" {
         None
     } else {
-        Some(ctx.kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?)
+        Some(ctx.legacy_kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?)
     };
     Ok(Box::new(KernelTrans {
-        kernel: ctx.kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?,
+        kernel: ctx.legacy_kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?,
         kernel4,
         k,
         dil,
@@ -232,7 +232,7 @@ impl Op for KernelTrans {
             Some(k4) => (k4.clone(), total / 4),
             None => (self.kernel.clone(), total),
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel,
             uniform: vec![
                 threads as u32,
@@ -312,12 +312,12 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("RESET", reset as u32 as f64),
         ("SOFTMAX", (blend == "softmax") as u32 as f64),
     ];
-    let kernel = ctx.kernel(FAMILY, WGSL, "cspn_f32", &consts)?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "cspn_f32", &consts)?;
     let vec4_ok = kernels.iter().all(|k| k / 2 * dil <= 8) && kernel_choice() != "scalar";
     let kernel4 = if vec4_ok {
         let mut c = consts.to_vec();
         c.push(("DIL", dil as f64));
-        Some(ctx.kernel(FAMILY, WGSL, "cspn4_f32", &c)?)
+        Some(ctx.legacy_kernel(FAMILY, WGSL, "cspn4_f32", &c)?)
     } else {
         None
     };
@@ -342,7 +342,11 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
                     ("TH", th as f64),
                     ("RM", rm as f64),
                 ]);
-                Some((ctx.kernel(FAMILY, WGSL, "cspnf_f32", &c)?, fuse, [tw, th]))
+                Some((
+                    ctx.legacy_kernel(FAMILY, WGSL, "cspnf_f32", &c)?,
+                    fuse,
+                    [tw, th],
+                ))
             }
             None => None,
         }
@@ -412,7 +416,7 @@ impl Op for Cspn {
             return (0..dispatches)
                 .map(|d| {
                     let count = (*fuse).min(t - d * fuse);
-                    Step::Dispatch {
+                    Step::LegacyDispatch {
                         kernel: kernel.clone(),
                         uniform: vec![
                             px as u32,
@@ -461,7 +465,7 @@ impl Op for Cspn {
                         [px as u32, h as u32, w as u32, self.dil as u32],
                     ),
                 };
-                Step::Dispatch {
+                Step::LegacyDispatch {
                     kernel,
                     uniform: vec![
                         dims[0],
@@ -523,11 +527,11 @@ pub fn build_nlspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
     let reset = ctx.node.inputs.len() == 4;
     let consts = [("NL_RESET", reset as u32 as f64)];
-    let kernel = ctx.kernel(FAMILY, WGSL, "nlspn_f32", &consts)?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "nlspn_f32", &consts)?;
     let kernel4 = if kernel_choice() == "scalar" {
         None
     } else {
-        Some(ctx.kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?)
+        Some(ctx.legacy_kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?)
     };
     Ok(Box::new(Nlspn {
         kernel,
@@ -574,7 +578,7 @@ impl Op for Nlspn {
             None => (self.kernel.clone(), px),
         };
         (0..t)
-            .map(|it| Step::Dispatch {
+            .map(|it| Step::LegacyDispatch {
                 kernel: kernel.clone(),
                 uniform: vec![
                     threads as u32,

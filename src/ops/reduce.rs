@@ -75,7 +75,7 @@ pub fn build_reduce(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         Axes::Channels => "reduce_channels_f32",
         Axes::Plane => "reduce_plane_f32",
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, entry, &[("REDUCE_OP", code as f64)])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, entry, &[("REDUCE_OP", code as f64)])?;
     Ok(Box::new(Reduce { kernel, axes }))
 }
 
@@ -114,7 +114,7 @@ impl Op for Reduce {
                 grid_1d(n * c * WG as usize, WG),
             ),
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -137,7 +137,7 @@ pub fn build_softmax(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if axis != 1 {
         return Err(ctx.err(format!("only axis 1 (channels) is supported, got {axis}")));
     }
-    let kernel = ctx.kernel(FAMILY, WGSL, "softmax_channels_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "softmax_channels_f32", &[])?;
     Ok(Box::new(Softmax { kernel }))
 }
 
@@ -158,7 +158,7 @@ impl Op for Softmax {
             plane: (h * w) as u32,
             _pad: 0,
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],

@@ -222,7 +222,7 @@ pub fn build_slice(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if step != 1 {
         return Err(ctx.err(format!("only step 1 is supported, got {step}")));
     }
-    let kernel = ctx.kernel(FAMILY, WGSL, "slice_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "slice_f32", &[])?;
     Ok(Box::new(Slice {
         kernel,
         axis,
@@ -272,7 +272,7 @@ impl Op for Slice {
             _p1: 0,
             _p2: 0,
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],

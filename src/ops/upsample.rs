@@ -91,7 +91,7 @@ pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             return Err(ctx.err(format!("the output size is set by {}: give exactly one of like, size, scale", given.join(" and "))));
         }
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, "upsample_nearest_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "upsample_nearest_f32", &[])?;
     Ok(Box::new(Nearest { kernel, rule }))
 }
 
@@ -129,7 +129,7 @@ impl Op for Nearest {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         let n = numel(&outputs[0]);
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: vec![n as u32, h as u32, w as u32, oh as u32, ow as u32, 0, 0, 0],
             binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -218,7 +218,7 @@ pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             )));
         }
     };
-    let kernel = ctx.kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
+    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
     Ok(Box::new(Bilinear {
         kernel,
         size,
@@ -293,7 +293,7 @@ impl Op for Bilinear {
             ratio_w: self.ratio(1, w, ow),
             align_corners: self.align_corners as u32,
         };
-        vec![Step::Dispatch {
+        vec![Step::LegacyDispatch {
             kernel: self.kernel.clone(),
             uniform: words(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
