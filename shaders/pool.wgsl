@@ -2,8 +2,11 @@
 // replaces the running maximum when `v > max || isnan(v)`, starting from −∞ at the window's
 // first in-bounds element. So the first maximum wins, and NaN propagates. Average: the
 // in-bounds elements summed row-major in f32, divided by PyTorch's divisor.
-// One invocation per output element; linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid
-// (see ops::grid_1d), decomposed as (plane * ho + oy) * wo + ox with plane = n * C + c.
+// One invocation per output element; linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE
+// + lid (see ops::grid_1d), decomposed as (plane * ho + oy) * wo + ox with plane = n * C + c.
+
+// Invocations per workgroup, set by the Rust side (ops::pool::WG).
+override WG_SIZE: u32;
 
 struct PoolParams {
     total: u32, // N * C * ho * wo
@@ -40,10 +43,10 @@ fn is_nan(v: f32) -> bool {
 @group(0) @binding(3) var<storage, read_write> cp_xo: array<f32>;
 @group(0) @binding(4) var<storage, read_write> cp_co: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn conf_max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= cp.total) {
         return;
     }
@@ -84,10 +87,10 @@ fn first_tap(start: i32, dilation: u32) -> i32 {
     return start + ((-start + d - 1) / d) * d;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= mp.total) {
         return;
     }
@@ -121,10 +124,10 @@ fn max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
 @group(0) @binding(1) var<storage, read> ap_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> ap_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn avg_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= ap.total) {
         return;
     }

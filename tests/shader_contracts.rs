@@ -152,7 +152,6 @@ const PENDING: &[&str] = &[
     "morphology",
     "nconv",
     "pad",
-    "pool",
     "propagation",
     "reduce",
     "shape",

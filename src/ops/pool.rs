@@ -6,36 +6,66 @@
 //! average pooling sums the window row-major in f32 and divides by PyTorch's divisor. Output
 //! sizes follow PyTorch's `pooling_output_shape`, `ceil_mode` included.
 
-use super::{grid_1d, nchw, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{grid_1d, nchw, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "pool";
 const WGSL: &str = include_str!("../../shaders/pool.wgsl");
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`).
 const WG: u32 = 256;
 
-/// The WGSL `PoolParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PoolParams {
-    total: u32,
-    h: u32,
-    w: u32,
-    ho: u32,
-    wo: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    scale: f32,
-    dh: u32,
-    dw: u32,
-    count_include_pad: u32,
-    _pad: u32,
+uniform_struct! {
+    struct PoolParams {
+        total: u32,
+        h: u32,
+        w: u32,
+        ho: u32,
+        wo: u32,
+        kh: u32,
+        kw: u32,
+        sh: u32,
+        sw: u32,
+        ph: u32,
+        pw: u32,
+        scale: f32,
+        dh: u32,
+        dw: u32,
+        count_include_pad: u32,
+        _pad: u32,
+    }
 }
+
+static CONF_MAX_POOL2D: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "conf_max_pool2d_f32",
+    uniform: UniformDecl::of::<PoolParams>(),
+    bindings: 5,
+    workgroup_size: WG,
+};
+
+static MAX_POOL2D: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "max_pool2d_f32",
+    uniform: UniformDecl::of::<PoolParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static AVG_POOL2D: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "avg_pool2d_f32",
+    uniform: UniformDecl::of::<PoolParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&CONF_MAX_POOL2D, &MAX_POOL2D, &AVG_POOL2D];
 
 /// PyTorch `pooling_output_shape` for one axis: floor (or, with `ceil`, ceiling) of
 /// `(size + 2p − d·(k − 1) − 1) / s` plus one, where in ceil mode the last window must start
@@ -169,7 +199,7 @@ pub fn build_conf_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if !scale.is_finite() {
         return Err(ctx.err(format!("conf_scale must be finite, got {scale}")));
     }
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "conf_max_pool2d_f32", &[])?;
+    let kernel = ctx.kernel(&CONF_MAX_POOL2D, &[])?;
     Ok(Box::new(ConfMaxPool { kernel, win, scale }))
 }
 
@@ -190,9 +220,9 @@ impl Op for ConfMaxPool {
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let params = self.win.params(&inputs[0], &outputs[0], self.scale, false);
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Input(1),
@@ -223,9 +253,9 @@ impl Op for Pool {
         let params = self
             .win
             .params(&inputs[0], &outputs[0], 1.0, self.count_include_pad);
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(params.total as usize, WG),
         }]
@@ -241,7 +271,7 @@ pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let win = Window::parse(ctx, &attrs, true, true)?;
     attrs.finish("max_pool2d")?;
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "max_pool2d_f32", &[])?;
+    let kernel = ctx.kernel(&MAX_POOL2D, &[])?;
     Ok(Box::new(Pool {
         kernel,
         win,
@@ -259,7 +289,7 @@ pub fn build_avg_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let win = Window::parse(ctx, &attrs, true, false)?;
     let count_include_pad = attrs.bool("count_include_pad", true)?;
     attrs.finish("avg_pool2d")?;
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "avg_pool2d_f32", &[])?;
+    let kernel = ctx.kernel(&AVG_POOL2D, &[])?;
     Ok(Box::new(Pool {
         kernel,
         win,
