@@ -1,11 +1,14 @@
 // Reductions of NCHW f32 tensors, keepdim: over the channels of each pixel (reduce_*_channels,
 // softmax_channels; one invocation per pixel, linear index = (wid.y * num_workgroups.x + wid.x)
-// * 256 + lid as in ops::grid_1d) and over each H x W plane (reduce_plane; one workgroup of 256
+// * WG_SIZE + lid as in ops::grid_1d) and over each H x W plane (reduce_plane; one workgroup
 // per plane, plane = wid.y * num_workgroups.x + wid.x).
 //
 // Sums are pairwise: each invocation sums its values in blocks of 8 and merges the block sums
 // like a binary counter (a block sum is added to one of equal size), so the rounding error grows
-// with log(n), not n; the plane kernel then adds the 256 partial sums as a tree.
+// with log(n), not n; the plane kernel then adds the WG_SIZE partial sums as a tree.
+
+// Invocations per workgroup, set by the Rust side (ops::reduce::WG; a power of two).
+override WG_SIZE: u32;
 
 struct ReduceParams {
     outer: u32, // channel reductions: N * H * W pixels; plane reduction: N * C planes
@@ -89,10 +92,10 @@ fn finish(s: f32, len: u32) -> f32 {
 @group(0) @binding(1) var<storage, read> rc_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> rc_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn reduce_channels_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= rc.outer) {
         return;
     }
@@ -118,10 +121,10 @@ fn reduce_channels_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
 @group(0) @binding(1) var<storage, read> sm_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> sm_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn softmax_channels_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= sm.outer) {
         return;
     }
@@ -147,9 +150,9 @@ fn softmax_channels_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_work
 @group(0) @binding(1) var<storage, read> rp_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> rp_y: array<f32>;
 
-var<workgroup> rp_part: array<f32, 256>;
+var<workgroup> rp_part: array<f32, WG_SIZE>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn reduce_plane_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) lid: u32) {
     let plane = wid.y * nwg.x + wid.x;
@@ -159,19 +162,19 @@ fn reduce_plane_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     let base = plane * rp.len;
     if (REDUCE_OP == 2u) {
         var m = bitcast<f32>(0xff800000u);
-        for (var j = lid; j < rp.len; j += 256u) {
+        for (var j = lid; j < rp.len; j += WG_SIZE) {
             m = max_nan(m, rp_x[base + j]);
         }
         rp_part[lid] = m;
     } else {
         var acc = pw_new();
-        for (var j = lid; j < rp.len; j += 256u) {
+        for (var j = lid; j < rp.len; j += WG_SIZE) {
             pw_add(&acc, rp_x[base + j]);
         }
         rp_part[lid] = pw_total(&acc);
     }
     workgroupBarrier();
-    for (var half = 128u; half > 0u; half = half >> 1u) {
+    for (var half = WG_SIZE / 2u; half > 0u; half = half >> 1u) {
         if (lid < half) {
             let a = rp_part[lid];
             let b = rp_part[lid + half];

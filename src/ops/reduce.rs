@@ -6,25 +6,57 @@
 //! Sums are pairwise (see the shader), so their relative error grows with log(n): a mean over a
 //! 352×1216 plane stays within 1e-6 of the exact value. `reduce_max` propagates NaN (`amax`).
 
-use super::{grid_1d, nchw, numel, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "reduce";
 const WGSL: &str = include_str!("../../shaders/reduce.wgsl");
-/// Invocations per workgroup of every kernel (the plane kernel's tree is this wide).
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`; the plane kernel's tree is
+/// this wide, so a power of two).
 const WG: u32 = 256;
 
-/// The WGSL `ReduceParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ReduceParams {
-    outer: u32,
-    len: u32,
-    plane: u32,
-    _pad: u32,
+uniform_struct! {
+    struct ReduceParams {
+        outer: u32,
+        len: u32,
+        plane: u32,
+        _pad: u32,
+    }
 }
+
+static REDUCE_CHANNELS: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "reduce_channels_f32",
+    uniform: UniformDecl::of::<ReduceParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static REDUCE_PLANE: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "reduce_plane_f32",
+    uniform: UniformDecl::of::<ReduceParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static SOFTMAX_CHANNELS: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "softmax_channels_f32",
+    uniform: UniformDecl::of::<ReduceParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&REDUCE_CHANNELS, &REDUCE_PLANE, &SOFTMAX_CHANNELS];
 
 /// Which axes a reduction runs over.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,11 +103,11 @@ pub fn build_reduce(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         "reduce_mean" => 1,
         _ => 2,
     };
-    let entry = match axes {
-        Axes::Channels => "reduce_channels_f32",
-        Axes::Plane => "reduce_plane_f32",
+    let def = match axes {
+        Axes::Channels => &REDUCE_CHANNELS,
+        Axes::Plane => &REDUCE_PLANE,
     };
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, entry, &[("REDUCE_OP", code as f64)])?;
+    let kernel = ctx.kernel(def, &[("REDUCE_OP", code as f64)])?;
     Ok(Box::new(Reduce { kernel, axes }))
 }
 
@@ -114,9 +146,9 @@ impl Op for Reduce {
                 grid_1d(n * c * WG as usize, WG),
             ),
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups,
         }]
@@ -137,7 +169,7 @@ pub fn build_softmax(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if axis != 1 {
         return Err(ctx.err(format!("only axis 1 (channels) is supported, got {axis}")));
     }
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "softmax_channels_f32", &[])?;
+    let kernel = ctx.kernel(&SOFTMAX_CHANNELS, &[])?;
     Ok(Box::new(Softmax { kernel }))
 }
 
@@ -158,9 +190,9 @@ impl Op for Softmax {
             plane: (h * w) as u32,
             _pad: 0,
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n * h * w, WG),
         }]
