@@ -304,7 +304,12 @@ pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 /// Every kernel definition the ops dispatch, by family: what `tests/shader_contracts.rs` checks
 /// against the shaders.
 pub fn kernels() -> Vec<&'static KernelDef> {
-    let families: &[&[&KernelDef]] = &[elementwise::KERNELS, pool::KERNELS, reduce::KERNELS];
+    let families: &[&[&KernelDef]] = &[
+        elementwise::KERNELS,
+        pool::KERNELS,
+        reduce::KERNELS,
+        shape::KERNELS,
+    ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }
 

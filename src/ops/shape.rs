@@ -2,13 +2,15 @@
 //! and `slice`. Contiguous data makes them buffer copies (`Step::Copy`); only a slice with many
 //! outer blocks (e.g. along W) runs a gather kernel.
 
-use super::{grid_1d, numel, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{grid_1d, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "shape";
 const WGSL: &str = include_str!("../../shaders/shape.wgsl");
+/// Invocations per workgroup of the slice kernel (the shader's `WG_SIZE`).
 const WG: u32 = 256;
 /// A slice with at most this many outer blocks is one copy per block; beyond, a dispatch.
 const MAX_COPIES: usize = 16;
@@ -136,19 +138,29 @@ impl Op for Reshape {
     }
 }
 
-/// The WGSL `SliceParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct SliceParams {
-    n: u32,
-    inner: u32,
-    len: u32,
-    size: u32,
-    start: u32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
+uniform_struct! {
+    struct SliceParams {
+        n: u32,
+        inner: u32,
+        len: u32,
+        size: u32,
+        start: u32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+    }
 }
+
+static SLICE: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "slice_f32",
+    uniform: UniformDecl::of::<SliceParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&SLICE];
 
 struct Slice {
     kernel: Arc<Kernel>,
@@ -222,7 +234,7 @@ pub fn build_slice(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     if step != 1 {
         return Err(ctx.err(format!("only step 1 is supported, got {step}")));
     }
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "slice_f32", &[])?;
+    let kernel = ctx.kernel(&SLICE, &[])?;
     Ok(Box::new(Slice {
         kernel,
         axis,
@@ -272,9 +284,9 @@ impl Op for Slice {
             _p1: 0,
             _p2: 0,
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, WG),
         }]
