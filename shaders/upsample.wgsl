@@ -1,6 +1,9 @@
 // Spatial resampling of NCHW f32 tensors: nearest (any output size) and bilinear (PyTorch
 // `interpolate`). One invocation per output element; linear index
-// = (wid.y * num_workgroups.x + wid.x) * 256 + lid (see ops::grid_1d).
+// = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid (see ops::grid_1d).
+
+// Invocations per workgroup, set by the Rust side (ops::upsample::WG).
+override WG_SIZE: u32;
 
 // ---- nearest ---------------------------------------------------------------------------------
 struct NearestParams {
@@ -24,10 +27,10 @@ fn nearest_src(dst: u32, size: u32, out: u32) -> u32 {
     return (dst * size) / out;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn upsample_nearest_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= nn.n) {
         return;
     }
@@ -75,10 +78,10 @@ fn bilinear_taps(dst: u32, ratio: f32, size: u32) -> Taps {
     return Taps(i0, i1, l1);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn upsample_bilinear_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= bl.n) {
         return;
     }

@@ -153,7 +153,6 @@ const PENDING: &[&str] = &[
     "nconv",
     "pad",
     "propagation",
-    "upsample",
 ];
 
 #[test]

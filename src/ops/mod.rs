@@ -309,6 +309,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         pool::KERNELS,
         reduce::KERNELS,
         shape::KERNELS,
+        upsample::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -5,13 +5,64 @@
 //! nearest uses the SPEC's exact integer rule `src = floor(dst·in/out)`, which equals PyTorch's
 //! f32 formula except at rare size pairs (e.g. 26→22 at dst 11, where PyTorch gives one less).
 
-use super::{grid_1d, nchw, numel, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "upsample";
 const WGSL: &str = include_str!("../../shaders/upsample.wgsl");
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`).
+const WG: u32 = 256;
+
+uniform_struct! {
+    struct NearestParams {
+        n: u32,
+        in_h: u32,
+        in_w: u32,
+        out_h: u32,
+        out_w: u32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+    }
+}
+
+uniform_struct! {
+    struct BilinearParams {
+        n: u32,
+        in_h: u32,
+        in_w: u32,
+        out_h: u32,
+        out_w: u32,
+        ratio_h: f32,
+        ratio_w: f32,
+        align_corners: u32,
+    }
+}
+
+static UPSAMPLE_NEAREST: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "upsample_nearest_f32",
+    uniform: UniformDecl::of::<NearestParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static UPSAMPLE_BILINEAR: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "upsample_bilinear_f32",
+    uniform: UniformDecl::of::<BilinearParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&UPSAMPLE_NEAREST, &UPSAMPLE_BILINEAR];
 
 /// Largest output H or W: the kernels turn destination indices into f32, exact below 2^24.
 const MAX_SIDE: usize = 1 << 24;
@@ -91,7 +142,7 @@ pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             return Err(ctx.err(format!("the output size is set by {}: give exactly one of like, size, scale", given.join(" and "))));
         }
     };
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "upsample_nearest_f32", &[])?;
+    let kernel = ctx.kernel(&UPSAMPLE_NEAREST, &[])?;
     Ok(Box::new(Nearest { kernel, rule }))
 }
 
@@ -129,11 +180,21 @@ impl Op for Nearest {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         let n = numel(&outputs[0]);
-        vec![Step::LegacyDispatch {
+        let params = NearestParams {
+            n: n as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            out_h: oh as u32,
+            out_w: ow as u32,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, h as u32, w as u32, oh as u32, ow as u32, 0, 0, 0],
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, 256),
+            workgroups: grid_1d(n, WG),
         }]
     }
 }
@@ -154,20 +215,6 @@ struct Bilinear {
     kernel: Arc<Kernel>,
     size: BilinearSize,
     align_corners: bool,
-}
-
-/// The WGSL `BilinearParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct BilinearParams {
-    n: u32,
-    in_h: u32,
-    in_w: u32,
-    out_h: u32,
-    out_w: u32,
-    ratio_h: f32,
-    ratio_w: f32,
-    align_corners: u32,
 }
 
 /// `upsample_bilinear`: x [, like] → y. At most one of `like`, `size` [h, w] and `scale`
@@ -218,7 +265,7 @@ pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             )));
         }
     };
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "upsample_bilinear_f32", &[])?;
+    let kernel = ctx.kernel(&UPSAMPLE_BILINEAR, &[])?;
     Ok(Box::new(Bilinear {
         kernel,
         size,
@@ -293,11 +340,11 @@ impl Op for Bilinear {
             ratio_w: self.ratio(1, w, ow),
             align_corners: self.align_corners as u32,
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, 256),
+            workgroups: grid_1d(n, WG),
         }]
     }
 }
