@@ -1,5 +1,8 @@
 // Padding of NCHW f32 tensors along H and W (PyTorch F.pad modes). One invocation per output
-// element; linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid (see ops::grid_1d).
+// element; linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid (see ops::grid_1d).
+
+// Invocations per workgroup, set by the Rust side (ops::pad::WG).
+override WG_SIZE: u32;
 
 struct PadParams {
     n: u32,     // output elements
@@ -45,10 +48,10 @@ fn pad_src(i: i32, size: i32) -> i32 {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn pad_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= pd.n) {
         return;
     }

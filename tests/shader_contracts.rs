@@ -151,7 +151,6 @@ const PENDING: &[&str] = &[
     "filters",
     "morphology",
     "nconv",
-    "pad",
     "propagation",
 ];
 

@@ -310,6 +310,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         reduce::KERNELS,
         shape::KERNELS,
         upsample::KERNELS,
+        pad::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -3,13 +3,18 @@
 //! `F.pad` modes `constant`, `reflect`, `replicate` and `circular`. Negative amounts crop
 //! (constant mode only).
 
-use super::{grid_1d, nchw, numel, words, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "pad";
 const WGSL: &str = include_str!("../../shaders/pad.wgsl");
+/// Invocations per workgroup (the shader's `WG_SIZE`).
+const WG: u32 = 256;
 
 /// Where the padding amounts come from.
 #[derive(Clone, Copy, Debug)]
@@ -36,19 +41,29 @@ struct Pad {
     value: f32,
 }
 
-/// The WGSL `PadParams`.
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PadParams {
-    n: u32,
-    in_h: u32,
-    in_w: u32,
-    out_h: u32,
-    out_w: u32,
-    top: i32,
-    left: i32,
-    value: f32,
+uniform_struct! {
+    struct PadParams {
+        n: u32,
+        in_h: u32,
+        in_w: u32,
+        out_h: u32,
+        out_w: u32,
+        top: i32,
+        left: i32,
+        value: f32,
+    }
 }
+
+static PAD: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "pad_f32",
+    uniform: UniformDecl::of::<PadParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&PAD];
 
 /// `pad`: x [, like] → y, attributes `pads` [top, bottom, left, right] (absent with `like`;
 /// default all 0; negative crops, constant mode only), `mode` (`"constant"`, `"reflect"`,
@@ -101,7 +116,7 @@ pub fn build_pad(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         Mode::Replicate => 2,
         Mode::Circular => 3,
     };
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "pad_f32", &[("PAD_MODE", code as f64)])?;
+    let kernel = ctx.kernel(&PAD, &[("PAD_MODE", code as f64)])?;
     Ok(Box::new(Pad {
         kernel,
         pads,
@@ -185,11 +200,11 @@ impl Op for Pad {
             left: l as i32,
             value: self.value,
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: words(&params),
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, 256),
+            workgroups: grid_1d(n, WG),
         }]
     }
 }
