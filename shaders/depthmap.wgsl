@@ -1,7 +1,9 @@
 // Small depth-map ops: `invert_valid`, `select` and `column_fill_up` (see ops::depthmap).
-// Per-element kernels: linear index = (wid.y * num_workgroups.x + wid.x) * 256 + lid
-// (see ops::grid_1d). The column kernel runs one invocation per column (64 lanes per group),
-// index = plane * w + x.
+// Per-element kernels: linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid
+// (see ops::grid_1d). The column kernel runs one invocation per column, index = plane * w + x.
+
+// Invocations per workgroup, set by the Rust side per kernel (ops::depthmap::WG, WG_COLS).
+override WG_SIZE: u32;
 
 // ---- invert_valid: x > threshold -> max - x, else x -------------------------------------------
 struct InvertParams {
@@ -15,10 +17,10 @@ struct InvertParams {
 @group(0) @binding(1) var<storage, read> iv_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> iv_y: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn invert_valid_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= iv.n) {
         return;
     }
@@ -41,10 +43,10 @@ struct SelectParams {
 @group(0) @binding(4) var<storage, read> sp_mask: array<f32>;
 @group(0) @binding(5) var<storage, read_write> sp_out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn select_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= sp.n) {
         return;
     }
@@ -72,10 +74,10 @@ struct ColumnParams {
 @group(0) @binding(1) var<storage, read> cf_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> cf_y: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn column_fill_up_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 64u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= cf.columns) {
         return;
     }

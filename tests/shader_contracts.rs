@@ -145,14 +145,7 @@ fn mismatches(def: &KernelDef, sh: &Shader) -> Vec<String> {
 }
 
 /// Shader families whose kernels have no definitions yet.
-const PENDING: &[&str] = &[
-    "conv",
-    "depthmap",
-    "filters",
-    "morphology",
-    "nconv",
-    "propagation",
-];
+const PENDING: &[&str] = &["conv", "filters", "morphology", "nconv", "propagation"];
 
 #[test]
 fn every_kernel_matches_its_shader() {

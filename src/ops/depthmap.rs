@@ -3,15 +3,80 @@
 //! tensor holds, else `x`) and `column_fill_up` (per column, copy the top-most valid value to
 //! every pixel above it, or give the mask of the pixels at or below it).
 
-use super::{fbits, grid_1d, nchw, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "depthmap";
 const WGSL: &str = include_str!("../../shaders/depthmap.wgsl");
+/// Invocations per workgroup of the per-element kernels (the shader's `WG_SIZE`).
 const WG: u32 = 256;
+/// Invocations per workgroup of the per-column kernel.
 const WG_COLS: u32 = 64;
+
+uniform_struct! {
+    struct InvertParams {
+        n: u32,
+        threshold: f32,
+        max_value: f32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct SelectParams {
+        n: u32,
+        mode: u32,
+        threshold: f32,
+        use_mask: u32,
+    }
+}
+
+uniform_struct! {
+    struct ColumnParams {
+        columns: u32,
+        h: u32,
+        w: u32,
+        mode: u32,
+        threshold: f32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+    }
+}
+
+static INVERT_VALID: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "invert_valid_f32",
+    uniform: UniformDecl::of::<InvertParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static SELECT: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "select_f32",
+    uniform: UniformDecl::of::<SelectParams>(),
+    bindings: 6,
+    workgroup_size: WG,
+};
+
+static COLUMN_FILL_UP: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "column_fill_up_f32",
+    uniform: UniformDecl::of::<ColumnParams>(),
+    bindings: 3,
+    workgroup_size: WG_COLS,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&INVERT_VALID, &SELECT, &COLUMN_FILL_UP];
 
 fn finite(ctx: &BuildCtx, name: &str, v: f32) -> Result<f32> {
     if v.is_finite() {
@@ -39,7 +104,7 @@ pub fn build_invert_valid(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let max = finite(ctx, "max", attrs.f32("max", 100.0)?)?;
     attrs.finish("invert_valid")?;
     Ok(Box::new(InvertValid {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, "invert_valid_f32", &[])?,
+        kernel: ctx.kernel(&INVERT_VALID, &[])?,
         threshold,
         max,
     }))
@@ -54,9 +119,15 @@ impl Op for InvertValid {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let n = numel(&inputs[0]);
-        vec![Step::LegacyDispatch {
+        let params = InvertParams {
+            n: n as u32,
+            threshold: self.threshold,
+            max_value: self.max,
+            _pad: 0,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![n as u32, fbits(self.threshold), fbits(self.max), 0],
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, WG),
         }]
@@ -84,7 +155,7 @@ pub fn build_select(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let threshold = finite(ctx, "threshold", attrs.f32("threshold", 0.1)?)?;
     attrs.finish("select")?;
     Ok(Box::new(Select {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, "select_f32", &[])?,
+        kernel: ctx.kernel(&SELECT, &[])?,
         replace_valid: mode == "replace_valid",
         threshold,
         n_inputs: ctx.node.inputs.len(),
@@ -119,14 +190,15 @@ impl Op for Select {
         } else {
             Bind::Input(0)
         };
-        vec![Step::LegacyDispatch {
+        let params = SelectParams {
+            n: n as u32,
+            mode: self.replace_valid as u32,
+            threshold: self.threshold,
+            use_mask: (self.n_inputs == 4) as u32,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![
-                n as u32,
-                self.replace_valid as u32,
-                fbits(self.threshold),
-                (self.n_inputs == 4) as u32,
-            ],
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Input(1), cond, mask, Bind::Output(0)],
             workgroups: grid_1d(n, WG),
         }]
@@ -153,7 +225,7 @@ pub fn build_column_fill_up(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let mode = attrs.choice("mode", &["value", "mask"], "value")?;
     attrs.finish("column_fill_up")?;
     Ok(Box::new(ColumnFillUp {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, "column_fill_up_f32", &[])?,
+        kernel: ctx.kernel(&COLUMN_FILL_UP, &[])?,
         mask: mode == "mask",
         threshold,
     }))
@@ -170,18 +242,19 @@ impl Op for ColumnFillUp {
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
         let columns = n * c * w;
-        vec![Step::LegacyDispatch {
+        let params = ColumnParams {
+            columns: columns as u32,
+            h: h as u32,
+            w: w as u32,
+            mode: self.mask as u32,
+            threshold: self.threshold,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![
-                columns as u32,
-                h as u32,
-                w as u32,
-                self.mask as u32,
-                fbits(self.threshold),
-                0,
-                0,
-                0,
-            ],
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(columns, WG_COLS),
         }]

@@ -311,6 +311,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         shape::KERNELS,
         upsample::KERNELS,
         pad::KERNELS,
+        depthmap::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }
