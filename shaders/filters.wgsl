@@ -2,8 +2,11 @@
 // `gaussian_blur` (cv2.GaussianBlur with a separable kernel, border reflect-101) and
 // `bilateral_filter` (cv2.bilateralFilter, border reflect-101, exact exp for the range weight
 // where OpenCV interpolates a 4096-bin table).
-// One invocation per output element, on a row grid (ops::morphology::grid_rows): 64 pixels of one
-// row per workgroup, x = wid.x * 64 + lid, y = wid.y, plane = wid.z (= n * C + c).
+// One invocation per output element, on a row grid (ops::morphology::grid_rows): WG_SIZE pixels
+// of one row per workgroup, x = wid.x * WG_SIZE + lid, y = wid.y, plane = wid.z (= n * C + c).
+
+// Invocations per workgroup, set by the Rust side (ops::filters::WG).
+override WG_SIZE: u32;
 
 // OpenCV borderInterpolate for BORDER_REFLECT_101 (gfedcb|abcdefgh|gfedcba), any overshoot.
 fn reflect101(p: i32, n: i32) -> i32 {
@@ -50,11 +53,11 @@ fn clamp_col(x: u32, d: i32, w: u32) -> u32 {
     return u32(clamp(i32(x) + d, 0, i32(w) - 1));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn median_blur3_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let w = mb.w;
     let h = mb.h;
-    let x = wid.x * 64u + lid;
+    let x = wid.x * WG_SIZE + lid;
     let y = wid.y;
     if (x >= w) {
         return;
@@ -84,11 +87,11 @@ fn median_blur3_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoca
     mb_y[i] = v4;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn median_blur5_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let w = mb.w;
     let h = mb.h;
-    let x = wid.x * 64u + lid;
+    let x = wid.x * WG_SIZE + lid;
     let y = wid.y;
     if (x >= w) {
         return;
@@ -184,14 +187,14 @@ struct GaussParams {
 @group(0) @binding(2) var<storage, read> gb_k: array<f32>; // ky (2 rh + 1), then kx (2 rw + 1)
 @group(0) @binding(3) var<storage, read_write> gb_y: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn gaussian_blur_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    if (wid.x * 64u + lid >= gb.w) {
+    if (wid.x * WG_SIZE + lid >= gb.w) {
         return;
     }
     let w = i32(gb.w);
     let h = i32(gb.h);
-    let x = i32(wid.x * 64u + lid);
+    let x = i32(wid.x * WG_SIZE + lid);
     let y = i32(wid.y);
     let base = wid.z * gb.h * gb.w;
     let i = base + u32(y * w + x);
@@ -262,15 +265,15 @@ fn range_weight(img: u32, own: u32, pixel: u32, q: u32, plane: u32, centre: f32)
     return exp(dist * dist * bf.color_coeff);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn bilateral_filter_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    if (wid.x * 64u + lid >= bf.w) {
+    if (wid.x * WG_SIZE + lid >= bf.w) {
         return;
     }
     let w = i32(bf.w);
     let h = i32(bf.h);
     let plane = bf.h * bf.w;
-    let x = i32(wid.x * 64u + lid);
+    let x = i32(wid.x * WG_SIZE + lid);
     let y = i32(wid.y);
     let ch = wid.z % bf.c;
     let pixel = u32(y * w + x);

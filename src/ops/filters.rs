@@ -3,14 +3,91 @@
 //! (`cv2.GaussianBlur`, border reflect-101) and `bilateral_filter` (`cv2.bilateralFilter`,
 //! border reflect-101; the range distance is taken over all channels of a pixel).
 
+use super::kernel::uniform_struct;
 use super::morphology::{check_rows_grid, grid_rows};
-use super::{fbits, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::{numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "filters";
 const WGSL: &str = include_str!("../../shaders/filters.wgsl");
+/// Invocations per workgroup of every kernel: pixels of one row (the shader's `WG_SIZE`).
+const WG: u32 = 64;
+
+uniform_struct! {
+    struct MedianParams {
+        total: u32,
+        h: u32,
+        w: u32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct GaussParams {
+        total: u32,
+        h: u32,
+        w: u32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct BilateralParams {
+        total: u32,
+        c: u32,
+        h: u32,
+        w: u32,
+        color_coeff: f32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+    }
+}
+
+static MEDIAN_BLUR3: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "median_blur3_f32",
+    uniform: UniformDecl::of::<MedianParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static MEDIAN_BLUR5: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "median_blur5_f32",
+    uniform: UniformDecl::of::<MedianParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static GAUSSIAN_BLUR: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "gaussian_blur_f32",
+    uniform: UniformDecl::of::<GaussParams>(),
+    bindings: 4,
+    workgroup_size: WG,
+};
+
+static BILATERAL_FILTER: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "bilateral_filter_f32",
+    uniform: UniformDecl::of::<BilateralParams>(),
+    bindings: 4,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &MEDIAN_BLUR3,
+    &MEDIAN_BLUR5,
+    &GAUSSIAN_BLUR,
+    &BILATERAL_FILTER,
+];
 
 fn image_shape(inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
     check_rows_grid(&inputs[0])?;
@@ -31,9 +108,9 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let ksize = attrs.usize("ksize", 5)?;
     attrs.finish("median_blur")?;
-    let entry = match ksize {
-        3 => "median_blur3_f32",
-        5 => "median_blur5_f32",
+    let def = match ksize {
+        3 => &MEDIAN_BLUR3,
+        5 => &MEDIAN_BLUR5,
         _ => {
             return Err(ctx.err(format!(
                 "ksize must be 3 or 5 (the sizes OpenCV supports for float images), got {ksize}"
@@ -41,7 +118,7 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     };
     Ok(Box::new(Median {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, entry, &[])?,
+        kernel: ctx.kernel(def, &[])?,
         ksize,
     }))
 }
@@ -54,12 +131,17 @@ impl Op for Median {
         (numel(&inputs[0]) * if self.ksize == 3 { 48 } else { 226 }) as u64
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
-        let total = numel(&inputs[0]);
-        vec![Step::LegacyDispatch {
+        let params = MedianParams {
+            total: numel(&inputs[0]) as u32,
+            h: inputs[0][2] as u32,
+            w: inputs[0][3] as u32,
+            _pad: 0,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
+            uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_rows(&inputs[0]),
+            workgroups: grid_rows(&inputs[0], WG),
         }]
     }
 }
@@ -138,7 +220,7 @@ pub fn build_gaussian_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("GB_RW", (ksize[1] / 2) as f64),
     ];
     Ok(Box::new(Gaussian {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, "gaussian_blur_f32", &radii)?,
+        kernel: ctx.kernel(&GAUSSIAN_BLUR, &radii)?,
         weights: ctx.upload("weights", &w)?,
         ksize,
     }))
@@ -152,16 +234,21 @@ impl Op for Gaussian {
         (numel(&inputs[0]) * 2 * (self.ksize[0] * self.ksize[1] + self.ksize[0])) as u64
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
-        let total = numel(&inputs[0]);
-        vec![Step::LegacyDispatch {
+        let params = GaussParams {
+            total: numel(&inputs[0]) as u32,
+            h: inputs[0][2] as u32,
+            w: inputs[0][3] as u32,
+            _pad: 0,
+        };
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform: vec![total as u32, inputs[0][2] as u32, inputs[0][3] as u32, 0],
+            uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Param(self.weights.clone()),
                 Bind::Output(0),
             ],
-            workgroups: grid_rows(&inputs[0]),
+            workgroups: grid_rows(&inputs[0], WG),
         }]
     }
 }
@@ -221,10 +308,8 @@ pub fn build_bilateral_filter(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
     let color_coeff = (-0.5 / (sigma_color as f64 * sigma_color as f64)) as f32;
     let kernel = |multi: bool| {
-        ctx.legacy_kernel(
-            FAMILY,
-            WGSL,
-            "bilateral_filter_f32",
+        ctx.kernel(
+            &BILATERAL_FILTER,
             &[("BF_R", r as f64), ("BF_MULTI", multi as u8 as f64)],
         )
     };
@@ -246,29 +331,29 @@ impl Op for Bilateral {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let x = &inputs[0];
-        let total = numel(x);
-        vec![Step::LegacyDispatch {
+        let params = BilateralParams {
+            total: numel(x) as u32,
+            c: x[1] as u32,
+            h: x[2] as u32,
+            w: x[3] as u32,
+            color_coeff: self.color_coeff,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        };
+        vec![Step::Dispatch {
             kernel: if x[1] > 1 {
                 self.kernel_multi.clone()
             } else {
                 self.kernel.clone()
             },
-            uniform: vec![
-                total as u32,
-                x[1] as u32,
-                x[2] as u32,
-                x[3] as u32,
-                fbits(self.color_coeff),
-                0,
-                0,
-                0,
-            ],
+            uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Param(self.space.clone()),
                 Bind::Output(0),
             ],
-            workgroups: grid_rows(x),
+            workgroups: grid_rows(x, WG),
         }]
     }
 }

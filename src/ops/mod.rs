@@ -312,6 +312,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         upsample::KERNELS,
         pad::KERNELS,
         depthmap::KERNELS,
+        filters::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -36,11 +36,12 @@ pub(crate) fn check_rows_grid(s: &Shape) -> std::result::Result<[usize; 4], Stri
     Ok([n, c, h, w])
 }
 
-/// Workgroups for the row-grid kernels: 64 pixels of one row per group,
-/// `[ceil(W / 64), H, N·C]`; kernels read x = `wid.x * 64 + lid`, y = `wid.y`, plane = `wid.z`.
-pub(crate) fn grid_rows(s: &Shape) -> [u32; 3] {
+/// Workgroups for the row-grid kernels: `wg` (the kernel's workgroup size) pixels of one row per
+/// group, `[ceil(W / wg), H, N·C]`; kernels read x = `wid.x * WG_SIZE + lid`, y = `wid.y`,
+/// plane = `wid.z`.
+pub(crate) fn grid_rows(s: &Shape, wg: u32) -> [u32; 3] {
     [
-        s[3].div_ceil(64).max(1) as u32,
+        s[3].div_ceil(wg as usize).max(1) as u32,
         s[2].max(1) as u32,
         (s[0] * s[1]).max(1) as u32,
     ]
@@ -282,7 +283,7 @@ fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) ->
     for (k, s) in spans.iter().enumerate() {
         uniform[8 + 4 * k..8 + 4 * k + 3].copy_from_slice(&[s[0] as u32, s[1] as u32, s[2] as u32]);
     }
-    let [_, y, z] = grid_rows(x);
+    let [_, y, z] = grid_rows(x, WG_COLS);
     Step::LegacyDispatch {
         kernel: kernel.clone(),
         uniform,
@@ -326,7 +327,7 @@ impl Op for Morph {
                     Bind::Param(offsets.clone()),
                     Bind::Output(0),
                 ],
-                workgroups: grid_rows(x),
+                workgroups: grid_rows(x, WG_COLS),
             }],
             Plan::Spans { kernel, spans, rw } => vec![spans_step(kernel, spans, *rw, x)],
             Plan::Separable { rows, cols, rw, rh } => {
