@@ -1,9 +1,13 @@
 // Grey-scale dilation (maximum) and erosion (minimum) over a footprint, OpenCV semantics:
 // anchor at the centre, pixels outside the image ignored (a pixel whose footprint lies wholly
 // outside gets -inf for dilation, +inf for erosion).
-// Per-pixel kernels run on a row grid (ops::morphology::grid_rows): 64 pixels of one row per
-// workgroup, x = wid.x * 64 + lid, y = wid.y, plane = wid.z. The column kernel runs one invocation
-// per column: index = (wid.y * num_workgroups.x + wid.x) * 64 + lid (ops::grid_1d) = plane * w + x.
+// Per-pixel kernels run on a row grid (ops::morphology::grid_rows): WG_SIZE pixels of one row per
+// workgroup, x = wid.x * WG_SIZE + lid, y = wid.y, plane = wid.z. The column kernel runs one
+// invocation per column: index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid
+// (ops::grid_1d) = plane * w + x.
+
+// Invocations per workgroup, set by the Rust side (ops::morphology::WG).
+override WG_SIZE: u32;
 
 // true: dilate (max), false: erode (min).
 override MORPH_MAX: bool = true;
@@ -39,12 +43,12 @@ fn morph_op(a: f32, b: f32) -> f32 {
 @group(0) @binding(2) var<storage, read> md_offsets: array<vec2<i32>>;
 @group(0) @binding(3) var<storage, read_write> md_y: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn morph_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    if (wid.x * 64u + lid >= md.w) {
+    if (wid.x * WG_SIZE + lid >= md.w) {
         return;
     }
-    let x = i32(wid.x * 64u + lid);
+    let x = i32(wid.x * WG_SIZE + lid);
     let y = i32(wid.y);
     let base = wid.z * md.h * md.w;
     let i = base + u32(y) * md.w + u32(x);
@@ -93,11 +97,12 @@ struct SpanParams {
 @group(0) @binding(2) var<storage, read_write> ms_y: array<f32>;
 
 // Each invocation computes 4 consecutive pixels of a row (x0 .. x0 + 3), so a run of length L is
-// read once as L + 3 values shared by the 4 outputs instead of 4 L reads. Workgroups of 64
-// invocations cover 256 pixels: x0 = (wid.x * 64 + lid) * 4, y = wid.y, plane = wid.z.
-@compute @workgroup_size(64)
+// read once as L + 3 values shared by the 4 outputs instead of 4 L reads (ops::morphology::SPAN_PX).
+// Workgroups of WG_SIZE invocations cover 4 WG_SIZE pixels: x0 = (wid.x * WG_SIZE + lid) * 4,
+// y = wid.y, plane = wid.z.
+@compute @workgroup_size(WG_SIZE)
 fn morph_spans_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let x0 = i32((wid.x * 64u + lid) * 4u);
+    let x0 = i32((wid.x * WG_SIZE + lid) * 4u);
     let w = i32(ms.w);
     let h = i32(ms.h);
     if (x0 >= w) {
@@ -163,10 +168,10 @@ fn morph_spans_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
 @group(0) @binding(0) var<uniform> mc: MorphParams;
 @group(0) @binding(1) var<storage, read_write> mc_y: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn morph_cols_inplace_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 64u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= mc.total) {
         return;
     }

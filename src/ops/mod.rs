@@ -313,6 +313,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         pad::KERNELS,
         depthmap::KERNELS,
         filters::KERNELS,
+        morphology::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -10,7 +10,10 @@
 //! go through a kernel computing 4 pixels of a row per invocation from runs in its uniform; any
 //! other footprint through a direct kernel over the list of footprint offsets.
 
-use super::{grid_1d, nchw, numel, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::Result;
 use serde_json::Value;
@@ -18,9 +21,70 @@ use std::sync::Arc;
 
 const FAMILY: &str = "morphology";
 const WGSL: &str = include_str!("../../shaders/morphology.wgsl");
-const WG_COLS: u32 = 64;
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`): pixels of one row
+/// (direct), 4-pixel groups of one row (spans) or columns (column pass).
+const WG: u32 = 64;
+/// Pixels of a row each invocation of the span kernel computes (its register tile).
+const SPAN_PX: usize = 4;
 /// Most footprint rows the span kernel takes (its uniform array; shaders/morphology.wgsl).
 const MAX_SPANS: usize = 64;
+
+uniform_struct! {
+    struct MorphParams {
+        total: u32,
+        h: u32,
+        w: u32,
+        arg: u32,
+        rh: u32,
+        rw: u32,
+        _p0: u32,
+        _p1: u32,
+    }
+}
+
+uniform_struct! {
+    struct SpanParams {
+        total: u32,
+        h: u32,
+        w: u32,
+        rows: u32,
+        _rh: u32,
+        rw: u32,
+        _p0: u32,
+        _p1: u32,
+        /// (dy, dx0, dx1, 0): the row dy covers dx0..=dx1.
+        spans: [[i32; 4]; MAX_SPANS],
+    }
+}
+
+static MORPH_DIRECT: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "morph_direct_f32",
+    uniform: UniformDecl::of::<MorphParams>(),
+    bindings: 4,
+    workgroup_size: WG,
+};
+
+static MORPH_SPANS: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "morph_spans_f32",
+    uniform: UniformDecl::of::<SpanParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static MORPH_COLS_INPLACE: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "morph_cols_inplace_f32",
+    uniform: UniformDecl::of::<MorphParams>(),
+    bindings: 2,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&MORPH_DIRECT, &MORPH_SPANS, &MORPH_COLS_INPLACE];
 /// Largest footprint side accepted.
 const MAX_SIDE: usize = 255;
 
@@ -239,14 +303,14 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let taps = fp.cells.iter().filter(|&&c| c).count();
     let plan = if fp.is_full() && fp.kh > 1 && fp.kw > 1 {
         Plan::Separable {
-            rows: ctx.legacy_kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
-            cols: ctx.legacy_kernel(FAMILY, WGSL, "morph_cols_inplace_f32", &consts)?,
+            rows: ctx.kernel(&MORPH_SPANS, &consts)?,
+            cols: ctx.kernel(&MORPH_COLS_INPLACE, &consts)?,
             rw: fp.kw / 2,
             rh: fp.kh / 2,
         }
     } else if let Some(spans) = fp.row_spans().filter(|s| s.len() <= MAX_SPANS) {
         Plan::Spans {
-            kernel: ctx.legacy_kernel(FAMILY, WGSL, "morph_spans_f32", &consts)?,
+            kernel: ctx.kernel(&MORPH_SPANS, &consts)?,
             spans,
             rw: fp.kw / 2,
         }
@@ -257,7 +321,7 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             .flat_map(|&(dy, dx)| [f32::from_bits(dy as u32), f32::from_bits(dx as u32)])
             .collect();
         Plan::Direct {
-            kernel: ctx.legacy_kernel(FAMILY, WGSL, "morph_direct_f32", &consts)?,
+            kernel: ctx.kernel(&MORPH_DIRECT, &consts)?,
             offsets: ctx.upload("offsets", &flat)?,
             count: offs.len(),
             rh: fp.kh / 2,
@@ -267,28 +331,28 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     Ok(Box::new(Morph { plan, taps }))
 }
 
-/// A dispatch of the span kernel: 4 pixels per invocation, 256 per workgroup.
+/// A dispatch of the span kernel: `SPAN_PX` pixels per invocation, `SPAN_PX · WG` per workgroup.
 fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
-    let mut uniform = vec![
-        numel(x) as u32,
-        x[2] as u32,
-        x[3] as u32,
-        spans.len() as u32,
-        0,
-        rw as u32,
-        0,
-        0,
-    ];
-    uniform.resize(8 + 4 * MAX_SPANS, 0);
+    let mut params = SpanParams {
+        total: numel(x) as u32,
+        h: x[2] as u32,
+        w: x[3] as u32,
+        rows: spans.len() as u32,
+        _rh: 0,
+        rw: rw as u32,
+        _p0: 0,
+        _p1: 0,
+        spans: [[0; 4]; MAX_SPANS],
+    };
     for (k, s) in spans.iter().enumerate() {
-        uniform[8 + 4 * k..8 + 4 * k + 3].copy_from_slice(&[s[0] as u32, s[1] as u32, s[2] as u32]);
+        params.spans[k] = [s[0], s[1], s[2], 0];
     }
-    let [_, y, z] = grid_rows(x, WG_COLS);
-    Step::LegacyDispatch {
+    let [_, y, z] = grid_rows(x, WG);
+    Step::Dispatch {
         kernel: kernel.clone(),
-        uniform,
+        uniform: Uniform::of(&params),
         binds: vec![Bind::Input(0), Bind::Output(0)],
-        workgroups: [x[3].div_ceil(256).max(1) as u32, y, z],
+        workgroups: [x[3].div_ceil(SPAN_PX * WG as usize).max(1) as u32, y, z],
     }
 }
 
@@ -310,24 +374,24 @@ impl Op for Morph {
                 count,
                 rh,
                 rw,
-            } => vec![Step::LegacyDispatch {
+            } => vec![Step::Dispatch {
                 kernel: kernel.clone(),
-                uniform: vec![
-                    numel(x) as u32,
-                    h as u32,
-                    w as u32,
-                    *count as u32,
-                    *rh as u32,
-                    *rw as u32,
-                    0,
-                    0,
-                ],
+                uniform: Uniform::of(&MorphParams {
+                    total: numel(x) as u32,
+                    h: h as u32,
+                    w: w as u32,
+                    arg: *count as u32,
+                    rh: *rh as u32,
+                    rw: *rw as u32,
+                    _p0: 0,
+                    _p1: 0,
+                }),
                 binds: vec![
                     Bind::Input(0),
                     Bind::Param(offsets.clone()),
                     Bind::Output(0),
                 ],
-                workgroups: grid_rows(x, WG_COLS),
+                workgroups: grid_rows(x, WG),
             }],
             Plan::Spans { kernel, spans, rw } => vec![spans_step(kernel, spans, *rw, x)],
             Plan::Separable { rows, cols, rw, rh } => {
@@ -335,11 +399,20 @@ impl Op for Morph {
                 let columns = n * c * w;
                 vec![
                     spans_step(rows, &[[0, -r, r]], *rw, x),
-                    Step::LegacyDispatch {
+                    Step::Dispatch {
                         kernel: cols.clone(),
-                        uniform: vec![columns as u32, h as u32, w as u32, *rh as u32, 0, 0, 0, 0],
+                        uniform: Uniform::of(&MorphParams {
+                            total: columns as u32,
+                            h: h as u32,
+                            w: w as u32,
+                            arg: *rh as u32,
+                            rh: 0,
+                            rw: 0,
+                            _p0: 0,
+                            _p1: 0,
+                        }),
                         binds: vec![Bind::Output(0)],
-                        workgroups: grid_1d(columns, WG_COLS),
+                        workgroups: grid_1d(columns, WG),
                     },
                 ]
             }
