@@ -9,8 +9,8 @@
 // the driver unrolling loops (naga's loop bounding keeps lavapipe from it). With SW = DW = 1
 // (SLIDE) the input window slides along the row in registers: one new load per kernel column.
 //
-// Grid: x, y linear over (oy, xblock) as in ops::grid_1d with 64 lanes; z = n * otiles + tile
-// (uniform per workgroup, so weight loads are uniform too).
+// Grid: x, y linear over (oy, xblock) as in ops::grid_1d with WG_SIZE lanes; z = n * otiles +
+// tile (uniform per workgroup, so weight loads are uniform too).
 // Per accumulator the terms are added in the natural order (ci, ky, kx), in f32.
 
 struct NconvParams {
@@ -28,6 +28,8 @@ struct NconvParams {
     _pad1: u32,
 }
 
+// Invocations per workgroup, set by the Rust side (ops::nconv::WG).
+override WG_SIZE: u32;
 override KH: u32 = 3u;
 override KW: u32 = 3u;
 override SH: u32 = 1u;
@@ -136,10 +138,10 @@ fn store4(oc: u32, base: u32, ox0: u32, num: vec4<f32>, den: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG_SIZE)
 fn nconv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 64u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= nc.total) {
         return;
     }

@@ -314,6 +314,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         depthmap::KERNELS,
         filters::KERNELS,
         morphology::KERNELS,
+        nconv::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

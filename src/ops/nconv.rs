@@ -5,16 +5,48 @@
 //! Channel counts are tiny and images large, so the kernel tiles over pixels: each invocation
 //! computes a tile of output channels for several consecutive output pixels along W.
 
-use super::{fbits, grid_1d, nchw, window_out_2d, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    grid_1d, nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::{Error, Result};
 use std::sync::Arc;
 
 const FAMILY: &str = "nconv";
 const WGSL: &str = include_str!("../../shaders/nconv.wgsl");
+/// Invocations per workgroup (the shader's `WG_SIZE`).
 const WG: u32 = 64;
 /// Output channels per invocation at most (the shader's unrolled accumulators).
 const MAX_OT: usize = 4;
+
+uniform_struct! {
+    struct NconvParams {
+        c: u32,
+        h: u32,
+        w: u32,
+        ho: u32,
+        wo: u32,
+        xblocks: u32,
+        otiles: u32,
+        o: u32,
+        total: u32,
+        eps: f32,
+        _pad0: u32,
+        _pad1: u32,
+    }
+}
+
+static NCONV2D: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "nconv2d_f32",
+    uniform: UniformDecl::of::<NconvParams>(),
+    bindings: 8,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&NCONV2D];
 
 struct NConv2d {
     kernel: Arc<Kernel>,
@@ -140,7 +172,7 @@ pub fn build_nconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("WIDE", if wide { 1.0 } else { 0.0 }),
         ("SLIDE", if slide { 1.0 } else { 0.0 }),
     ];
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "nconv2d_f32", &constants)?;
+    let kernel = ctx.kernel(&NCONV2D, &constants)?;
     Ok(Box::new(NConv2d {
         kernel,
         o,
@@ -201,24 +233,24 @@ impl Op for NConv2d {
         if n == 0 || total == 0 {
             return Vec::new();
         }
-        let uniform = vec![
-            c as u32,
-            h as u32,
-            w as u32,
-            ho as u32,
-            wo as u32,
-            xblocks.max(1) as u32,
-            otiles as u32,
-            self.o as u32,
-            total as u32,
-            fbits(self.eps),
-            0,
-            0,
-        ];
+        let params = NconvParams {
+            c: c as u32,
+            h: h as u32,
+            w: w as u32,
+            ho: ho as u32,
+            wo: wo as u32,
+            xblocks: xblocks.max(1) as u32,
+            otiles: otiles as u32,
+            o: self.o as u32,
+            total: total as u32,
+            eps: self.eps,
+            _pad0: 0,
+            _pad1: 0,
+        };
         let [gx, gy, _] = grid_1d(total, WG);
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
-            uniform,
+            uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Input(1),
