@@ -69,7 +69,8 @@ override PT: u32 = 8u;
 override RT: u32 = 1u;
 // Fused epilogue: 0 none, 1 relu, 2 sigmoid, 3 softplus.
 override ACT: u32 = 0u;
-override WG: u32 = 64u;
+// Invocations per workgroup, set by the Rust side (ops::conv::WG).
+override WG_SIZE: u32;
 
 // Input columns one invocation reads in one input row, relative to its first one.
 override SPAN: u32 = (PT - 1u) * SW + (KW - 1u) * DW + 1u;
@@ -139,7 +140,7 @@ fn locate(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> Tile {
     var t: Tile;
     t.n = wid.z / cp.zsplit;
     let pg = (wid.z % cp.zsplit) * nwg.x + wid.x;
-    let tile = pg * WG + lid;
+    let tile = pg * WG_SIZE + lid;
     t.ok = tile < cp.ntiles;
     let tl = min(tile, cp.ntiles - 1u);
     t.oy = (tl / cp.xtiles) * RT;
@@ -349,7 +350,7 @@ fn store_tile(t: Tile, acc: ptr<function, Acc>) {
 
 // RT = 2, vec4 loads: for each input channel, the NR (<= 4) input rows of the two output rows,
 // each loaded once and applied to every (output row, kernel row) pair it belongs to.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WG_SIZE)
 fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
@@ -375,7 +376,7 @@ fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
 }
 
 // RT = 1, vec4 loads, a loop over the kernel rows.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WG_SIZE)
 fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
@@ -398,7 +399,7 @@ fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
 }
 
 // RT = 1, scalar loads (any W), a loop over the kernel rows.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WG_SIZE)
 fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);
@@ -422,7 +423,7 @@ fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
 
 // Any window (RT = 1): dynamic loops over kernel rows and columns, each tap loading its PT
 // input columns directly (tall or wide kernels, wide dilations).
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WG_SIZE)
 fn conv2d_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
     let t = locate(wid, nwg, lid);

@@ -27,7 +27,10 @@
 //! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
 //! 64->64 at 88x304 ~ 35 GFLOP/s (`conv2d_r2_f32`), against ~19 for the RT = 1 kernels.
 
-use super::{fbits, nchw, window_out_2d, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{
+    nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
@@ -36,7 +39,7 @@ use std::sync::Arc;
 const FAMILY: &str = "conv";
 const WGSL: &str = include_str!("../../shaders/conv.wgsl");
 
-/// Invocations per workgroup (the `WG` override).
+/// Invocations per workgroup (the shader's `WG_SIZE`).
 const WG: u32 = 64;
 /// Span elements an invocation holds in registers (`XS_MAX` in the shader).
 const XS_MAX: usize = 32;
@@ -46,6 +49,50 @@ const KW_MAX: usize = 7;
 const R2_ROWS: usize = 4;
 /// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
 const CHUNK_VEC4: usize = 4096;
+
+uniform_struct! {
+    struct ConvParams {
+        c: u32,
+        h: u32,
+        w: u32,
+        hout: u32,
+        wout: u32,
+        cg: u32,
+        og: u32,
+        o: u32,
+        tpg: u32,
+        xtiles: u32,
+        ntiles: u32,
+        zsplit: u32,
+        pad_h: i32,
+        pad_w: i32,
+        beta: f32,
+        threshold: f32,
+        ct0: u32,
+        ci0: u32,
+        cic: u32,
+        flags: u32,
+    }
+}
+
+/// The four kernels share their bindings: the uniform, x, a weight chunk, the bias, y.
+const fn conv_kernel(entry: &'static str) -> KernelDef {
+    KernelDef {
+        family: FAMILY,
+        wgsl: WGSL,
+        entry,
+        uniform: UniformDecl::of::<ConvParams>(),
+        bindings: 5,
+        workgroup_size: WG,
+    }
+}
+
+static CONV2D_R2: KernelDef = conv_kernel("conv2d_r2_f32");
+static CONV2D_X4: KernelDef = conv_kernel("conv2d_x4_f32");
+static CONV2D: KernelDef = conv_kernel("conv2d_f32");
+static CONV2D_DIRECT: KernelDef = conv_kernel("conv2d_direct_f32");
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&CONV2D_R2, &CONV2D_X4, &CONV2D, &CONV2D_DIRECT];
 
 /// One uniform buffer of weights: channel tiles `ct0 .. ct0 + tiles` (global over groups),
 /// input channels `ci0 .. ci0 + cic` of each tile's group.
@@ -205,25 +252,20 @@ pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             ("PT", pt as f64),
             ("RT", rt as f64),
             ("ACT", act as f64),
-            ("WG", WG as f64),
         ]
     };
-    let entry = if registers {
-        "conv2d_f32"
-    } else {
-        "conv2d_direct_f32"
-    };
+    let def = if registers { &CONV2D } else { &CONV2D_DIRECT };
     let kernel = Tiling {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, entry, &constants(0, 1))?,
+        kernel: ctx.kernel(def, &constants(0, 1))?,
         rt: 1,
     };
     let kernel_x4 = match (x4, r2) {
         (true, true) => Some(Tiling {
-            kernel: ctx.legacy_kernel(FAMILY, WGSL, "conv2d_r2_f32", &constants(padding[1], 2))?,
+            kernel: ctx.kernel(&CONV2D_R2, &constants(padding[1], 2))?,
             rt: 2,
         }),
         (true, false) => Some(Tiling {
-            kernel: ctx.legacy_kernel(FAMILY, WGSL, "conv2d_x4_f32", &constants(padding[1], 1))?,
+            kernel: ctx.kernel(&CONV2D_X4, &constants(padding[1], 1))?,
             rt: 1,
         }),
         _ => None,
@@ -363,31 +405,31 @@ impl Op for Conv2d {
             .iter()
             .map(|ch| {
                 let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.cg) << 1);
-                let uniform = vec![
-                    c as u32,
-                    h as u32,
-                    w as u32,
-                    ho as u32,
-                    wo as u32,
-                    self.cg as u32,
-                    og as u32,
-                    self.out_channels as u32,
-                    tpg as u32,
-                    xtiles as u32,
-                    ntiles as u32,
-                    zsplit as u32,
-                    self.padding[0] as u32,
-                    self.padding[1] as u32,
-                    fbits(self.beta),
-                    fbits(self.threshold),
-                    ch.ct0 as u32,
-                    ch.ci0 as u32,
-                    ch.cic as u32,
+                let params = ConvParams {
+                    c: c as u32,
+                    h: h as u32,
+                    w: w as u32,
+                    hout: ho as u32,
+                    wout: wo as u32,
+                    cg: self.cg as u32,
+                    og: og as u32,
+                    o: self.out_channels as u32,
+                    tpg: tpg as u32,
+                    xtiles: xtiles as u32,
+                    ntiles: ntiles as u32,
+                    zsplit: zsplit as u32,
+                    pad_h: self.padding[0] as i32,
+                    pad_w: self.padding[1] as i32,
+                    beta: self.beta,
+                    threshold: self.threshold,
+                    ct0: ch.ct0 as u32,
+                    ci0: ch.ci0 as u32,
+                    cic: ch.cic as u32,
                     flags,
-                ];
-                Step::LegacyDispatch {
+                };
+                Step::Dispatch {
                     kernel: tiling.kernel.clone(),
-                    uniform,
+                    uniform: Uniform::of(&params),
                     binds: vec![
                         Bind::Input(0),
                         Bind::Param(ch.buffer.clone()),

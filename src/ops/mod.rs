@@ -315,6 +315,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         filters::KERNELS,
         morphology::KERNELS,
         nconv::KERNELS,
+        conv::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }
