@@ -1,9 +1,12 @@
 // Spatial propagation: affinity normalisation, kernel_trans, CSPN (gather form, several kernels
 // with a fused softmax blend and sparse reset) and NLSPN (deformable 3x3 step, bilinear sampling
 // as torchvision deform_conv2d). One invocation per pixel; linear index
-// (wid.y * num_workgroups.x + wid.x) * 256 + lid (see ops::grid_1d).
+// (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid (see ops::grid_1d).
 //
 // Taps t = i*k + j (row-major), grid offset o_t = (i - r, j - r), r = (k - 1) / 2, centre c = (k*k - 1) / 2.
+
+// Invocations per workgroup, set by the Rust side (ops::propagation::WG).
+override WG_SIZE: u32;
 
 // ---- affinity_normalize ----------------------------------------------------------------------
 struct AffParams {
@@ -46,10 +49,10 @@ fn aff_conf_bilinear(nb: u32, iy: i32, ix: i32, fy: f32, fx: f32) -> f32 {
     return (1.0 - fy) * (1.0 - fx) * v00 + (1.0 - fy) * fx * v01 + fy * (1.0 - fx) * v10 + fy * fx * v11;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn affinity_normalize_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                           @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= ap.n) {
         return;
     }
@@ -128,10 +131,10 @@ struct KtParams {
 @group(0) @binding(1) var<storage, read> kt_g: array<f32>;
 @group(0) @binding(2) var<storage, read_write> kt_out: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn kernel_trans_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= kp.n) {
         return;
     }
@@ -205,10 +208,10 @@ fn cs_g(j: u32, idx: u32) -> f32 {
     return cs_g2[idx];
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn cspn_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
             @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= cp.n) {
         return;
     }
@@ -320,10 +323,10 @@ fn nl_at(nb: u32, y: i32, x: i32) -> f32 {
     return v;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn nlspn_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= np.n) {
         return;
     }
@@ -446,10 +449,10 @@ fn c4_step(j: u32, k: u32, b: u32, y: i32, xq: i32, h0: vec4<f32>) -> vec4<f32> 
     return acc;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn cspn4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= c4.n4) {
         return;
     }
@@ -552,10 +555,10 @@ fn n4_bilinear(nb: u32, iy: i32, ix: i32, fy: f32, fx: f32) -> f32 {
          + fy * (1.0 - fx) * n4_at(nb, iy + 1, ix) + fy * fx * n4_at(nb, iy + 1, ix + 1);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn nlspn4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= n4p.n4) {
         return;
     }
@@ -661,7 +664,7 @@ fn cf_kernel(j: u32) -> u32 {
     return K2;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn cspnf_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let plane = cf.h * cf.w;
     let tile = wid.x;
@@ -671,7 +674,7 @@ fn cspnf_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let area = RW * RH;
     let dil = i32(DIL);
     // load the estimates of the region
-    for (var u = lid; u < area; u += 256u) {
+    for (var u = lid; u < area; u += WG_SIZE) {
         let yy = ty0 + i32(u / RW);
         let xx = tx0 + i32(u % RW);
         let inside = yy >= 0 && xx >= 0 && yy < i32(cf.h) && xx < i32(cf.w);
@@ -689,12 +692,12 @@ fn cspnf_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         }
     }
     workgroupBarrier();
-    var tmp: array<f32, 48>;   // (area / 256 rounded up) * NK <= 48
+    var tmp: array<f32, 48>;   // (area / WG_SIZE rounded up) * NK <= 48 for WG_SIZE 256
     for (var f = 0u; f < cf.count; f++) {
         // pixels at least `margin` inside the region border are computed in this step
         let margin = (f + 1u) * RM * DIL;
         var slot = 0u;
-        for (var u = lid; u < area; u += 256u) {
+        for (var u = lid; u < area; u += WG_SIZE) {
             let ry = u / RW;
             let rx = u % RW;
             let yy = ty0 + i32(ry);
@@ -732,7 +735,7 @@ fn cspnf_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         }
         workgroupBarrier();
         slot = 0u;
-        for (var u = lid; u < area; u += 256u) {
+        for (var u = lid; u < area; u += WG_SIZE) {
             for (var j = 0u; j < NK; j++) {
                 cf_s[j * area + u] = tmp[slot * NK + j];
             }
@@ -741,7 +744,7 @@ fn cspnf_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         workgroupBarrier();
     }
     // write the tile
-    for (var u = lid; u < TW * TH; u += 256u) {
+    for (var u = lid; u < TW * TH; u += WG_SIZE) {
         let yy = ty0 + i32(HALO + u / TW);
         let xx = tx0 + i32(HALO + u % TW);
         if (yy >= i32(cf.h) || xx >= i32(cf.w)) {
@@ -795,10 +798,10 @@ fn kt4_at(base: u32, yy: i32, xx: i32) -> f32 {
     return kt4_g[base + u32(yy) * kp4.w + u32(xx)];
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn kernel_trans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= kp4.n) {
         return;
     }
@@ -827,10 +830,10 @@ fn kernel_trans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
 @group(0) @binding(1) var<storage, read> aff4_a: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> aff4_out: array<vec4<f32>>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG_SIZE)
 fn affinity_normalize4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                            @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.y * nwg.x + wid.x) * 256u + lid;
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= ap4.n) {
         return;
     }

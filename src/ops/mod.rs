@@ -316,6 +316,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         morphology::KERNELS,
         nconv::KERNELS,
         conv::KERNELS,
+        propagation::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -13,14 +13,148 @@
 //! one-pixel kernels (read when the model is loaded). All variants do the same operations in the
 //! same order: the fixtures give identical errors for each.
 
-use super::{fbits, grid_1d, nchw, Bind, BuildCtx, Op, Shape, Step};
+use super::kernel::uniform_struct;
+use super::{grid_1d, nchw, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
 use crate::device::Kernel;
 use crate::error::Result;
 use std::sync::Arc;
 
 const FAMILY: &str = "propagation";
 const WGSL: &str = include_str!("../../shaders/propagation.wgsl");
+/// Invocations per workgroup of every kernel (the shader's `WG_SIZE`).
 const WG: u32 = 256;
+
+uniform_struct! {
+    struct AffParams {
+        n: u32,
+        h: u32,
+        w: u32,
+        k: u32,
+        dil: u32,
+        gamma: f32,
+        cnst: f32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct KtParams {
+        n: u32,
+        h: u32,
+        w: u32,
+        k: u32,
+        dil: u32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
+    }
+}
+
+uniform_struct! {
+    struct CspnParams {
+        n: u32,
+        h: u32,
+        w: u32,
+        dil: u32,
+        first: u32,
+        last: u32,
+        src_off: u32,
+        dst_off: u32,
+    }
+}
+
+uniform_struct! {
+    struct Cspn4Params {
+        n4: u32,
+        h: u32,
+        w4: u32,
+        _p0: u32,
+        first: u32,
+        last: u32,
+        src_off: u32,
+        dst_off: u32,
+    }
+}
+
+uniform_struct! {
+    struct CspnFParams {
+        n: u32,
+        h: u32,
+        w: u32,
+        count: u32,
+        first: u32,
+        last: u32,
+        src_off: u32,
+        dst_off: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        _p0: u32,
+        _p1: u32,
+    }
+}
+
+uniform_struct! {
+    struct NlParams {
+        n: u32,
+        h: u32,
+        w: u32,
+        dil: u32,
+        k: u32,
+        first: u32,
+        last: u32,
+        _pad: u32,
+    }
+}
+
+uniform_struct! {
+    struct Nl4Params {
+        n4: u32,
+        h: u32,
+        w: u32,
+        dil: u32,
+        k: u32,
+        first: u32,
+        last: u32,
+        _pad: u32,
+    }
+}
+
+const fn kernel_def(entry: &'static str, uniform: UniformDecl, bindings: u32) -> KernelDef {
+    KernelDef {
+        family: FAMILY,
+        wgsl: WGSL,
+        entry,
+        uniform,
+        bindings,
+        workgroup_size: WG,
+    }
+}
+
+static AFFINITY_NORMALIZE: KernelDef =
+    kernel_def("affinity_normalize_f32", UniformDecl::of::<AffParams>(), 5);
+static AFFINITY_NORMALIZE4: KernelDef =
+    kernel_def("affinity_normalize4_f32", UniformDecl::of::<AffParams>(), 3);
+static KERNEL_TRANS: KernelDef = kernel_def("kernel_trans_f32", UniformDecl::of::<KtParams>(), 3);
+static KERNEL_TRANS4: KernelDef = kernel_def("kernel_trans4_f32", UniformDecl::of::<KtParams>(), 3);
+/// x, three guidance maps, blend, mask, sparse, scratch, y.
+static CSPN: KernelDef = kernel_def("cspn_f32", UniformDecl::of::<CspnParams>(), 10);
+static CSPN4: KernelDef = kernel_def("cspn4_f32", UniformDecl::of::<Cspn4Params>(), 10);
+static CSPNF: KernelDef = kernel_def("cspnf_f32", UniformDecl::of::<CspnFParams>(), 10);
+/// source, affinity, offset, sparse, destination.
+static NLSPN: KernelDef = kernel_def("nlspn_f32", UniformDecl::of::<NlParams>(), 6);
+static NLSPN4: KernelDef = kernel_def("nlspn4_f32", UniformDecl::of::<Nl4Params>(), 6);
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &AFFINITY_NORMALIZE,
+    &AFFINITY_NORMALIZE4,
+    &KERNEL_TRANS,
+    &KERNEL_TRANS4,
+    &CSPN,
+    &CSPN4,
+    &CSPNF,
+    &NLSPN,
+    &NLSPN4,
+];
 
 /// Benchmarking knob `DEPTHC_PROPAGATION_KERNEL`: `scalar` (one pixel per invocation everywhere),
 /// `fused` (several `cspn` iterations per dispatch), anything else / unset: the default kernels.
@@ -102,9 +236,9 @@ pub fn build_affinity_normalize(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("AFF_TANH", gamma.is_some() as u32 as f64),
         ("AFF_CONF", conf_code as f64),
     ];
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "affinity_normalize_f32", &consts)?;
+    let kernel = ctx.kernel(&AFFINITY_NORMALIZE, &consts)?;
     let kernel4 = if conf_code == 0 && kernel_choice() != "scalar" {
-        Some(ctx.legacy_kernel(FAMILY, WGSL, "affinity_normalize4_f32", &consts[..2])?)
+        Some(ctx.kernel(&AFFINITY_NORMALIZE4, &consts[..2])?)
     } else {
         None
     };
@@ -144,19 +278,19 @@ impl Op for AffinityNormalize {
         let [n, _, h, w] = nchw(&inputs[0], "").unwrap_or([0; 4]);
         let px = n * h * w;
         let uniform = |threads: usize| {
-            vec![
-                threads as u32,
-                h as u32,
-                w as u32,
-                self.k as u32,
-                self.dil as u32,
-                fbits(self.gamma),
-                fbits(self.cnst),
-                0,
-            ]
+            Uniform::of(&AffParams {
+                n: threads as u32,
+                h: h as u32,
+                w: w as u32,
+                k: self.k as u32,
+                dil: self.dil as u32,
+                gamma: self.gamma,
+                cnst: self.cnst,
+                _pad: 0,
+            })
         };
         if let Some(k4) = self.kernel4.as_ref().filter(|_| w % 4 == 0) {
-            return vec![Step::LegacyDispatch {
+            return vec![Step::Dispatch {
                 kernel: k4.clone(),
                 uniform: uniform(px / 4),
                 binds: vec![Bind::Input(0), Bind::Output(0)],
@@ -169,7 +303,7 @@ impl Op for AffinityNormalize {
             Bind::Input(if inputs.len() > 2 { 2 } else { 0 }),
             Bind::Output(0),
         ];
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel: self.kernel.clone(),
             uniform: uniform(px),
             binds,
@@ -203,10 +337,10 @@ pub fn build_kernel_trans(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let kernel4 = if kernel_choice() == "scalar" {
         None
     } else {
-        Some(ctx.legacy_kernel(FAMILY, WGSL, "kernel_trans4_f32", &[])?)
+        Some(ctx.kernel(&KERNEL_TRANS4, &[])?)
     };
     Ok(Box::new(KernelTrans {
-        kernel: ctx.legacy_kernel(FAMILY, WGSL, "kernel_trans_f32", &[])?,
+        kernel: ctx.kernel(&KERNEL_TRANS, &[])?,
         kernel4,
         k,
         dil,
@@ -232,18 +366,18 @@ impl Op for KernelTrans {
             Some(k4) => (k4.clone(), total / 4),
             None => (self.kernel.clone(), total),
         };
-        vec![Step::LegacyDispatch {
+        vec![Step::Dispatch {
             kernel,
-            uniform: vec![
-                threads as u32,
-                h as u32,
-                w as u32,
-                self.k as u32,
-                self.dil as u32,
-                0,
-                0,
-                0,
-            ],
+            uniform: Uniform::of(&KtParams {
+                n: threads as u32,
+                h: h as u32,
+                w: w as u32,
+                k: self.k as u32,
+                dil: self.dil as u32,
+                _p0: 0,
+                _p1: 0,
+                _p2: 0,
+            }),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(threads, WG),
         }]
@@ -312,12 +446,12 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("RESET", reset as u32 as f64),
         ("SOFTMAX", (blend == "softmax") as u32 as f64),
     ];
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "cspn_f32", &consts)?;
+    let kernel = ctx.kernel(&CSPN, &consts)?;
     let vec4_ok = kernels.iter().all(|k| k / 2 * dil <= 8) && kernel_choice() != "scalar";
     let kernel4 = if vec4_ok {
         let mut c = consts.to_vec();
         c.push(("DIL", dil as f64));
-        Some(ctx.legacy_kernel(FAMILY, WGSL, "cspn4_f32", &c)?)
+        Some(ctx.kernel(&CSPN4, &c)?)
     } else {
         None
     };
@@ -342,11 +476,7 @@ pub fn build_cspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
                     ("TH", th as f64),
                     ("RM", rm as f64),
                 ]);
-                Some((
-                    ctx.legacy_kernel(FAMILY, WGSL, "cspnf_f32", &c)?,
-                    fuse,
-                    [tw, th],
-                ))
+                Some((ctx.kernel(&CSPNF, &c)?, fuse, [tw, th]))
             }
             None => None,
         }
@@ -416,22 +546,22 @@ impl Op for Cspn {
             return (0..dispatches)
                 .map(|d| {
                     let count = (*fuse).min(t - d * fuse);
-                    Step::LegacyDispatch {
+                    Step::Dispatch {
                         kernel: kernel.clone(),
-                        uniform: vec![
-                            px as u32,
-                            h as u32,
-                            w as u32,
-                            count as u32,
-                            (d == 0) as u32,
-                            (d + 1 == dispatches) as u32,
-                            (((d + 1) % 2) * m) as u32,
-                            ((d % 2) * m) as u32,
-                            tiles_x as u32,
-                            tiles_y as u32,
-                            0,
-                            0,
-                        ],
+                        uniform: Uniform::of(&CspnFParams {
+                            n: px as u32,
+                            h: h as u32,
+                            w: w as u32,
+                            count: count as u32,
+                            first: (d == 0) as u32,
+                            last: (d + 1 == dispatches) as u32,
+                            src_off: (((d + 1) % 2) * m) as u32,
+                            dst_off: ((d % 2) * m) as u32,
+                            tiles_x: tiles_x as u32,
+                            tiles_y: tiles_y as u32,
+                            _p0: 0,
+                            _p1: 0,
+                        }),
                         binds: vec![
                             Bind::Input(0),
                             g(0),
@@ -453,30 +583,40 @@ impl Op for Cspn {
             .map(|it| {
                 let dst_off = (it % 2) * m;
                 let src_off = ((it + 1) % 2) * m;
-                let (kernel, threads, dims) = match vec4 {
+                let (first, last) = ((it == 0) as u32, (it + 1 == t) as u32);
+                let (kernel, threads, uniform) = match vec4 {
                     Some(k4) => (
                         k4.clone(),
                         px / 4,
-                        [px as u32 / 4, h as u32, w as u32 / 4, 0],
+                        Uniform::of(&Cspn4Params {
+                            n4: px as u32 / 4,
+                            h: h as u32,
+                            w4: w as u32 / 4,
+                            _p0: 0,
+                            first,
+                            last,
+                            src_off: src_off as u32,
+                            dst_off: dst_off as u32,
+                        }),
                     ),
                     None => (
                         self.kernel.clone(),
                         px,
-                        [px as u32, h as u32, w as u32, self.dil as u32],
+                        Uniform::of(&CspnParams {
+                            n: px as u32,
+                            h: h as u32,
+                            w: w as u32,
+                            dil: self.dil as u32,
+                            first,
+                            last,
+                            src_off: src_off as u32,
+                            dst_off: dst_off as u32,
+                        }),
                     ),
                 };
-                Step::LegacyDispatch {
+                Step::Dispatch {
                     kernel,
-                    uniform: vec![
-                        dims[0],
-                        dims[1],
-                        dims[2],
-                        dims[3],
-                        (it == 0) as u32,
-                        (it + 1 == t) as u32,
-                        src_off as u32,
-                        dst_off as u32,
-                    ],
+                    uniform,
                     binds: vec![
                         Bind::Input(0),
                         g(0),
@@ -527,11 +667,11 @@ pub fn build_nlspn(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
     let reset = ctx.node.inputs.len() == 4;
     let consts = [("NL_RESET", reset as u32 as f64)];
-    let kernel = ctx.legacy_kernel(FAMILY, WGSL, "nlspn_f32", &consts)?;
+    let kernel = ctx.kernel(&NLSPN, &consts)?;
     let kernel4 = if kernel_choice() == "scalar" {
         None
     } else {
-        Some(ctx.legacy_kernel(FAMILY, WGSL, "nlspn4_f32", &consts)?)
+        Some(ctx.kernel(&NLSPN4, &consts)?)
     };
     Ok(Box::new(Nlspn {
         kernel,
@@ -573,23 +713,42 @@ impl Op for Nlspn {
         } else {
             Bind::Input(0)
         };
-        let (kernel, threads) = match self.kernel4.as_ref().filter(|_| w % 4 == 0) {
+        let vec4 = self.kernel4.as_ref().filter(|_| w % 4 == 0);
+        let (kernel, threads) = match vec4 {
             Some(k4) => (k4.clone(), px / 4),
             None => (self.kernel.clone(), px),
         };
+        let uniform = |it: usize| {
+            let (first, last) = ((it == 0) as u32, (it + 1 == t) as u32);
+            let [n, h, w, dil, k] = [threads, h, w, self.dil, self.k].map(|v| v as u32);
+            if vec4.is_some() {
+                Uniform::of(&Nl4Params {
+                    n4: n,
+                    h,
+                    w,
+                    dil,
+                    k,
+                    first,
+                    last,
+                    _pad: 0,
+                })
+            } else {
+                Uniform::of(&NlParams {
+                    n,
+                    h,
+                    w,
+                    dil,
+                    k,
+                    first,
+                    last,
+                    _pad: 0,
+                })
+            }
+        };
         (0..t)
-            .map(|it| Step::LegacyDispatch {
+            .map(|it| Step::Dispatch {
                 kernel: kernel.clone(),
-                uniform: vec![
-                    threads as u32,
-                    h as u32,
-                    w as u32,
-                    self.dil as u32,
-                    self.k as u32,
-                    (it == 0) as u32,
-                    (it + 1 == t) as u32,
-                    0,
-                ],
+                uniform: uniform(it),
                 binds: vec![
                     if it == 0 { Bind::Input(0) } else { dst(it - 1) },
                     Bind::Input(1),
