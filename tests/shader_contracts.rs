@@ -144,9 +144,6 @@ fn mismatches(def: &KernelDef, sh: &Shader) -> Vec<String> {
     errs
 }
 
-/// Shader families whose kernels have no definitions yet.
-const PENDING: &[&str] = &["conv", "filters", "morphology", "nconv", "propagation"];
-
 #[test]
 fn every_kernel_matches_its_shader() {
     let defs = kernels();
@@ -177,9 +174,6 @@ fn every_kernel_matches_its_shader() {
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default();
-        if PENDING.contains(&family.as_str()) {
-            continue;
-        }
         let src = std::fs::read_to_string(&path).expect("read shader");
         let sh = load(&family, &src);
         for ep in &sh.module.entry_points {

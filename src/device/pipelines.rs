@@ -12,7 +12,7 @@ pub struct Kernel {
     pub label: String,
     pub pipeline: wgpu::ComputePipeline,
     pub layout: wgpu::BindGroupLayout,
-    pub def: Option<&'static KernelDef>,
+    pub def: &'static KernelDef,
 }
 
 type Key = (&'static str, &'static str, Vec<(String, u64)>);
@@ -24,17 +24,15 @@ pub struct PipelineCache {
 }
 
 impl PipelineCache {
-    /// The kernel for `entry` of shader `family` (source `wgsl`) with the given override
+    /// The kernel `def` (entry point `def.entry` of shader `def.family`) with the given override
     /// constants, compiled once per distinct key. Validation errors are returned, not panicked.
     pub fn get(
         &self,
         ctx: &super::Context,
-        family: &'static str,
-        wgsl: &'static str,
-        entry: &'static str,
+        def: &'static KernelDef,
         constants: &[(&str, f64)],
-        def: Option<&'static KernelDef>,
     ) -> Result<Arc<Kernel>> {
+        let (family, wgsl, entry) = (def.family, def.wgsl, def.entry);
         let key: Key = (
             family,
             entry,

@@ -42,9 +42,7 @@ fn check_contract(
     uniform: &crate::ops::Uniform,
     binds: usize,
 ) -> Result<()> {
-    let Some(def) = kernel.def else {
-        return Ok(());
-    };
+    let def = kernel.def;
     if uniform.name() != def.uniform.name || uniform.bytes().len() != def.uniform.size {
         return Err(Error::Gpu(format!(
             "node '{node}': {}/{} takes uniform {} ({} bytes), the op gave {} ({} bytes)",
@@ -199,7 +197,6 @@ impl<'m> Session<'m> {
         for (_, step) in &encoded {
             let bytes: &[u8] = match step {
                 Step::Dispatch { uniform, .. } => uniform.bytes(),
-                Step::LegacyDispatch { uniform, .. } => bytemuck::cast_slice(uniform),
                 Step::Copy { .. } => continue,
             };
             if bytes.is_empty() {
@@ -238,12 +235,6 @@ impl<'m> Session<'m> {
             let name = &model.nodes[node].name;
             match step {
                 Step::Dispatch {
-                    kernel,
-                    binds,
-                    workgroups,
-                    ..
-                }
-                | Step::LegacyDispatch {
                     kernel,
                     binds,
                     workgroups,

@@ -52,13 +52,6 @@ pub enum Step {
         binds: Vec<Bind>,
         workgroups: [u32; 3],
     },
-    /// A dispatch with positional uniform words (families not converted yet).
-    LegacyDispatch {
-        kernel: Arc<Kernel>,
-        uniform: Vec<u32>,
-        binds: Vec<Bind>,
-        workgroups: [u32; 3],
-    },
     /// A buffer-to-buffer copy, in bytes. `src` may be a parameter; `dst` is a tensor.
     Copy {
         src: Bind,
@@ -191,22 +184,7 @@ impl<'a> BuildCtx<'a> {
         }
         let mut all: Vec<(&str, f64)> = constants.to_vec();
         all.push((WG_SIZE, def.workgroup_size as f64));
-        self.gpu
-            .pipelines
-            .get(self.gpu, def.family, def.wgsl, def.entry, &all, Some(def))
-    }
-
-    /// A kernel without a contract (families not converted yet).
-    pub fn legacy_kernel(
-        &self,
-        family: &'static str,
-        wgsl: &'static str,
-        entry: &'static str,
-        constants: &[(&str, f64)],
-    ) -> Result<Arc<Kernel>> {
-        self.gpu
-            .pipelines
-            .get(self.gpu, family, wgsl, entry, constants, None)
+        self.gpu.pipelines.get(self.gpu, def, &all)
     }
 }
 
@@ -374,14 +352,4 @@ pub fn window_out_2d(
     let wo = window_out(hw[1], k[1], stride[1], padding[1], dilation[1])
         .map_err(|e| format!("along W: {e}"))?;
     Ok([ho, wo])
-}
-
-/// A `#[repr(C)]` struct as positional words (families not converted yet).
-pub fn words<T: bytemuck::Pod>(params: &T) -> Vec<u32> {
-    bytemuck::pod_collect_to_vec(bytemuck::bytes_of(params))
-}
-
-/// f32 as a uniform word.
-pub fn fbits(v: f32) -> u32 {
-    v.to_bits()
 }
