@@ -21,10 +21,7 @@ struct PoolParams {
     ph: u32,    // max_pool2d, avg_pool2d; conf_max_pool2d has no padding
     pw: u32,
     scale: f32, // conf_max_pool2d: c' = max * scale
-    dh: u32,    // max_pool2d dilation
-    dw: u32,
     count_include_pad: u32, // avg_pool2d: divide by the window clipped to the padded input
-    _pad: u32,
 }
 
 fn neg_inf() -> f32 {
@@ -73,18 +70,22 @@ fn conf_max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
 }
 
 // ---- max_pool2d with −∞ padding and dilation ------------------------------------------------
+// Dilation is specialised (1 for most networks, so the loops are the plain unit-stride ones).
+override MP_DH: u32 = 1u;
+override MP_DW: u32 = 1u;
+
 @group(0) @binding(0) var<uniform> mp: PoolParams;
 @group(0) @binding(1) var<storage, read> mp_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> mp_y: array<f32>;
 
 // First tap of a dilated window starting at `start` (padded coordinates) that is not before
 // the image, as PyTorch's `while (ih0 < 0) ih0 += dilation`.
-fn first_tap(start: i32, dilation: u32) -> i32 {
+fn first_tap(start: i32, dilation: u32) -> u32 {
     if (start >= 0) {
-        return start;
+        return u32(start);
     }
     let d = i32(dilation);
-    return start + ((-start + d - 1) / d) * d;
+    return u32(start + ((-start + d - 1) / d) * d);
 }
 
 @compute @workgroup_size(WG_SIZE)
@@ -101,16 +102,16 @@ fn max_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
     // wins; a window with no tap in the image gives −∞, as PyTorch).
     let y0 = i32(oy * mp.sh) - i32(mp.ph);
     let x0 = i32(ox * mp.sw) - i32(mp.pw);
-    let ye = min(y0 + i32((mp.kh - 1u) * mp.dh + 1u), i32(mp.h));
-    let xe = min(x0 + i32((mp.kw - 1u) * mp.dw + 1u), i32(mp.w));
-    let ys = first_tap(y0, mp.dh);
-    let xs = first_tap(x0, mp.dw);
+    let ys = first_tap(y0, MP_DH);
+    let xs = first_tap(x0, MP_DW);
+    let ye = u32(max(min(y0 + i32((mp.kh - 1u) * MP_DH + 1u), i32(mp.h)), 0));
+    let xe = u32(max(min(x0 + i32((mp.kw - 1u) * MP_DW + 1u), i32(mp.w)), 0));
     let base = plane * mp.h * mp.w;
     var m = neg_inf();
-    for (var y = ys; y < ye; y += i32(mp.dh)) {
-        let row = base + u32(y) * mp.w;
-        for (var x = xs; x < xe; x += i32(mp.dw)) {
-            let v = mp_x[row + u32(x)];
+    for (var y = ys; y < ye; y += MP_DH) {
+        let row = base + y * mp.w;
+        for (var x = xs; x < xe; x += MP_DW) {
+            let v = mp_x[row + x];
             if (v > m || is_nan(v)) {
                 m = v;
             }

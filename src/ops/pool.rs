@@ -31,10 +31,7 @@ uniform_struct! {
         ph: u32,
         pw: u32,
         scale: f32,
-        dh: u32,
-        dw: u32,
         count_include_pad: u32,
-        _pad: u32,
     }
 }
 
@@ -173,10 +170,7 @@ impl Window {
             ph: self.padding[0] as u32,
             pw: self.padding[1] as u32,
             scale,
-            dh: self.dilation[0] as u32,
-            dw: self.dilation[1] as u32,
             count_include_pad: count_include_pad as u32,
-            _pad: 0,
         }
     }
 }
@@ -271,7 +265,11 @@ pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let attrs = ctx.attrs();
     let win = Window::parse(ctx, &attrs, true, true)?;
     attrs.finish("max_pool2d")?;
-    let kernel = ctx.kernel(&MAX_POOL2D, &[])?;
+    let dilation = [
+        ("MP_DH", win.dilation[0] as f64),
+        ("MP_DW", win.dilation[1] as f64),
+    ];
+    let kernel = ctx.kernel(&MAX_POOL2D, &dilation)?;
     Ok(Box::new(Pool {
         kernel,
         win,
