@@ -2,14 +2,17 @@
 //! same shader entry point with the same `override` constants.
 
 use crate::error::Result;
+use crate::ops::KernelDef;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-/// A compiled compute pipeline and the layout of its bind group 0.
+/// A compiled compute pipeline, the layout of its bind group 0 and the contract it was built
+/// from (uniform struct, binding count, workgroup size).
 pub struct Kernel {
     pub label: String,
     pub pipeline: wgpu::ComputePipeline,
     pub layout: wgpu::BindGroupLayout,
+    pub def: &'static KernelDef,
 }
 
 type Key = (&'static str, &'static str, Vec<(String, u64)>);
@@ -21,16 +24,15 @@ pub struct PipelineCache {
 }
 
 impl PipelineCache {
-    /// The kernel for `entry` of shader `family` (source `wgsl`) with the given override
+    /// The kernel `def` (entry point `def.entry` of shader `def.family`) with the given override
     /// constants, compiled once per distinct key. Validation errors are returned, not panicked.
     pub fn get(
         &self,
         ctx: &super::Context,
-        family: &'static str,
-        wgsl: &'static str,
-        entry: &'static str,
+        def: &'static KernelDef,
         constants: &[(&str, f64)],
     ) -> Result<Arc<Kernel>> {
+        let (family, wgsl, entry) = (def.family, def.wgsl, def.entry);
         let key: Key = (
             family,
             entry,
@@ -96,6 +98,7 @@ impl PipelineCache {
             label,
             pipeline,
             layout,
+            def,
         });
         kernels.insert(key, kernel.clone());
         Ok(kernel)
