@@ -99,6 +99,11 @@ def lower(ctx, node, env):
                 r = target(*cargs, **ckw)
         except Exception as e:
             raise ctx.fail(f"could not evaluate at export time: {e}") from None
+        if isinstance(r, torch.Tensor) and any(getattr(v, "deps", None) for v in _flat((args, kwargs))):
+            # a tensor made from parameters and a graph tensor's size would bake the example's size
+            raise ctx.fail("computes a tensor from parameters and the size of a graph tensor; "
+                           "it would be evaluated once at export time at the example's size "
+                           "(make its input a graph tensor, e.g. add a zero computed from one)")
         return _wrap(r)
     dtype = _meta_dtype(node)
     if dtype is not None and dtype not in (torch.float32, torch.bool):

@@ -132,6 +132,16 @@ class Plain(nn.Module):
         return torch.relu(self.conv(x))
 
 
+class BakedGridNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.corners = nn.Parameter(torch.zeros(1, 1, 2, 2), requires_grad=False)
+
+    def forward(self, x):
+        grid = F.interpolate(self.corners, size=x.shape[2:], mode="bilinear", align_corners=True)  # MARK-baked
+        return x + grid
+
+
 class ErrorTests(unittest.TestCase):
     def export_error(self, module, inputs=None):
         with tempfile.TemporaryDirectory() as d:
@@ -181,6 +191,11 @@ class ErrorTests(unittest.TestCase):
     def test_iteration_over_a_tensor_names_the_line(self):
         msg = self.export_error(LoopNet())
         self.assertIn(f"{THIS}:{line_of('MARK-loop')}", msg)
+
+    def test_constant_resampled_to_a_graph_size_is_refused(self):
+        msg = self.export_error(BakedGridNet())
+        self.assertIn("size of a graph tensor", msg)
+        self.assertIn(f"{THIS}:{line_of('MARK-baked')}", msg)
 
     def test_wrong_example_names(self):
         msg = self.export_error(Plain(), {"sparse_depth": torch.rand(1, 1, 8, 9)})
