@@ -1,0 +1,240 @@
+//! EIR-Net (issue 9, `weights-format/reference/eirnet.py`): every configuration exported by the
+//! generic exporter matches the float64 PyTorch module; the model initialised from the official
+//! NCNN-conf KITTI L1 checkpoint carries its tensors bit for bit and completes a KITTI frame.
+//! The per-op parity of the re-aggregation is in `tests/fixtures/reaggregation__*` (every fixture
+//! runs in `tests/fixtures.rs`; made by `weights-format/eirnet.py --op-fixtures tests/fixtures`).
+
+mod common;
+
+use depthc::inputs::Placement;
+use depthc::io::crop::{crop, pad_bottom_right, Crop, Window};
+use depthc::testing::{gpu, rel_l2, with_timeout};
+use depthc::{Model, Session, Tensor};
+use std::path::{Path, PathBuf};
+
+/// The configurations of `reference.eirnet.CONFIGS`.
+const CONFIGS: [&str; 8] = [
+    "final",
+    "reagg_none",
+    "reagg_as",
+    "reagg_tc",
+    "dpf_none",
+    "dpf1",
+    "no_folding",
+    "baseline",
+];
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let dir = common::repo()
+        .join("target/tmp")
+        .join(format!("{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create the test folder");
+    dir
+}
+
+/// Runs a whole-network fixture the way `depthc complete` / `run` do: the input zero-padded at the
+/// bottom/right to the model's `spatial_multiple`, the outputs cropped back; compares every
+/// expected output. Returns the failures and the worst relative L2 error per output name.
+fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<String>, Vec<String>) {
+    let name = path.file_stem().unwrap().to_string_lossy().to_string();
+    let tol = common::fixture_tolerance(path);
+    let inputs = common::tensors_with_prefix(path, "fixture.input.");
+    let expected = common::tensors_with_prefix(path, "fixture.expected.");
+    let mut failures = Vec::new();
+    let mut report = Vec::new();
+    let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
+        let model = Model::load(ctx, path)?;
+        assert_eq!(model.spatial_multiple(), Some(8), "{name}: spatial_multiple");
+        let (_, x) = &inputs[0];
+        let (h, w) = (x.shape[2], x.shape[3]);
+        let p = Placement::new(h, w, Crop::None, model.spatial_multiple())?;
+        let padded = pad_bottom_right(x.clone(), p.padded.0, p.padded.1, 0.0)?;
+        let named = [("sparse_depth", &padded)];
+        let mut session = Session::for_inputs(&model, &named)?;
+        let outs = session.run(&named)?;
+        outs.into_iter()
+            .map(|(n, t)| Ok((n, crop(t, &Window::full(h, w))?)))
+            .collect()
+    })();
+    match result {
+        Err(e) => failures.push(format!("{name}: {e}")),
+        Ok(outputs) => {
+            for (out_name, want) in &expected {
+                let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
+                    failures.push(format!("{name}: output '{out_name}' missing"));
+                    continue;
+                };
+                if got.shape != want.shape {
+                    failures.push(format!(
+                        "{name}/{out_name}: shape {:?}, expected {:?}",
+                        got.shape, want.shape
+                    ));
+                    continue;
+                }
+                let e = rel_l2(&got.data, &want.data);
+                report.push(format!("{name}/{out_name}: rel L2 {e:.2e}"));
+                if !(e <= tol) || !got.data.iter().all(|v| v.is_finite()) {
+                    failures.push(format!("{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e}"));
+                }
+            }
+            for needed in ["depth", "confidence"] {
+                if !expected.iter().any(|(n, _)| n == needed) {
+                    failures.push(format!("{name}: no expected '{needed}'"));
+                }
+            }
+        }
+    }
+    (failures, report)
+}
+
+fn variants_match(sizes: &str, batch: usize, timeout_s: u64) {
+    let dir = tmp_dir(&format!("eirnet_{}", sizes.replace(',', "_")));
+    let log = common::python(&[
+        "weights-format/eirnet.py",
+        "--fixtures",
+        &dir.to_string_lossy(),
+        "--sizes",
+        sizes,
+        "--batch",
+        &batch.to_string(),
+    ]);
+    eprintln!("{log}");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("eirnet.py wrote its folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    files.sort();
+    let n_sizes = sizes.split(',').count();
+    assert_eq!(files.len(), CONFIGS.len() * n_sizes, "{files:?}");
+    for c in CONFIGS {
+        for s in sizes.split(',') {
+            let f = dir.join(format!("eirnet__{c}__{s}.safetensors"));
+            assert!(f.exists(), "{} missing", f.display());
+        }
+    }
+    let (failures, report) = with_timeout(timeout_s, move || {
+        let ctx = gpu();
+        let mut failures = Vec::new();
+        let mut report = Vec::new();
+        for p in &files {
+            let (f, r) = check_padded(&ctx, p);
+            failures.extend(f);
+            report.extend(r);
+        }
+        (failures, report)
+    });
+    eprintln!("{}", report.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} outputs differ from PyTorch (files kept in {}):\n{}",
+        failures.len(),
+        dir.display(),
+        failures.join("\n")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// All 8 configurations, batch 2, at 40×56 (multiples of 8) and 37×53 (padded to 40×56 by the
+/// input layer, outputs cropped back), against the float64 module: rel L2 ≤ 1e-5.
+#[test]
+fn eirnet_variants_match_pytorch() {
+    variants_match("40x56,37x53", 2, 900);
+}
+
+/// The same at the KITTI size, batch 1:
+/// `cargo test --test eirnet -- --ignored eirnet_variants_match_pytorch_full_size --nocapture`
+#[test]
+#[ignore = "352x1216, every configuration: several minutes of float64 PyTorch on the CPU"]
+fn eirnet_variants_match_pytorch_full_size() {
+    variants_match("352x1216", 1, 3600);
+}
+
+/// `eirnet.py --init-from` the official NCNN-conf KITTI L1 state dict: every tensor the EIR-Net
+/// shares with NCNN-conf by name and shape (the whole confidence UNet, nconv2..7) is bit-identical
+/// to the one in the NCNN-conf model converted by `convert.py`; the file loads and completes K1
+/// through `depthc complete --crop kitti`.
+#[test]
+fn eirnet_init_from_ncnn_conf_is_bit_identical_and_completes_k1() {
+    let ncnn = common::converted_model("ncnn_conf_l1_kitti.state_dict.safetensors");
+    let dir = tmp_dir("eirnet_init");
+    let model = dir.join("eirnet_final_init_ncnn_conf_l1_kitti.safetensors");
+    let ckpt = common::shared().join("weights/official/ncnn_conf_l1_kitti.state_dict.safetensors");
+    let log = common::python(&[
+        "weights-format/eirnet.py",
+        "-o",
+        &model.to_string_lossy(),
+        "--config",
+        "final",
+        "--init-from",
+        &ckpt.to_string_lossy(),
+    ]);
+    eprintln!("{log}");
+    let theirs = depthc::io::tensors::read_safetensors(&ncnn).expect("converted NCNN-conf");
+    let ours = depthc::io::tensors::read_safetensors(&model).expect("EIR-Net file");
+    let mut same = Vec::new();
+    for (name, t) in &theirs {
+        let Some((_, o)) = ours.iter().find(|(n, _)| n == name) else {
+            continue;
+        };
+        if o.shape != t.shape {
+            continue;
+        }
+        let bits_equal = o
+            .data
+            .iter()
+            .zip(&t.data)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(bits_equal, "{name}: not bit-identical to the converted NCNN-conf");
+        same.push(name.clone());
+    }
+    eprintln!("{} tensors bit-identical: {same:?}", same.len());
+    let unet = theirs
+        .iter()
+        .filter(|(n, _)| n.starts_with("conf_estimator."))
+        .count();
+    assert!(unet >= 40, "the converted NCNN-conf has {unet} UNet tensors");
+    for (name, _) in theirs.iter().filter(|(n, _)| n.starts_with("conf_estimator.")) {
+        assert!(same.contains(name), "{name} was not initialised");
+    }
+    for i in 2..=7 {
+        for role in ["weight", "bias"] {
+            let name = format!("nconv.nconv{i}.{role}");
+            assert!(same.contains(&name), "{name} was not initialised");
+        }
+    }
+    // nconv1 is 2 -> 2 with re-aggregation (NCNN-conf: 1 -> 2): its weight is not shared
+    assert!(!same.contains(&"nconv.nconv1.weight".to_string()));
+
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    std::fs::copy(
+        common::shared().join("data/kitti/velodyne_raw/K1.png"),
+        frames.join("K1.png"),
+    )
+    .expect("copy K1.png");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_depthc"))
+        .arg("complete")
+        .arg(&frames)
+        .arg("-o")
+        .arg(dir.join("out"))
+        .arg("--model")
+        .arg(&model)
+        .args(["--crop", "kitti"])
+        .output()
+        .expect("run depthc complete");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "depthc complete failed:\n{text}");
+    let png = image::open(dir.join("out/K1.png"))
+        .expect("completed K1.png")
+        .into_luma16();
+    assert_eq!((png.width(), png.height()), (1216, 352), "{text}");
+    let valid = png.pixels().filter(|p| p[0] > 0).count();
+    eprintln!("{text}\nK1 completed: {valid} of {} pixels > 0", 352 * 1216);
+    assert!(valid > 352 * 1216 / 2, "only {valid} pixels completed");
+    let _ = std::fs::remove_dir_all(&dir);
+}
