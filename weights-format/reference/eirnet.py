@@ -239,6 +239,10 @@ def random_init(net, seed=0):
             elif name.startswith("nconv.dpf") and name.endswith("bias"):
                 p.copy_(torch.rand(p.shape, generator=g) * 0.2 - 0.1)
             elif name.startswith("reagg.") or name.startswith("nconv.fold."):
-                fan_in = p[0].numel() if p.dim() > 1 else 1
-                p.copy_(torch.randn(p.shape, generator=g) * (1.0 / fan_in) ** 0.5)
+                # affinities: Σ|ω| on both sides of 1 (AS* differs from AS where it is below)
+                gain = 0.3 if name.startswith("reagg.") else 1.0
+                if p.dim() > 1:
+                    p.copy_(torch.randn(p.shape, generator=g) * gain / p[0].numel() ** 0.5)
+                else:
+                    p.copy_(torch.randn(p.shape, generator=g) * 0.05 * gain)
     return net
