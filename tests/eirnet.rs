@@ -88,17 +88,22 @@ fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<Stri
     (failures, report)
 }
 
-fn variants_match(sizes: &str, batch: usize, timeout_s: u64) {
+/// `extra`: more `eirnet.py --fixtures` arguments.
+fn variants_match(sizes: &str, batch: usize, extra: &[&str], timeout_s: u64) {
     let dir = tmp_dir(&format!("eirnet_{}", sizes.replace(',', "_")));
-    let log = common::python(&[
+    let dir_s = dir.to_string_lossy().to_string();
+    let batch_s = batch.to_string();
+    let mut args = vec![
         "weights-format/eirnet.py",
         "--fixtures",
-        &dir.to_string_lossy(),
+        &dir_s,
         "--sizes",
         sizes,
         "--batch",
-        &batch.to_string(),
-    ]);
+        &batch_s,
+    ];
+    args.extend_from_slice(extra);
+    let log = common::python(&args);
     eprintln!("{log}");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .expect("eirnet.py wrote its folder")
@@ -139,15 +144,22 @@ fn variants_match(sizes: &str, batch: usize, timeout_s: u64) {
 /// input layer, outputs cropped back), against the float64 module: rel L2 ≤ 1e-5.
 #[test]
 fn eirnet_variants_match_pytorch() {
-    variants_match("40x56,37x53", 2, 900);
+    variants_match("40x56,37x53", 2, &[], 900);
 }
 
-/// The same at the KITTI size, batch 1:
+/// The same at the KITTI size, batch 1, on the K1 frame (`--crop kitti`'s window) with the
+/// NCNN-conf-shaped layers from the official KITTI L1 checkpoint (random UNet weights over a whole
+/// KITTI frame leave float32 PyTorch itself over 1e-5 from float64 where the confidence underflows):
 /// `cargo test --test eirnet -- --ignored eirnet_variants_match_pytorch_full_size --nocapture`
 #[test]
-#[ignore = "352x1216, every configuration: several minutes of float64 PyTorch on the CPU"]
+#[ignore = "352x1216, every configuration: minutes of float64 PyTorch on the CPU"]
 fn eirnet_variants_match_pytorch_full_size() {
-    variants_match("352x1216", 1, 3600);
+    let shared = common::shared();
+    let ckpt = shared.join("weights/official/ncnn_conf_l1_kitti.state_dict.safetensors");
+    let k1 = shared.join("data/kitti/velodyne_raw/K1.png");
+    let (ckpt, k1) = (ckpt.to_string_lossy(), k1.to_string_lossy());
+    let extra = ["--init-from", &ckpt, "--input-png", &k1, "--gate", "0.5"];
+    variants_match("352x1216", 1, &extra, 3600);
 }
 
 /// `eirnet.py --init-from` the official NCNN-conf KITTI L1 state dict: every tensor the EIR-Net

@@ -8,6 +8,7 @@
     # whole-network fixtures of every configuration (tests/eirnet.rs): input unpadded, expectation =
     # the float64 module on the input zero-padded at the bottom/right to a multiple of 8, cropped back
     python3 weights-format/eirnet.py --fixtures DIR [--sizes 40x56,37x53] [--batch 2] [--configs a,b]
+    # (the 352x1216 check: --sizes 352x1216 --batch 1 --init-from CKPT --input-png K1.png)
     # per-op parity fixtures of the re-aggregation (affinity_normalize + one cspn step, AS/AS*/TC)
     python3 weights-format/eirnet.py --op-fixtures tests/fixtures
 
@@ -90,19 +91,33 @@ def _padded(x, m):
     return F.pad(x, [0, pw, 0, ph]), (h, w)
 
 
-def write_fixture(path, config, width, n, h, w, seed):
-    """A fixture of ``config`` at ``n × 1 × h × w``; the expectation is the float64 module on the
-    input padded as ``depthc`` pads it (zeros at the bottom/right to a multiple of 8), cropped back."""
-    net, _ = make(config, width, seed)
-    x = sparse_input(n, h, w, seed + 1)
+def kitti_png(path, h, w):
+    """A KITTI depth PNG (metres = value / 256), cropped bottom-centre to ``h × w``: [1, 1, h, w]."""
+    import numpy as np
+    from PIL import Image
+
+    d = np.asarray(Image.open(path), dtype=np.float32) / 256.0
+    top, left = d.shape[0] - h, (d.shape[1] - w) // 2
+    if top < 0 or left < 0:
+        raise SystemExit(f"{path}: {d.shape[0]}x{d.shape[1]} is smaller than {h}x{w}")
+    return torch.from_numpy(np.ascontiguousarray(d[top:, left:left + w])).view(1, 1, h, w)
+
+
+def write_fixture(path, config, width, n, h, w, seed, gate=0.1, init_from=None, input_png=None):
+    """A fixture of ``config`` at ``n × 1 × h × w`` (random LiDAR-like input, or ``input_png``
+    cropped, batch 1); the expectation is the float64 module on the input padded as ``depthc`` pads
+    it (zeros at the bottom/right to a multiple of 8), cropped back."""
+    net, _ = make(config, width, seed, init_from)
+    x = kitti_png(input_png, h, w) if input_png else sparse_input(n, h, w, seed + 1)
     xp, _ = _padded(x, eirnet.SPATIAL_MULTIPLE)
     with torch.no_grad():
         out32 = {k: v[..., :h, :w] for k, v in net(xp).items()}
         out64 = {k: v[..., :h, :w] for k, v in net.double()(xp.double()).items()}
         net.float()
     errs = {k: rel_l2(out32[k], out64[k]) for k in out64}
-    if any(e > TOLERANCE / 10 for e in errs.values()):
-        raise SystemExit(f"{path}: float32 PyTorch is {errs} from float64; the case cannot reach {TOLERANCE}")
+    if any(e > TOLERANCE * gate for e in errs.values()):
+        raise SystemExit(f"{path}: float32 PyTorch is {errs} from float64, over {gate} x the tolerance "
+                         f"{TOLERANCE}: a float32 engine could not be held to it")
     desc = (f"EIR-Net {config} width {width}, input {list(x.shape)} padded to {list(xp.shape)}, "
             f"float32 PyTorch vs float64: " + ", ".join(f"{k} {e:.1e}" for k, e in errs.items()))
     extra = {"fixture.input.sparse_depth": x.numpy()}
@@ -156,8 +171,8 @@ def write_op_fixtures(out_dir):
         meta = {"depthc.fixture": json.dumps({"tolerance_rel_l2": TOLERANCE, "description": desc})}
         path = os.path.join(out_dir, f"{name}.safetensors")
         export(m, {"features": f, "confidence": conf}, path,
-               provenance={"model": name, "licence": "MIT OR Apache-2.0"}, output_names=["reaggregated"], extra_tensors=extra,
-               extra_metadata=meta)
+               provenance={"model": name, "licence": "MIT OR Apache-2.0"}, output_names=["reaggregated"],
+               extra_tensors=extra, extra_metadata=meta)
         print(f"{os.path.getsize(path):7d} B  {name}")
         paths.append(path)
     return paths
@@ -174,6 +189,9 @@ def main(argv=None):
     ap.add_argument("--sizes", default="40x56,37x53", help="HxW list for --fixtures")
     ap.add_argument("--batch", type=int, default=2)
     ap.add_argument("--configs", help="comma-separated configurations for --fixtures (default: all 8)")
+    ap.add_argument("--input-png", help="--fixtures: a KITTI depth PNG (cropped bottom-centre) instead of random input")
+    ap.add_argument("--gate", type=float, default=0.1,
+                    help="refuse a fixture whose float32 PyTorch error exceeds this fraction of the tolerance")
     ap.add_argument("--op-fixtures", help="write the re-aggregation parity fixtures to this folder")
     a = ap.parse_args(argv)
     if a.op_fixtures:
@@ -185,7 +203,8 @@ def main(argv=None):
             h, w = (int(v) for v in size.split("x"))
             for config in configs:
                 path = os.path.join(a.fixtures, f"eirnet__{config}__{h}x{w}.safetensors")
-                desc = write_fixture(path, config, a.width, a.batch, h, w, zlib.crc32(f"{config}{h}x{w}".encode()))
+                desc = write_fixture(path, config, a.width, a.batch, h, w, zlib.crc32(f"{config}{h}x{w}".encode()),
+                                     a.gate, a.init_from, a.input_png)
                 print(f"{path}: {desc}", flush=True)
     if a.output:
         doc, copied = write_model(a.output, a.config, a.width, a.seed, a.init_from)
