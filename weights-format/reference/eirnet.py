@@ -40,13 +40,15 @@ normalised convolution has ``softplus(weight_p, beta=10)`` weights, as NCNN-conf
    ``depth, confidence = n7(so)`` (``m``, ``b`` the newest main / branch states).
 5. **Point folding** (``folding`` True | False): ``P`` = 16 one-dimensional points, drawn once from
    ``U(−1, 1)`` with ``torch.Generator().manual_seed(points_seed)`` and stored as the buffer
-   ``fold.points`` [1, 16, 1, 1]; the 2-D grid ``g`` [1, 2, H/4, W/4] holds the normalised
-   coordinates (x, y) ∈ [−1, 1] (``x = −1 + 2j/(W/4 − 1)``; −1 when the size is 1), made by
-   bilinear upsampling (``align_corners=True``) of the 2×2 corner buffer ``fold.corners`` to
-   ``s34``'s size (exact construction from existing ops: the engine's ``upsample_bilinear``
-   with ``like``). FoldingNet-style folding: ``cat(g, P broadcast over the grid)`` (18 channels)
-   → 1×1 conv 18→32, ReLU → 1×1 conv 32→32, ReLU → 1×1 conv 32→2; the folded map [1, 2, H/4, W/4]
-   is added (broadcast over the batch) to the depth of ``s34``; its confidence is unchanged.
+   ``nconv.fold.points`` [1, 16, 1, 1]; the 2-D grid ``g`` [N, 2, H/4, W/4] holds the normalised
+   coordinates (x, y) ∈ [−1, 1] (``x = −1 + 2j/(W/4 − 1)``; −1 when the size is 1), made from
+   existing ops: bilinear upsampling (``align_corners=True``, the engine's ``upsample_bilinear``
+   with ``like``) to ``s34``'s size of the 2×2 corner buffer ``nconv.fold.corners`` plus zeros
+   ``mean_{H,W}(s34) · 0`` [N, 2, 1, 1] (they make the corners a graph tensor, so that the size stays
+   symbolic, and carry the batch). FoldingNet-style folding: ``cat(g, P broadcast over the grid)``
+   (18 channels) → 1×1 conv 18→32, ReLU → 1×1 conv 32→32, ReLU → 1×1 conv 32→2; the folded map
+   [N, 2, H/4, W/4] is added to the depth of ``s34``; its confidence is unchanged (so folding
+   changes the output depth, never the output confidence).
 
 The layers shaped like NCNN-conf's keep its parameter names (``conf_estimator.*``,
 ``nconv.nconv{1..7}.*``) so ``init_from_ncnn_conf`` copies them from the official checkpoint:
