@@ -45,7 +45,11 @@ fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<Stri
     let mut report = Vec::new();
     let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
         let model = Model::load(ctx, path)?;
-        assert_eq!(model.spatial_multiple(), Some(8), "{name}: spatial_multiple");
+        assert_eq!(
+            model.spatial_multiple(),
+            Some(8),
+            "{name}: spatial_multiple"
+        );
         let (_, x) = &inputs[0];
         let (h, w) = (x.shape[2], x.shape[3]);
         let p = Placement::new(h, w, Crop::None, model.spatial_multiple())?;
@@ -197,7 +201,10 @@ fn eirnet_init_from_ncnn_conf_is_bit_identical_and_completes_k1() {
             .iter()
             .zip(&t.data)
             .all(|(a, b)| a.to_bits() == b.to_bits());
-        assert!(bits_equal, "{name}: not bit-identical to the converted NCNN-conf");
+        assert!(
+            bits_equal,
+            "{name}: not bit-identical to the converted NCNN-conf"
+        );
         same.push(name.clone());
     }
     eprintln!("{} tensors bit-identical: {same:?}", same.len());
@@ -205,8 +212,14 @@ fn eirnet_init_from_ncnn_conf_is_bit_identical_and_completes_k1() {
         .iter()
         .filter(|(n, _)| n.starts_with("conf_estimator."))
         .count();
-    assert!(unet >= 40, "the converted NCNN-conf has {unet} UNet tensors");
-    for (name, _) in theirs.iter().filter(|(n, _)| n.starts_with("conf_estimator.")) {
+    assert!(
+        unet >= 40,
+        "the converted NCNN-conf has {unet} UNet tensors"
+    );
+    for (name, _) in theirs
+        .iter()
+        .filter(|(n, _)| n.starts_with("conf_estimator."))
+    {
         assert!(same.contains(name), "{name} was not initialised");
     }
     for i in 2..=7 {
