@@ -8,7 +8,7 @@ mod common;
 
 use depthc::inputs::Placement;
 use depthc::io::crop::{crop, pad_bottom_right, Crop, Window};
-use depthc::testing::{gpu, rel_l2, with_timeout};
+use depthc::testing::{gpu, with_timeout};
 use depthc::{Model, Session, Tensor};
 use std::path::{Path, PathBuf};
 
@@ -64,24 +64,9 @@ fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<Stri
     match result {
         Err(e) => failures.push(format!("{name}: {e}")),
         Ok(outputs) => {
-            for (out_name, want) in &expected {
-                let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
-                    failures.push(format!("{name}: output '{out_name}' missing"));
-                    continue;
-                };
-                if got.shape != want.shape {
-                    failures.push(format!(
-                        "{name}/{out_name}: shape {:?}, expected {:?}",
-                        got.shape, want.shape
-                    ));
-                    continue;
-                }
-                let e = rel_l2(&got.data, &want.data);
-                report.push(format!("{name}/{out_name}: rel L2 {e:.2e}"));
-                if !(e <= tol) || !got.data.iter().all(|v| v.is_finite()) {
-                    failures.push(format!("{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e}"));
-                }
-            }
+            let (f, r) = common::compare_outputs(&name, &outputs, &expected, tol);
+            failures.extend(f);
+            report.extend(r);
             for needed in ["depth", "confidence"] {
                 if !expected.iter().any(|(n, _)| n == needed) {
                     failures.push(format!("{name}: no expected '{needed}'"));

@@ -126,37 +126,52 @@ pub fn check_fixture(ctx: &std::sync::Arc<Context>, path: &Path) -> Vec<String> 
         let mut session = Session::for_inputs(&model, &named)?;
         session.run(&named)
     })();
-    let mut failures = Vec::new();
     match result {
-        Err(e) => failures.push(format!("{name}: {e}")),
+        Err(e) => vec![format!("{name}: {e}")],
         Ok(outputs) => {
+            let (mut failures, report) = compare_outputs(&name, &outputs, &expected, tol);
+            for line in report {
+                eprintln!("{line}");
+            }
             if expected.is_empty() {
                 failures.push(format!("{name}: no expected outputs"));
             }
-            for (out_name, want) in &expected {
-                let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
-                    failures.push(format!("{name}: output '{out_name}' missing"));
-                    continue;
-                };
-                if got.shape != want.shape {
-                    failures.push(format!(
-                        "{name}/{out_name}: shape {:?}, expected {:?}",
-                        got.shape, want.shape
-                    ));
-                    continue;
-                }
-                let e = rel_l2(&got.data, &want.data);
-                let finite = got.data.iter().all(|v| v.is_finite());
-                eprintln!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})");
-                if !(e <= tol) || !finite {
-                    failures.push(format!(
-                        "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
-                    ));
-                }
-            }
+            failures
         }
     }
-    failures
+}
+
+/// Compares every expected output with the one of that name: shape, finiteness and relative L2
+/// within `tol`. Returns (failures, one report line per compared output).
+pub fn compare_outputs(
+    name: &str,
+    outputs: &[(String, Tensor)],
+    expected: &[(String, Tensor)],
+    tol: f64,
+) -> (Vec<String>, Vec<String>) {
+    let (mut failures, mut report) = (Vec::new(), Vec::new());
+    for (out_name, want) in expected {
+        let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
+            failures.push(format!("{name}: output '{out_name}' missing"));
+            continue;
+        };
+        if got.shape != want.shape {
+            failures.push(format!(
+                "{name}/{out_name}: shape {:?}, expected {:?}",
+                got.shape, want.shape
+            ));
+            continue;
+        }
+        let e = rel_l2(&got.data, &want.data);
+        let finite = got.data.iter().all(|v| v.is_finite());
+        report.push(format!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})"));
+        if !(e <= tol) || !finite {
+            failures.push(format!(
+                "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
+            ));
+        }
+    }
+    (failures, report)
 }
 
 /// Runs `python3 ARGS...` from the repository root; panics with its output when it fails.
