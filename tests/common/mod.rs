@@ -165,7 +165,7 @@ pub fn compare_outputs(
         let e = rel_l2(&got.data, &want.data);
         let finite = got.data.iter().all(|v| v.is_finite());
         report.push(format!("{name}/{out_name}: rel L2 {e:.2e} (tol {tol:.0e})"));
-        if !(e <= tol) || !finite {
+        if e.is_nan() || e > tol || !finite {
             failures.push(format!(
                 "{name}/{out_name}: rel L2 {e:.3e} > {tol:.0e} (finite: {finite})"
             ));
