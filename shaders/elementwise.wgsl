@@ -20,12 +20,15 @@ override UNARY_OP: u32 = 0u;
 @group(0) @binding(1) var<storage, read> un_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> un_y: array<f32>;
 
-// log(1 + e) accurate for small e (Goldberg's correction), as PyTorch's log1p.
+// log(1 + e) for e >= 0, as PyTorch's log1p. lavapipe's log is inaccurate just above 1 (up to
+// 98 % relative error in softplus(-15)), so small e takes the series (relative error < 3e-11 for
+// e < 1/16); larger e Goldberg's correction.
 fn log1p_f32(e: f32) -> f32 {
-    let u = 1.0 + e;
-    if (u == 1.0) {
-        return e;
+    if (e < 0.0625) {
+        return e * (1.0 - e * (0.5 - e * (0.33333334 - e * (0.25 - e * (0.2 - e * (0.16666667
+            - e * (0.14285715 - e * 0.125)))))));
     }
+    let u = 1.0 + e;
     return log(u) * (e / (u - 1.0));
 }
 

@@ -479,6 +479,36 @@ mod tests {
         ]
     }
 
+    /// softplus keeps its relative accuracy where the result is tiny: lavapipe's `log` just above
+    /// 1 was off by up to 98 % (softplus(-15)) before log1p took the series for small arguments.
+    #[test]
+    fn softplus_is_accurate_per_element_for_negative_inputs() {
+        let n = 1001;
+        let xs: Vec<f32> = (0..n)
+            .map(|i| -25.0 + 33.0 * i as f32 / (n - 1) as f32)
+            .collect();
+        let x = Tensor::new(vec![1, 1, 1, n], xs.clone()).unwrap();
+        for beta in [1.0f32, 2.0] {
+            let got = run_op(
+                "softplus",
+                json!({"beta": beta}),
+                &[],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
+            for (i, &v) in xs.iter().enumerate() {
+                let want = softplus_ref(v, beta, 20.0) as f64;
+                let rel = (got[0].data[i] as f64 - want).abs() / want.abs();
+                assert!(
+                    rel < 5e-6,
+                    "softplus({v}, beta {beta}) = {}, want {want} (rel {rel:.2e})",
+                    got[0].data[i]
+                );
+            }
+        }
+    }
+
     /// Every unary op against an f64 reference (libm for erf, expm1, tanh), relative L2 1e-6
     /// (gelu: 3e-6), including single elements.
     #[test]
@@ -487,12 +517,6 @@ mod tests {
         let shapes: [&[usize]; 4] = [&[2, 3, 7, 13], &[1, 1, 1, 1], &[2, 5, 1, 9], &[1, 13, 3, 1]];
         for (op, attrs, (lo, hi), f, tol) in unary_cases() {
             for shape in shapes {
-                // softplus of very negative x (results below ~1e-8) loses its relative accuracy
-                // on lavapipe, whose log(1 + e) for e near f32 epsilon is off by up to 100%:
-                // checked on the whole-tensor shapes only, where those values do not count.
-                if op == "softplus" && numel(shape) < 100 {
-                    continue;
-                }
                 let x = Tensor::new(shape.to_vec(), rng.vec(numel(shape), lo, hi)).unwrap();
                 let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
                 let want = Tensor::new(
