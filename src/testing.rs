@@ -161,6 +161,25 @@ pub fn run_graph(graph: Graph, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> 
     Ok(session.run(&named)?.into_iter().map(|(_, t)| t).collect())
 }
 
+/// Runs `op` and fails unless it is refused with a message containing every one of `words`.
+pub fn assert_refused(
+    op: &str,
+    attrs: &serde_json::Value,
+    inputs: &[Tensor],
+    n_outputs: usize,
+    words: &[&str],
+) {
+    match run_op(op, attrs.clone(), &[], inputs, n_outputs) {
+        Ok(_) => panic!("{op} {attrs}: accepted"),
+        Err(e) => {
+            let msg = e.to_string();
+            for w in words {
+                assert!(msg.contains(w), "{op} {attrs}: {msg:?} lacks {w:?}");
+            }
+        }
+    }
+}
+
 /// One op on the test device: `run_graph(one_node_graph(...))`.
 pub fn run_op(
     op: &str,

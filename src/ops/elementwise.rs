@@ -316,7 +316,7 @@ mod tests {
     use crate::exec::Tensor;
     use crate::graph::ParamTensor;
     use crate::ops::numel;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, assert_refused, run_op, Rng};
     use serde_json::json;
 
     fn softplus_ref(x: f32, beta: f32, threshold: f32) -> f32 {
@@ -640,15 +640,7 @@ mod tests {
                 &["unknown attribute 'alpha'"][..],
             ),
         ] {
-            match run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1) {
-                Ok(_) => panic!("{op} {attrs}: accepted"),
-                Err(e) => {
-                    let msg = e.to_string();
-                    for w in words {
-                        assert!(msg.contains(w), "{op} {attrs}: {msg:?} lacks {w:?}");
-                    }
-                }
-            }
+            assert_refused(op, &attrs, std::slice::from_ref(&x), 1, words);
         }
     }
 

@@ -766,7 +766,7 @@ impl Op for Nlspn {
 mod tests {
     use crate::exec::Tensor;
     use crate::graph::ParamTensor;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, assert_refused, run_op, Rng};
     use serde_json::json;
 
     /// f64 CPU reference of the ops, written from SPEC.md.
@@ -1139,13 +1139,7 @@ mod tests {
             ),
         ];
         for (op, attrs, inputs, outs, word) in cases {
-            match run_op(op, attrs.clone(), &[], &inputs, outs) {
-                Ok(_) => panic!("{op} {attrs}: accepted"),
-                Err(e) => assert!(
-                    e.to_string().contains(word),
-                    "{op} {attrs}: error '{e}' does not mention '{word}'"
-                ),
-            }
+            assert_refused(op, &attrs, &inputs, outs, &[word]);
         }
         let gamma = ParamTensor {
             shape: vec![1],

@@ -203,7 +203,7 @@ impl Op for Softmax {
 mod tests {
     use crate::exec::Tensor;
     use crate::ops::numel;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, assert_refused, run_op, Rng};
     use serde_json::json;
 
     /// f64 reduction of `x` [N, C, H, W] over channels (`plane` false) or planes.
@@ -417,15 +417,7 @@ mod tests {
                 &["unknown attribute 'dim'"][..],
             ),
         ] {
-            match run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1) {
-                Ok(_) => panic!("{op} {attrs}: accepted"),
-                Err(e) => {
-                    let msg = e.to_string();
-                    for w in words {
-                        assert!(msg.contains(w), "{op} {attrs}: {msg:?} lacks {w:?}");
-                    }
-                }
-            }
+            assert_refused(op, &attrs, std::slice::from_ref(&x), 1, words);
         }
     }
 }
