@@ -1,7 +1,8 @@
 //! Helpers shared by unit and integration tests: the test device, one-node graphs, a seeded
 //! random generator, error metrics and a timeout so a GPU hang fails instead of stalling CI.
 
-use crate::device::Context;
+use crate::device::tune::TUNE_VAR;
+use crate::device::{Context, ContextOptions, TuneMode};
 use crate::exec::{Model, Session, Tensor};
 use crate::graph::{Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
 use std::collections::BTreeSet;
@@ -11,9 +12,18 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 /// The device tests run on. Fails loudly when there is none: in CI lavapipe must exist.
+/// Kernels run their default variants (no tuning, so results do not depend on timing) unless
+/// `DEPTHC_TUNE` is set; the tuner's own tests force each variant on contexts of their own.
 pub fn gpu() -> Arc<Context> {
     static CTX: OnceLock<Arc<Context>> = OnceLock::new();
-    CTX.get_or_init(|| match Context::new() {
+    let open = || {
+        let mut options = ContextOptions::from_env()?;
+        if std::env::var_os(TUNE_VAR).is_none() {
+            options.tune.mode = TuneMode::Off;
+        }
+        Context::with_options(&options)
+    };
+    CTX.get_or_init(|| match open() {
         Ok(c) => c,
         Err(e) => panic!("tests need a Vulkan device (lavapipe in CI): {e}"),
     })
@@ -217,16 +227,31 @@ pub fn one_node_graph(
 
 /// Builds `graph` on the test device and runs it once on `inputs` (in graph-input order).
 pub fn run_graph(graph: Graph, inputs: &[Tensor]) -> crate::Result<Vec<Tensor>> {
-    let ctx = gpu();
+    Ok(run_graph_on(&gpu(), graph, inputs)?.0)
+}
+
+/// [`run_graph`] on the context `ctx`; also gives the kernel variants the session ran
+/// ([`Session::variants`]: node name, variant).
+pub fn run_graph_on(
+    ctx: &Arc<Context>,
+    graph: Graph,
+    inputs: &[Tensor],
+) -> crate::Result<(Vec<Tensor>, Vec<(String, String)>)> {
     let names: Vec<String> = graph.inputs.iter().map(|v| v.name.clone()).collect();
-    let model = Model::from_graph(&ctx, graph, "test graph")?;
+    let model = Model::from_graph(ctx, graph, "test graph")?;
     let named: Vec<(&str, &Tensor)> = names
         .iter()
         .map(String::as_str)
         .zip(inputs.iter())
         .collect();
     let mut session = Session::for_inputs(&model, &named)?;
-    Ok(session.run(&named)?.into_iter().map(|(_, t)| t).collect())
+    let variants = session
+        .variants()
+        .into_iter()
+        .map(|(n, v)| (n.to_string(), v.to_string()))
+        .collect();
+    let out = session.run(&named)?.into_iter().map(|(_, t)| t).collect();
+    Ok((out, variants))
 }
 
 /// Runs `op` and fails unless it is refused with a message containing every one of `words`.

@@ -3,11 +3,13 @@
 
 mod common;
 
+use depthc::device::{ContextOptions, TuneMode, TuneOptions};
 use depthc::io::crop::Crop;
 use depthc::io::depth::{read_depth_png, KITTI_DEPTH_SCALE};
 use depthc::testing::{gpu, with_timeout};
-use depthc::{Model, Session, Tensor};
+use depthc::{Context, Model, Session, Tensor};
 use std::path::Path;
+use std::sync::Arc;
 
 /// The acceptance bounds: depth within 2 mm max and 2e-5 m mean, confidences within 1e-4.
 const PRED_MAX_M: f64 = 2e-3;
@@ -49,6 +51,18 @@ fn expected_of(
 }
 
 fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
+    check_model_on(&gpu(), checkpoint, prefix, frames, None);
+}
+
+/// [`check_model`] on `ctx`; with `variant`, also fails unless some node ran that kernel variant
+/// (the context forces it).
+fn check_model_on(
+    ctx: &Arc<Context>,
+    checkpoint: &str,
+    prefix: &str,
+    frames: &[&str],
+    variant: Option<&str>,
+) {
     let weights = format!("weights/official/{checkpoint}");
     let goldens: Vec<String> = frames.iter().map(|f| golden(prefix, f)).collect();
     let needs: Vec<&str> = std::iter::once(weights.as_str())
@@ -58,8 +72,7 @@ fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
         return;
     };
     let model_path = common::converted_model(&shared, checkpoint);
-    let ctx = gpu();
-    let model = Model::load(&ctx, &model_path).unwrap_or_else(|e| panic!("{checkpoint}: {e}"));
+    let model = Model::load(ctx, &model_path).unwrap_or_else(|e| panic!("{checkpoint}: {e}"));
     let mut failures = Vec::new();
     for frame in frames {
         let path = shared.join(golden(prefix, frame));
@@ -75,6 +88,12 @@ fn check_model(checkpoint: &str, prefix: &str, frames: &[&str]) {
             }
         };
         let mut session = Session::for_inputs(&model, &[("sparse_depth", &input)]).unwrap();
+        if let Some(v) = variant {
+            assert!(
+                session.variants().iter().any(|(_, ran)| *ran == v),
+                "{prefix} {frame}: no node ran the forced variant {v}"
+            );
+        }
         let out = session
             .run(&[("sparse_depth", &input)])
             .unwrap_or_else(|e| panic!("{prefix} {frame}: {e}"));
@@ -169,6 +188,66 @@ fn ncnn_conf_l1_nyu_matches_original() {
             "ncnn_conf_l1_nyu",
             &["N1", "N2", "N3"],
         )
+    });
+}
+
+/// Every kernel variant the tuner can pick for NCNN-conf at the KITTI golden size, forced in
+/// turn, stays within the golden bounds (the default variant is the test above).
+#[test]
+fn ncnn_conf_l1_kitti_matches_original_with_every_kernel_variant() {
+    with_timeout(1800, || {
+        let checkpoint = "ncnn_conf_l1_kitti.state_dict.safetensors";
+        let weights = format!("weights/official/{checkpoint}");
+        let input = golden("ncnn_conf_l1_kitti", "K1");
+        let Some(shared) = common::shared_or_skip(&[&weights, &input]) else {
+            return;
+        };
+        let g = common::tensors_with_prefix(&shared.join(&input), "");
+        let x = &g
+            .iter()
+            .find(|(k, _)| k == "sparse_depth")
+            .expect("sparse_depth")
+            .1;
+        // Forcing the default variant uploads the weight layouts every variant needs.
+        let lister = Context::with_options(&ContextOptions {
+            tune: TuneOptions {
+                mode: TuneMode::Off,
+                cache: None,
+                force_variant: Some("o8p8r2".into()),
+            },
+            ..ContextOptions::default()
+        })
+        .unwrap();
+        let model = Model::load(&lister, &common::converted_model(&shared, checkpoint)).unwrap();
+        let session = Session::for_inputs(&model, &[("sparse_depth", x)]).unwrap();
+        let mut names: Vec<String> = Vec::new();
+        for (_, offered) in session.variant_options() {
+            for v in offered.into_iter().skip(1) {
+                if !names.contains(&v) {
+                    names.push(v);
+                }
+            }
+        }
+        assert!(names.len() >= 3, "too few variants offered: {names:?}");
+        for v in &names {
+            eprintln!("variant {v}:");
+            let ctx = Context::with_options(&ContextOptions {
+                tune: TuneOptions {
+                    mode: TuneMode::Off,
+                    cache: None,
+                    force_variant: Some(v.clone()),
+                },
+                ..ContextOptions::default()
+            })
+            .unwrap();
+            check_model_on(
+                &ctx,
+                checkpoint,
+                "ncnn_conf_l1_kitti",
+                &["K1", "K3"],
+                Some(v),
+            );
+        }
     });
 }
 

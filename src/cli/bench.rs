@@ -27,7 +27,9 @@ pub fn main(args: BenchArgs) -> Result<()> {
     let (h0, w0) = parse_size(&args.size)?;
     let ctx = Context::new()?;
     println!("device: {}", ctx.describe());
+    let t_load = Instant::now();
     let model = depthc::models::resolve(&ctx, &args.model)?;
+    let load = t_load.elapsed();
     depthc::inputs::bind(model.inputs())?;
     // Padded as `run` and `complete` pad a frame of this size.
     let m = model.spatial_multiple().unwrap_or(1);
@@ -38,9 +40,26 @@ pub fn main(args: BenchArgs) -> Result<()> {
     let shapes = model.input_shapes_for(1, h, w)?;
     let inputs: Vec<(String, Tensor)> = depthc::inputs::synthetic_inputs(&shapes, (h, w));
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let t_session = Instant::now();
     let mut session = Session::new(&model, &shapes)?;
+    let planned = t_session.elapsed();
     let flops = model.flops(&shapes)?;
+    let t_first = Instant::now();
     session.run(&named)?;
+    let first = t_first.elapsed();
+    let tuner = ctx.tuner();
+    println!(
+        "model loaded in {:.0} ms, session created in {:.0} ms (kernel variants: DEPTHC_TUNE={}{}, {} nodes with a choice; cache {}), first run {:.0} ms",
+        load.as_secs_f64() * 1e3,
+        planned.as_secs_f64() * 1e3,
+        tuner.mode().name(),
+        tuner.forced().map(|v| format!(", forced {v}")).unwrap_or_default(),
+        session.variants().len(),
+        tuner
+            .cache_path()
+            .map_or("none".to_string(), |p| p.display().to_string()),
+        first.as_secs_f64() * 1e3
+    );
     let mut times = Vec::new();
     for _ in 0..args.iters.max(1) {
         let t0 = Instant::now();
@@ -77,20 +96,21 @@ pub fn main(args: BenchArgs) -> Result<()> {
         }
         let total = prof.total().as_secs_f64();
         println!(
-            "{:<28} {:<18} {:>10} {:>9} {:>9} {:>9}",
+            "{:<28} {:<18} {:>10} {:>9} {:>9} {:>9}  variant",
             "node", "op", "ms", "GFLOP/s", "GB/s", "share"
         );
         for t in &prof.nodes {
             let n = &model.nodes[t.node];
             let s = t.duration.as_secs_f64().max(1e-9);
             println!(
-                "{:<28} {:<18} {:>10.2} {:>9.2} {:>9.2} {:>8.1}%",
+                "{:<28} {:<18} {:>10.2} {:>9.2} {:>9.2} {:>8.1}%  {}",
                 n.name,
                 n.op_name,
                 s * 1e3,
                 node_flops[t.node] as f64 / s / 1e9,
                 node_bytes[t.node] as f64 / s / 1e9,
-                100.0 * s / total.max(1e-9)
+                100.0 * s / total.max(1e-9),
+                session.node_variant(t.node).unwrap_or("")
             );
         }
         match prof.clock {

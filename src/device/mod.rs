@@ -15,8 +15,10 @@
 //! refuses sizes over the device limits with [`Error::Limit`] before wgpu sees them.
 
 mod pipelines;
+pub mod tune;
 
 pub use pipelines::{Kernel, PipelineCache};
+pub use tune::{TuneMode, TuneOptions, Tuner};
 
 use crate::error::{Error, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -56,10 +58,14 @@ pub struct ContextOptions {
     /// Open the device without GPU timestamp queries even where the adapter has them (to use
     /// and test the wall-clock fallback of [`crate::Session::profile`]).
     pub no_timestamps: bool,
+    /// How kernel variants are chosen ([`tune`]: `DEPTHC_TUNE`, `DEPTHC_TUNE_CACHE`,
+    /// `DEPTHC_TUNE_VARIANT`).
+    pub tune: TuneOptions,
 }
 
 impl ContextOptions {
-    /// `DEPTHC_ADAPTER` and `DEPTHC_MAX_BINDING_BYTES` (a byte count) from the environment.
+    /// `DEPTHC_ADAPTER`, `DEPTHC_MAX_BINDING_BYTES` (a byte count) and the tuner's variables
+    /// ([`TuneOptions::from_env`]) from the environment.
     pub fn from_env() -> Result<ContextOptions> {
         let adapter = std::env::var("DEPTHC_ADAPTER").ok();
         let max_binding_bytes = match std::env::var(MAX_BINDING_BYTES_VAR) {
@@ -73,6 +79,7 @@ impl ContextOptions {
         Ok(ContextOptions {
             adapter,
             max_binding_bytes,
+            tune: TuneOptions::from_env()?,
             ..ContextOptions::default()
         })
     }
@@ -118,6 +125,7 @@ pub struct Context {
     /// `poll_lock`) so a wait allocates nothing of depthc's own.
     map_failure: Arc<Mutex<Option<String>>>,
     timeout: Duration,
+    tuner: Tuner,
     /// Whether the device was opened with timestamp queries between passes
     /// (`TIMESTAMP_QUERY` + `TIMESTAMP_QUERY_INSIDE_ENCODERS`).
     timestamps: bool,
@@ -321,7 +329,7 @@ impl Context {
         Ok(Arc::new(Context {
             device,
             queue,
-            adapter_info,
+            adapter_info: adapter_info.clone(),
             limits,
             pipelines: PipelineCache::default(),
             poll_lock: Mutex::new(()),
@@ -332,7 +340,13 @@ impl Context {
             map_failure: Arc::new(Mutex::new(None)),
             timeout: options.timeout.unwrap_or(DEFAULT_TIMEOUT),
             timestamps,
+            tuner: Tuner::for_adapter(&options.tune, &adapter_info),
         }))
+    }
+
+    /// The kernel-variant tuner ([`tune`]).
+    pub fn tuner(&self) -> &Tuner {
+        &self.tuner
     }
 
     /// Whether GPU timestamps can be written between passes (then [`crate::Session::profile`]

@@ -7,6 +7,7 @@
 mod model;
 mod plan;
 mod session;
+mod tune;
 
 pub use model::{InputConventions, Model, ModelNode, TensorDecl};
 pub use plan::MemoryPlan;

@@ -1,3 +1,4 @@
+use super::tune;
 use super::{MemoryPlan, Model};
 use crate::device::Kernel;
 use crate::error::{Error, Result, TooLarge};
@@ -424,6 +425,8 @@ pub struct Session {
     staging: Vec<wgpu::Buffer>,
     steps: Vec<Recorded>,
     _uniforms: Option<wgpu::Buffer>,
+    /// The kernel variant each node runs (`None`: its op has one), by node index.
+    variants: Vec<Option<String>>,
     /// Node index of each recorded dispatch range, for profiling.
     node_ranges: Vec<(usize, std::ops::Range<usize>)>,
     inputs: Vec<PlannedTensor>,
@@ -442,6 +445,221 @@ const _: () = {
     send_sync::<Model>();
     send_sync::<crate::Context>();
 };
+
+/// A session's recorded work: its steps, the step range of each node, and the uniform buffer
+/// they bind.
+pub(super) struct RecordedSteps {
+    steps: Vec<Recorded>,
+    node_ranges: Vec<(usize, std::ops::Range<usize>)>,
+    uniforms: Option<wgpu::Buffer>,
+}
+
+impl RecordedSteps {
+    /// Records every step into `encoder` (the tuner times variants this way).
+    pub(super) fn record(&self, encoder: &mut wgpu::CommandEncoder, buffers: &[wgpu::Buffer]) {
+        record_range(encoder, &self.steps, buffers, 0..self.steps.len());
+    }
+}
+
+/// Checks every dispatch's contract, writes the uniforms into one buffer at aligned offsets and
+/// creates the bind groups of `encoded` (node index, step) over the session's `buffers`.
+pub(super) fn record_steps(
+    model: &Model,
+    plan: &MemoryPlan,
+    buffers: &[wgpu::Buffer],
+    encoded: Vec<(usize, Step)>,
+) -> Result<RecordedSteps> {
+    let ctx = &model.ctx;
+    let device = &ctx.device;
+    let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+    for (node, step) in &encoded {
+        if let Step::Dispatch {
+            kernel,
+            uniform,
+            binds,
+            ..
+        } = step
+        {
+            check_contract(&model.nodes[*node].name, kernel, uniform, binds.len())?;
+        }
+    }
+    let mut uniform_bytes: Vec<u8> = Vec::new();
+    let mut uniform_offsets = Vec::new();
+    for (_, step) in &encoded {
+        let bytes: &[u8] = match step {
+            Step::Dispatch { uniform, .. } => uniform.bytes(),
+            Step::Copy { .. } => continue,
+        };
+        if bytes.is_empty() {
+            uniform_offsets.push(None);
+            continue;
+        }
+        let off = uniform_bytes.len().div_ceil(align) * align;
+        let size = bytes.len().div_ceil(16) * 16;
+        uniform_bytes.resize(off, 0);
+        uniform_bytes.extend_from_slice(bytes);
+        uniform_bytes.resize(off + size, 0);
+        uniform_offsets.push(Some((off as u64, size as u64)));
+    }
+    let uniforms = match uniform_bytes.is_empty() {
+        true => None,
+        false => {
+            let b = ctx.create_buffer(
+                "uniforms",
+                uniform_bytes.len() as u64,
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            )?;
+            ctx.queue.write_buffer(&b, 0, &uniform_bytes);
+            Some(b)
+        }
+    };
+    let buf_index = |node: usize, bind: &Bind| -> Option<usize> {
+        let n = &model.nodes[node];
+        match bind {
+            Bind::Input(k) => n.inputs.get(*k).map(|t| plan.buffer_of[t.0]),
+            Bind::Output(k) => n.outputs.get(*k).map(|t| plan.buffer_of[t.0]),
+            Bind::Param(_) => None,
+        }
+    };
+    let mut steps = Vec::with_capacity(encoded.len());
+    let mut node_ranges: Vec<(usize, std::ops::Range<usize>)> = Vec::new();
+    let mut uniform_iter = uniform_offsets.into_iter();
+    for (node, step) in encoded {
+        let name = &model.nodes[node].name;
+        match step {
+            Step::Dispatch {
+                kernel,
+                binds,
+                workgroups,
+                ..
+            } => {
+                let mut entries = Vec::new();
+                if let (Some(Some((off, size))), Some(u)) = (uniform_iter.next(), uniforms.as_ref())
+                {
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                            buffer: u,
+                            offset: off,
+                            size: wgpu::BufferSize::new(size),
+                        }),
+                    });
+                }
+                for (k, b) in binds.iter().enumerate() {
+                    let buffer: &wgpu::Buffer = match b {
+                        Bind::Param(p) => p,
+                        other => match buf_index(node, other) {
+                            Some(i) => &buffers[i],
+                            None => {
+                                return Err(Error::Gpu(format!(
+                                "node '{name}': binding {} names a tensor the node does not have",
+                                k + 1
+                            )))
+                            }
+                        },
+                    };
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: k as u32 + 1,
+                        resource: buffer.as_entire_binding(),
+                    });
+                }
+                let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&format!("{name}/{}", kernel.label)),
+                    layout: &kernel.layout,
+                    entries: &entries,
+                });
+                steps.push(Recorded::Dispatch {
+                    node,
+                    kernel,
+                    bind_group,
+                    workgroups,
+                });
+            }
+            Step::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } => {
+                let s = match &src {
+                    Bind::Param(p) => Some(CopySrc::Param(p.clone())),
+                    other => buf_index(node, other).map(CopySrc::Tensor),
+                };
+                let (Some(s), Some(d)) = (s, buf_index(node, &dst)) else {
+                    return Err(Error::Gpu(format!(
+                        "node '{name}': a copy names a tensor the node does not have"
+                    )));
+                };
+                steps.push(Recorded::Copy {
+                    src: s,
+                    src_offset,
+                    dst: d,
+                    dst_offset,
+                    size,
+                });
+            }
+        }
+        match node_ranges.last_mut() {
+            Some((n, r)) if *n == node => r.end = steps.len(),
+            _ => node_ranges.push((node, steps.len() - 1..steps.len())),
+        }
+    }
+    Ok(RecordedSteps {
+        steps,
+        node_ranges,
+        uniforms,
+    })
+}
+
+/// Records `steps[range]` into `encoder`, consecutive dispatches in one compute pass.
+fn record_range(
+    encoder: &mut wgpu::CommandEncoder,
+    steps: &[Recorded],
+    buffers: &[wgpu::Buffer],
+    range: std::ops::Range<usize>,
+) {
+    let mut i = range.start;
+    while i < range.end {
+        match &steps[i] {
+            Recorded::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } => {
+                let src = match src {
+                    CopySrc::Tensor(i) => &buffers[*i],
+                    CopySrc::Param(p) => p.as_ref(),
+                };
+                encoder.copy_buffer_to_buffer(src, *src_offset, &buffers[*dst], *dst_offset, *size);
+                i += 1;
+            }
+            Recorded::Dispatch { .. } => {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("depthc"),
+                    timestamp_writes: None,
+                });
+                while i < range.end {
+                    let Recorded::Dispatch {
+                        kernel,
+                        bind_group,
+                        workgroups,
+                        ..
+                    } = &steps[i]
+                    else {
+                        break;
+                    };
+                    pass.set_pipeline(&kernel.pipeline);
+                    pass.set_bind_group(0, bind_group, &[]);
+                    pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
+                    i += 1;
+                }
+            }
+        }
+    }
+}
 
 impl Session {
     /// Plans `model` for the given input shapes (name → shape, one per graph input). A size
@@ -490,7 +708,6 @@ impl Session {
         };
         let inputs = planned(&model.inputs, &model.input_ids);
         let outputs = planned(&model.outputs, &model.output_ids);
-        let device = &ctx.device;
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_SRC
             | wgpu::BufferUsages::COPY_DST;
@@ -522,143 +739,23 @@ impl Session {
             })
             .collect::<Result<_>>()?;
 
-        // Encode every node, collecting uniforms into one buffer at aligned offsets.
-        let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+        // Every node encoded with its kernel variant (the tuner's choice, or the op's own).
+        let variants = tune::choose_variants(model, &shapes, &plan, &buffers)?;
         let mut encoded: Vec<(usize, Step)> = Vec::new();
         for (i, node) in model.nodes.iter().enumerate() {
             let ins: Vec<Shape> = node.inputs.iter().map(|t| shapes[t.0].clone()).collect();
             let outs: Vec<Shape> = node.outputs.iter().map(|t| shapes[t.0].clone()).collect();
-            encoded.extend(node.op.encode(&ins, &outs).into_iter().map(|s| (i, s)));
-        }
-        for (node, step) in &encoded {
-            if let Step::Dispatch {
-                kernel,
-                uniform,
-                binds,
-                ..
-            } = step
-            {
-                check_contract(&model.nodes[*node].name, kernel, uniform, binds.len())?;
-            }
-        }
-        let mut uniform_bytes: Vec<u8> = Vec::new();
-        let mut uniform_offsets = Vec::new();
-        for (_, step) in &encoded {
-            let bytes: &[u8] = match step {
-                Step::Dispatch { uniform, .. } => uniform.bytes(),
-                Step::Copy { .. } => continue,
+            let steps = match &variants[i] {
+                Some(v) => node.op.encode_variant(&ctx, &ins, &outs, v)?,
+                None => node.op.encode(&ins, &outs),
             };
-            if bytes.is_empty() {
-                uniform_offsets.push(None);
-                continue;
-            }
-            let off = uniform_bytes.len().div_ceil(align) * align;
-            let size = bytes.len().div_ceil(16) * 16;
-            uniform_bytes.resize(off, 0);
-            uniform_bytes.extend_from_slice(bytes);
-            uniform_bytes.resize(off + size, 0);
-            uniform_offsets.push(Some((off as u64, size as u64)));
+            encoded.extend(steps.into_iter().map(|s| (i, s)));
         }
-        let uniforms = match uniform_bytes.is_empty() {
-            true => None,
-            false => {
-                let b = ctx.create_buffer(
-                    "uniforms",
-                    uniform_bytes.len() as u64,
-                    wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                )?;
-                ctx.queue.write_buffer(&b, 0, &uniform_bytes);
-                Some(b)
-            }
-        };
-        let buf_index = |node: usize, bind: &Bind| -> Option<usize> {
-            let n = &model.nodes[node];
-            match bind {
-                Bind::Input(k) => n.inputs.get(*k).map(|t| plan.buffer_of[t.0]),
-                Bind::Output(k) => n.outputs.get(*k).map(|t| plan.buffer_of[t.0]),
-                Bind::Param(_) => None,
-            }
-        };
-        let mut steps = Vec::with_capacity(encoded.len());
-        let mut node_ranges: Vec<(usize, std::ops::Range<usize>)> = Vec::new();
-        let mut uniform_iter = uniform_offsets.into_iter();
-        for (node, step) in encoded {
-            let name = &model.nodes[node].name;
-            match step {
-                Step::Dispatch {
-                    kernel,
-                    binds,
-                    workgroups,
-                    ..
-                } => {
-                    let mut entries = Vec::new();
-                    if let (Some(Some((off, size))), Some(u)) =
-                        (uniform_iter.next(), uniforms.as_ref())
-                    {
-                        entries.push(wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                buffer: u,
-                                offset: off,
-                                size: wgpu::BufferSize::new(size),
-                            }),
-                        });
-                    }
-                    for (k, b) in binds.iter().enumerate() {
-                        let buffer: &wgpu::Buffer = match b {
-                            Bind::Param(p) => p,
-                            other => match buf_index(node, other) {
-                                Some(i) => &buffers[i],
-                                None => return Err(Error::Gpu(format!("node '{name}': binding {} names a tensor the node does not have", k + 1))),
-                            },
-                        };
-                        entries.push(wgpu::BindGroupEntry {
-                            binding: k as u32 + 1,
-                            resource: buffer.as_entire_binding(),
-                        });
-                    }
-                    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                        label: Some(&format!("{name}/{}", kernel.label)),
-                        layout: &kernel.layout,
-                        entries: &entries,
-                    });
-                    steps.push(Recorded::Dispatch {
-                        node,
-                        kernel,
-                        bind_group,
-                        workgroups,
-                    });
-                }
-                Step::Copy {
-                    src,
-                    src_offset,
-                    dst,
-                    dst_offset,
-                    size,
-                } => {
-                    let s = match &src {
-                        Bind::Param(p) => Some(CopySrc::Param(p.clone())),
-                        other => buf_index(node, other).map(CopySrc::Tensor),
-                    };
-                    let (Some(s), Some(d)) = (s, buf_index(node, &dst)) else {
-                        return Err(Error::Gpu(format!(
-                            "node '{name}': a copy names a tensor the node does not have"
-                        )));
-                    };
-                    steps.push(Recorded::Copy {
-                        src: s,
-                        src_offset,
-                        dst: d,
-                        dst_offset,
-                        size,
-                    });
-                }
-            }
-            match node_ranges.last_mut() {
-                Some((n, r)) if *n == node => r.end = steps.len(),
-                _ => node_ranges.push((node, steps.len() - 1..steps.len())),
-            }
-        }
+        let RecordedSteps {
+            steps,
+            node_ranges,
+            uniforms,
+        } = record_steps(model, &plan, &buffers, encoded)?;
         let n_inputs = model.inputs.len();
         Ok(Session {
             model: model.clone(),
@@ -668,6 +765,7 @@ impl Session {
             staging,
             steps,
             _uniforms: uniforms,
+            variants,
             node_ranges,
             inputs,
             outputs,
@@ -888,52 +986,7 @@ impl Session {
     }
 
     fn record(&self, encoder: &mut wgpu::CommandEncoder, range: std::ops::Range<usize>) {
-        let mut i = range.start;
-        while i < range.end {
-            match &self.steps[i] {
-                Recorded::Copy {
-                    src,
-                    src_offset,
-                    dst,
-                    dst_offset,
-                    size,
-                } => {
-                    let src = match src {
-                        CopySrc::Tensor(i) => &self.buffers[*i],
-                        CopySrc::Param(p) => p.as_ref(),
-                    };
-                    encoder.copy_buffer_to_buffer(
-                        src,
-                        *src_offset,
-                        &self.buffers[*dst],
-                        *dst_offset,
-                        *size,
-                    );
-                    i += 1;
-                }
-                Recorded::Dispatch { .. } => {
-                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some("depthc"),
-                        timestamp_writes: None,
-                    });
-                    while i < range.end {
-                        let Recorded::Dispatch {
-                            kernel,
-                            bind_group,
-                            workgroups,
-                            ..
-                        } = &self.steps[i]
-                        else {
-                            break;
-                        };
-                        pass.set_pipeline(&kernel.pipeline);
-                        pass.set_bind_group(0, bind_group, &[]);
-                        pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
-                        i += 1;
-                    }
-                }
-            }
-        }
+        record_range(encoder, &self.steps, &self.buffers, range);
     }
 
     /// Checks that every slice of `outputs` names a graph output and has its length.
@@ -1181,6 +1234,39 @@ impl Session {
             clock: ProfileClock::GpuTimestamps,
             nodes,
         })
+    }
+
+    /// The kernel variant of every node that has a choice of them (node name, variant), as the
+    /// tuner or [`crate::device::TuneOptions::force_variant`] chose it ([`crate::device::tune`]).
+    pub fn variants(&self) -> Vec<(&str, &str)> {
+        self.variants
+            .iter()
+            .enumerate()
+            .filter_map(|(i, v)| Some((self.model.nodes[i].name.as_str(), v.as_deref()?)))
+            .collect()
+    }
+
+    /// The kernel variants every node with a choice offers at this session's shapes (node name,
+    /// variants, the op's default first): what the tuner chose among.
+    pub fn variant_options(&self) -> Vec<(&str, Vec<String>)> {
+        self.model
+            .nodes
+            .iter()
+            .filter_map(|node| {
+                let ins: Vec<Shape> = node
+                    .inputs
+                    .iter()
+                    .map(|t| self.shapes[t.0].clone())
+                    .collect();
+                let v = node.op.variants(&ins);
+                (v.len() > 1).then_some((node.name.as_str(), v))
+            })
+            .collect()
+    }
+
+    /// The kernel variant node `node` runs, if its op has a choice.
+    pub fn node_variant(&self, node: usize) -> Option<&str> {
+        self.variants.get(node)?.as_deref()
     }
 
     /// The dispatch count of one run.

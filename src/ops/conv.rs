@@ -29,9 +29,10 @@
 
 use super::kernel::uniform_struct;
 use super::{
-    nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    compile, nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
 };
-use crate::device::Kernel;
+use crate::device::tune::{source_hash, TuneMode};
+use crate::device::{Context, Kernel};
 use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
 use std::sync::Arc;
@@ -51,6 +52,9 @@ const XS_MAX: usize = 32;
 const KW_MAX: usize = 7;
 /// Input rows per input channel `conv2d_r2_f32` unrolls.
 const R2_ROWS: usize = 4;
+/// Tile shapes offered to the tuner per kernel kind (each is compiled and timed once per shape
+/// class and device).
+const MAX_TILE_VARIANTS: usize = 4;
 /// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
 const CHUNK_VEC4: usize = 4096;
 
@@ -114,17 +118,39 @@ struct Tiling {
     rt: usize,
 }
 
+/// The weights and bias laid out for one channel-tile width (OT = 4 * ov).
+struct Layout {
+    ov: usize,
+    /// Channel tiles per group.
+    tpg: usize,
+    chunks: Vec<Chunk>,
+    bias: Arc<wgpu::Buffer>,
+}
+
+/// One register-tile shape the tuner may pick: OT = 4 * ov channels x pt columns x rt rows.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+struct TileShape {
+    ov: usize,
+    pt: usize,
+    rt: usize,
+}
+
+impl TileShape {
+    fn name(self) -> String {
+        format!("o{}p{}r{}", 4 * self.ov, self.pt, self.rt)
+    }
+}
+
 struct Conv2d {
     /// Scalar input loads (any W), or the direct kernel.
     kernel: Tiling,
     /// vec4 input loads, used when W is a multiple of 4.
     kernel_x4: Option<Tiling>,
-    chunks: Vec<Chunk>,
-    bias: Arc<wgpu::Buffer>,
+    /// The default layout first; a second (the other channel-tile width) when the tuner may
+    /// pick tiles of that width.
+    layouts: Vec<Layout>,
     /// Channels of the output tensor (gated: half the weight's).
     out_channels: usize,
-    /// Channel tiles per group.
-    tpg: usize,
     groups: usize,
     /// Input channels per group.
     cg: usize,
@@ -135,10 +161,16 @@ struct Conv2d {
     /// Nearest-upsampling factor applied to the input on the fly (gated_deconv2d).
     up: usize,
     gated: bool,
-    /// Output columns per invocation.
+    /// Output columns per invocation (default tile).
     pt: usize,
     beta: f32,
     threshold: f32,
+    /// Tile shapes offered to the tuner for W % 4 == 0 (vec4 kernels) and for other W (scalar
+    /// kernel); the default first. Empty: the op's one kernel.
+    tiles_x4: Vec<TileShape>,
+    tiles_scalar: Vec<TileShape>,
+    /// The override constants other than PW, OV, PT and RT.
+    constants: Vec<(&'static str, f64)>,
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -281,12 +313,6 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             CHUNK_VEC4 / ov
         )));
     }
-    let ot = 4 * ov;
-    // Output channels of the node, and channel tiles per group.
-    let (out_channels, tpg) = match mode {
-        Mode::Plain => (o, og.div_ceil(ot)),
-        Mode::Gated { .. } => (o / 2, (o / 2).div_ceil(4)),
-    };
     let up = match mode {
         Mode::Plain => 1,
         Mode::Gated { up } => up,
@@ -298,49 +324,128 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     while pt > 1 && span(pt, kw, stride[1], dilation[1]) > XS_MAX {
         pt /= 2;
     }
-    let sp = span(pt, kw, stride[1], dilation[1]);
-    let registers = kw <= KW_MAX && sp <= XS_MAX;
+    let registers = kw <= KW_MAX && span(pt, kw, stride[1], dilation[1]) <= XS_MAX;
     if !registers {
         pt = 8;
     }
     // vec4 loads need each span to start at a fixed offset within its first aligned vec4, and
     // an input that is not upsampled on the fly.
     let xm = (4 - padding[1] % 4) % 4;
-    let x4 = up == 1 && registers && (pt * stride[1]) % 4 == 0 && xm + sp <= XS_MAX;
+    let x4_ok = |pt: usize| {
+        up == 1 && (pt * stride[1]) % 4 == 0 && xm + span(pt, kw, stride[1], dilation[1]) <= XS_MAX
+    };
+    let x4 = registers && x4_ok(pt);
     let r2 = x4 && stride[0] + (kh - 1) * dilation[0] < R2_ROWS;
 
-    let (chunks, bt) = match mode {
-        Mode::Plain => {
-            let mut bt = vec![0f32; groups * tpg * ot];
-            if let Some(b) = bias {
-                for g in 0..groups {
-                    for oc in 0..og {
-                        bt[(g * tpg + oc / ot) * ot + oc % ot] = b.data[g * og + oc];
+    // What the tuner may pick instead (register kernels only): the other channel-tile width
+    // (plain convolutions with more than 4 channels per group), 4 columns, 1 row.
+    // The other width needs its own weight layout: uploaded only where a variant may use it.
+    let tuning = ctx.gpu.tuner().mode() != TuneMode::Off || ctx.gpu.tuner().forced().is_some();
+    let ovs: Vec<usize> = match mode {
+        Mode::Plain if tuning && og > 4 && 2 * kh * kw <= CHUNK_VEC4 => vec![ov, 3 - ov],
+        _ => vec![ov],
+    };
+    let mut tiles_x4 = Vec::new();
+    let mut tiles_scalar = Vec::new();
+    if registers {
+        for &o in &ovs {
+            for p in [pt, 4] {
+                if p > pt {
+                    continue;
+                }
+                tiles_scalar.push(TileShape {
+                    ov: o,
+                    pt: p,
+                    rt: 1,
+                });
+                if x4_ok(p) {
+                    if r2 {
+                        tiles_x4.push(TileShape {
+                            ov: o,
+                            pt: p,
+                            rt: 2,
+                        });
+                    }
+                    tiles_x4.push(TileShape {
+                        ov: o,
+                        pt: p,
+                        rt: 1,
+                    });
+                }
+            }
+        }
+        // Measured on lavapipe (tune caches of NCNN-conf at 352x1216, AVX-512 and AVX2):
+        // smaller tiles lose everywhere but at few output channels, so only the largest few
+        // are worth compiling and timing; the default first.
+        let default_rt = if r2 { 2 } else { 1 };
+        for (tiles, rt) in [(&mut tiles_x4, default_rt), (&mut tiles_scalar, 1)] {
+            tiles.sort_by_key(|t| {
+                (
+                    *t != TileShape { ov, pt, rt },
+                    std::cmp::Reverse(t.ov * t.pt * t.rt),
+                )
+            });
+            tiles.dedup();
+            tiles.truncate(MAX_TILE_VARIANTS);
+        }
+    }
+    let alt_ov = tiles_x4.iter().chain(&tiles_scalar).any(|t| t.ov != ov);
+
+    let layout = |ov: usize| -> Result<Layout> {
+        let ot = 4 * ov;
+        let tpg = match mode {
+            Mode::Plain => og.div_ceil(ot),
+            Mode::Gated { .. } => (o / 2).div_ceil(4),
+        };
+        let (chunks, bt) = match mode {
+            Mode::Plain => {
+                let mut bt = vec![0f32; groups * tpg * ot];
+                if let Some(b) = bias {
+                    for g in 0..groups {
+                        for oc in 0..og {
+                            bt[(g * tpg + oc / ot) * ot + oc % ot] = b.data[g * og + oc];
+                        }
                     }
                 }
+                (upload_chunks(ctx, w, groups, tpg, ov)?, bt)
             }
-            (upload_chunks(ctx, w, groups, tpg, ov)?, bt)
-        }
-        Mode::Gated { .. } => {
-            // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero past C.
-            let c = out_channels;
-            let taps = cg * kh * kw;
-            let mut vw = vec![0f32; 8 * tpg * taps];
-            let mut bt = vec![0f32; 8 * tpg];
-            for oc in 0..c {
-                for (half, src) in [(0, oc), (4, c + oc)] {
-                    let v = 8 * (oc / 4) + half + oc % 4;
-                    vw[v * taps..(v + 1) * taps]
-                        .copy_from_slice(&w.data[src * taps..(src + 1) * taps]);
-                    bt[v] = bias.map_or(0.0, |b| b.data[src]);
+            Mode::Gated { .. } => {
+                // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
+                // past C.
+                let c = o / 2;
+                let taps = cg * kh * kw;
+                let mut vw = vec![0f32; 8 * tpg * taps];
+                let mut bt = vec![0f32; 8 * tpg];
+                for oc in 0..c {
+                    for (half, src) in [(0, oc), (4, c + oc)] {
+                        let v = 8 * (oc / 4) + half + oc % 4;
+                        vw[v * taps..(v + 1) * taps]
+                            .copy_from_slice(&w.data[src * taps..(src + 1) * taps]);
+                        bt[v] = bias.map_or(0.0, |b| b.data[src]);
+                    }
                 }
+                let virtual_weight = ParamTensor {
+                    shape: vec![8 * tpg, cg, kh, kw],
+                    data: vw,
+                };
+                (upload_chunks(ctx, &virtual_weight, 1, tpg, ov)?, bt)
             }
-            let virtual_weight = ParamTensor {
-                shape: vec![8 * tpg, cg, kh, kw],
-                data: vw,
-            };
-            (upload_chunks(ctx, &virtual_weight, 1, tpg, ov)?, bt)
-        }
+        };
+        Ok(Layout {
+            ov,
+            tpg,
+            chunks,
+            bias: ctx.upload(&format!("bias_o{ot}"), &bt)?,
+        })
+    };
+    let mut layouts = vec![layout(ov)?];
+    if alt_ov {
+        layouts.push(layout(3 - ov)?);
+    }
+    // Output channels of the node.
+    let out_channels = match mode {
+        Mode::Plain => o,
+        Mode::Gated { .. } => o / 2,
     };
 
     let act = match activation {
@@ -352,35 +457,45 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         _ => 0,
     };
     let gate = u32::from(matches!(mode, Mode::Gated { .. }));
-    let constants = |pw: usize, rt: usize| {
-        [
-            ("KH", kh as f64),
-            ("KW", kw as f64),
-            ("SH", stride[0] as f64),
-            ("SW", stride[1] as f64),
-            ("DH", dilation[0] as f64),
-            ("DW", dilation[1] as f64),
+    let constants: Vec<(&'static str, f64)> = vec![
+        ("KH", kh as f64),
+        ("KW", kw as f64),
+        ("SH", stride[0] as f64),
+        ("SW", stride[1] as f64),
+        ("DH", dilation[0] as f64),
+        ("DW", dilation[1] as f64),
+        ("ACT", act as f64),
+        ("GATE", gate as f64),
+        ("UP", up as f64),
+    ];
+    let tile_constants = |pw: usize, t: TileShape| {
+        let mut c = constants.clone();
+        c.extend([
             ("PW", pw as f64),
-            ("OV", ov as f64),
-            ("PT", pt as f64),
-            ("RT", rt as f64),
-            ("ACT", act as f64),
-            ("GATE", gate as f64),
-            ("UP", up as f64),
-        ]
+            ("OV", t.ov as f64),
+            ("PT", t.pt as f64),
+            ("RT", t.rt as f64),
+        ]);
+        c
     };
     let def = if registers { &CONV2D } else { &CONV2D_DIRECT };
     let kernel = Tiling {
-        kernel: ctx.kernel(def, &constants(0, 1))?,
+        kernel: ctx.kernel(def, &tile_constants(0, TileShape { ov, pt, rt: 1 }))?,
         rt: 1,
     };
     let kernel_x4 = match (x4, r2) {
         (true, true) => Some(Tiling {
-            kernel: ctx.kernel(&CONV2D_R2, &constants(padding[1], 2))?,
+            kernel: ctx.kernel(
+                &CONV2D_R2,
+                &tile_constants(padding[1], TileShape { ov, pt, rt: 2 }),
+            )?,
             rt: 2,
         }),
         (true, false) => Some(Tiling {
-            kernel: ctx.kernel(&CONV2D_X4, &constants(padding[1], 1))?,
+            kernel: ctx.kernel(
+                &CONV2D_X4,
+                &tile_constants(padding[1], TileShape { ov, pt, rt: 1 }),
+            )?,
             rt: 1,
         }),
         _ => None,
@@ -388,10 +503,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     Ok(Box::new(Conv2d {
         kernel,
         kernel_x4,
-        chunks,
-        bias: ctx.upload("bias", &bt)?,
+        layouts,
         out_channels,
-        tpg,
         groups,
         cg,
         k: [kh, kw],
@@ -403,6 +516,9 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         pt,
         beta,
         threshold,
+        tiles_x4,
+        tiles_scalar,
+        constants,
     }))
 }
 
@@ -506,21 +622,118 @@ impl Op for Conv2d {
     }
 
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let [n, c] = [inputs[0][0], inputs[0][1]];
-        let [h, w] = [inputs[0][2] * self.up, inputs[0][3] * self.up];
-        let [ho, wo] = [outputs[0][2], outputs[0][3]];
-        let og = self.out_channels / self.groups;
-        let tpg = self.tpg;
+        let w = inputs[0][3] * self.up;
         let tiling = match &self.kernel_x4 {
             Some(k) if w % 4 == 0 => k,
             _ => &self.kernel,
         };
-        let xtiles = wo.div_ceil(self.pt);
-        let ntiles = ho.div_ceil(tiling.rt) * xtiles;
+        self.encode_with(
+            &tiling.kernel,
+            tiling.rt,
+            self.pt,
+            &self.layouts[0],
+            inputs,
+            outputs,
+        )
+    }
+
+    fn variants(&self, inputs: &[Shape]) -> Vec<String> {
+        let tiles = match inputs[0][3] * self.up % 4 {
+            0 if self.kernel_x4.is_some() => &self.tiles_x4,
+            _ => &self.tiles_scalar,
+        };
+        tiles.iter().map(|t| t.name()).collect()
+    }
+
+    fn tune_class(&self, inputs: &[Shape]) -> String {
+        // What the best tile depends on: the window, the channels, the row width (rounded up to
+        // a power of two; W % 4 picks the kernel kind) and the kernels' source.
+        let w = inputs[0][3] * self.up;
+        format!(
+            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{} conv@{:08x}",
+            self.cg * self.groups,
+            self.out_channels,
+            self.groups,
+            self.k[0],
+            self.k[1],
+            self.stride[0],
+            self.stride[1],
+            self.dilation[0],
+            self.dilation[1],
+            self.up,
+            w.next_power_of_two(),
+            if w % 4 == 0 { "/4" } else { "" },
+            source_hash(WGSL)
+        )
+    }
+
+    fn encode_variant(
+        &self,
+        gpu: &Context,
+        inputs: &[Shape],
+        outputs: &[Shape],
+        variant: &str,
+    ) -> Result<Vec<Step>> {
+        let w = inputs[0][3] * self.up;
+        let x4 = w % 4 == 0 && self.kernel_x4.is_some();
+        let tiles = if x4 {
+            &self.tiles_x4
+        } else {
+            &self.tiles_scalar
+        };
+        let Some(&t) = tiles.iter().find(|t| t.name() == variant) else {
+            return Err(Error::Gpu(format!(
+                "conv2d has no kernel variant '{variant}' for input {:?} (it has {:?})",
+                inputs[0],
+                tiles.iter().map(|t| t.name()).collect::<Vec<_>>()
+            )));
+        };
+        let Some(layout) = self.layouts.iter().find(|l| l.ov == t.ov) else {
+            return Err(Error::Gpu(format!(
+                "conv2d variant '{variant}': no weights laid out for {} channels",
+                4 * t.ov
+            )));
+        };
+        let (def, pw) = match (x4, t.rt) {
+            (true, 2) => (&CONV2D_R2, self.padding[1]),
+            (true, _) => (&CONV2D_X4, self.padding[1]),
+            (false, _) => (&CONV2D, 0),
+        };
+        let mut constants = self.constants.clone();
+        constants.extend([
+            ("PW", pw as f64),
+            ("OV", t.ov as f64),
+            ("PT", t.pt as f64),
+            ("RT", t.rt as f64),
+        ]);
+        let kernel = compile(gpu, def, &constants)?;
+        Ok(self.encode_with(&kernel, t.rt, t.pt, layout, inputs, outputs))
+    }
+}
+
+impl Conv2d {
+    /// The dispatches of `kernel` (a tile of `rt` rows x `pt` columns) over `layout`'s chunks.
+    fn encode_with(
+        &self,
+        kernel: &Arc<Kernel>,
+        rt: usize,
+        pt: usize,
+        layout: &Layout,
+        inputs: &[Shape],
+        outputs: &[Shape],
+    ) -> Vec<Step> {
+        let [n, c] = [inputs[0][0], inputs[0][1]];
+        let [h, w] = [inputs[0][2] * self.up, inputs[0][3] * self.up];
+        let [ho, wo] = [outputs[0][2], outputs[0][3]];
+        let og = self.out_channels / self.groups;
+        let tpg = layout.tpg;
+        let xtiles = wo.div_ceil(pt);
+        let ntiles = ho.div_ceil(rt) * xtiles;
         let groups_px = ntiles.div_ceil(WG as usize).max(1);
         let gx = groups_px.min(65535);
         let zsplit = groups_px.div_ceil(gx);
-        self.chunks
+        layout
+            .chunks
             .iter()
             .map(|ch| {
                 let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.cg) << 1);
@@ -547,12 +760,12 @@ impl Op for Conv2d {
                     flags,
                 };
                 Step::Dispatch {
-                    kernel: tiling.kernel.clone(),
+                    kernel: kernel.clone(),
                     uniform: Uniform::of(&params),
                     binds: vec![
                         Bind::Input(0),
                         Bind::Param(ch.buffer.clone()),
-                        Bind::Param(self.bias.clone()),
+                        Bind::Param(layout.bias.clone()),
                         Bind::Output(0),
                     ],
                     workgroups: [gx as u32, ch.tiles as u32, (n * zsplit) as u32],
@@ -569,7 +782,7 @@ mod tests {
     use crate::testing::{self, assert_close, rel_l2, run_op, Rng};
     use serde_json::json;
 
-    #[derive(Clone)]
+    #[derive(Clone, Debug)]
     struct Case {
         n: usize,
         c: usize,
@@ -764,6 +977,87 @@ mod tests {
         eprintln!(
             "{test}: {} cases, worst relative L2 error {worst:.2e}",
             cases.len()
+        );
+    }
+
+    /// Every tile shape the tuner can pick, forced in turn (`TuneOptions::force_variant`) on
+    /// awkward shapes: each offered variant must run (the session reports it) and match the
+    /// reference; widths that are and are not multiples of 4 reach both kernel kinds.
+    #[test]
+    fn conv2d_every_tile_variant_matches_reference() {
+        use crate::device::{Context, ContextOptions, TuneMode, TuneOptions};
+        let mut rng = Rng::fresh("conv2d_every_tile_variant_matches_reference");
+        let mut cases = Vec::new();
+        for (c, o, k, p) in [
+            (5, 13, 3, 1),
+            (3, 3, 3, 1),
+            (37, 29, 3, 1),
+            (6, 9, 1, 0),
+            (4, 10, 5, 2),
+        ] {
+            let mut cs = case(2, c, 9, 23, o, k);
+            cs.padding = [p, p];
+            cs.act = "relu";
+            cases.push(cs);
+        }
+        let mut strided = case(1, 7, 11, 29, 12, 3);
+        strided.stride = [2, 2];
+        strided.padding = [1, 1];
+        cases.push(strided);
+        let names = [
+            "o8p8r2", "o8p4r2", "o8p8r1", "o4p8r2", "o4p4r2", "o4p8r1", "o4p4r1", "o8p4r1",
+        ];
+        let mut ran = std::collections::BTreeSet::new();
+        for name in names {
+            let ctx = Context::with_options(&ContextOptions {
+                tune: TuneOptions {
+                    mode: TuneMode::Off,
+                    cache: None,
+                    force_variant: Some(name.to_string()),
+                },
+                ..ContextOptions::default()
+            })
+            .unwrap();
+            for cs in &cases {
+                let (w, b) = params_of(cs, &mut rng);
+                let mut params = vec![("weight", w.clone())];
+                if let Some(b) = &b {
+                    params.push(("bias", b.clone()));
+                }
+                for wd in [cs.w, cs.w + 1, cs.w.next_multiple_of(4)] {
+                    let cs = Case {
+                        w: wd,
+                        ..cs.clone()
+                    };
+                    let x = Tensor::new(
+                        vec![cs.n, cs.c, cs.h, cs.w],
+                        rng.vec(cs.n * cs.c * cs.h * cs.w, -1.0, 1.0),
+                    )
+                    .unwrap();
+                    let graph = testing::one_node_graph("conv2d", 1, 1, attrs_of(&cs), &params);
+                    let (got, variants) =
+                        testing::run_graph_on(&ctx, graph, std::slice::from_ref(&x))
+                            .unwrap_or_else(|e| panic!("{name} {cs:?}: {e}"));
+                    let label = format!(
+                        "{name} N{} C{} {}x{} O{} k{:?} s{:?}",
+                        cs.n, cs.c, cs.h, cs.w, cs.o, cs.k, cs.stride
+                    );
+                    assert_close(&label, &got[0], &reference(&cs, &x, &w, b.as_ref()), 1e-5);
+                    if variants.iter().any(|(_, v)| v == name) {
+                        ran.insert(name);
+                    }
+                }
+            }
+        }
+        // Every name here is offered somewhere above: forcing it must have run it.
+        assert_eq!(
+            ran.len(),
+            names.len(),
+            "variants that never ran: {:?}",
+            names
+                .iter()
+                .filter(|n| !ran.contains(*n))
+                .collect::<Vec<_>>()
         );
     }
 

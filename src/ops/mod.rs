@@ -83,6 +83,28 @@ pub trait Op: Send + Sync {
     }
     /// The GPU work for the given (already checked) shapes.
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step>;
+    /// The implementations ("variants") the tuner may choose between for these shapes
+    /// ([`crate::device::tune`]), the op's default first; names are short and stable (they are
+    /// stored in the tuning cache). Empty (the default): one implementation, `encode`.
+    fn variants(&self, _inputs: &[Shape]) -> Vec<String> {
+        Vec::new()
+    }
+    /// The tuning cache's key for these shapes: what the best variant depends on, including a
+    /// hash of the op family's WGSL. Only asked when [`Op::variants`] offers two or more.
+    fn tune_class(&self, _inputs: &[Shape]) -> String {
+        String::new()
+    }
+    /// [`Op::encode`] with the variant named `variant` (one of [`Op::variants`]), compiling its
+    /// kernels on first use.
+    fn encode_variant(
+        &self,
+        _gpu: &Context,
+        inputs: &[Shape],
+        outputs: &[Shape],
+        _variant: &str,
+    ) -> Result<Vec<Step>> {
+        Ok(self.encode(inputs, outputs))
+    }
 }
 
 /// What a builder gets: the node, its parameters, and the device.
@@ -192,10 +214,26 @@ impl<'a> BuildCtx<'a> {
                 def.family, def.entry
             )));
         }
-        let mut all: Vec<(&str, f64)> = constants.to_vec();
-        all.push((WG_SIZE, def.workgroup_size as f64));
-        self.gpu.pipelines.get(self.gpu, def, &all)
+        compile(self.gpu, def, constants)
     }
+}
+
+/// The kernel `def` with these `override` constants, plus its `WG_SIZE`, from the context's
+/// pipeline cache (what [`BuildCtx::kernel`] and the variants an op compiles on first use get).
+pub(crate) fn compile(
+    gpu: &Context,
+    def: &'static KernelDef,
+    constants: &[(&str, f64)],
+) -> Result<Arc<Kernel>> {
+    if !kernels().iter().any(|k| std::ptr::eq(*k, def)) {
+        return Err(Error::Gpu(format!(
+            "kernel {}/{} is missing from ops::kernels(), so no test checks its contract",
+            def.family, def.entry
+        )));
+    }
+    let mut all: Vec<(&str, f64)> = constants.to_vec();
+    all.push((WG_SIZE, def.workgroup_size as f64));
+    gpu.pipelines.get(gpu, def, &all)
 }
 
 pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc<wgpu::Buffer>> {
