@@ -65,6 +65,31 @@ pub fn main(args: InfoArgs) -> Result<()> {
         human_bytes(session.plan.unshared_bytes),
         session.dispatch_count()
     );
+    // The tuner's choices (made while creating the session above, or read from its cache).
+    let tuner = ctx.tuner();
+    let chosen = session.variants();
+    if !chosen.is_empty() {
+        let mut counts: std::collections::BTreeMap<&str, usize> = Default::default();
+        for (_, v) in &chosen {
+            *counts.entry(v).or_default() += 1;
+        }
+        let summary: Vec<String> = counts.iter().map(|(v, n)| format!("{v} x{n}")).collect();
+        println!(
+            "kernel variants (DEPTHC_TUNE={}{}; cache {}): {}",
+            tuner.mode().name(),
+            tuner
+                .forced()
+                .map(|v| format!(", forced {v}"))
+                .unwrap_or_default(),
+            tuner
+                .cache_path()
+                .map_or("none".to_string(), |p| p.display().to_string()),
+            summary.join(", ")
+        );
+        for (node, v) in chosen {
+            println!("  {node}: {v}");
+        }
+    }
     Ok(())
 }
 
