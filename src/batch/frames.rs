@@ -316,10 +316,14 @@ pub fn as_depth_map(t: Tensor, what: &str) -> Result<Tensor> {
     Tensor::new(vec![1, 1, h, w], t.data)
 }
 
+/// A session's key: padded input height and width, and which of the two sessions of that size
+/// (consecutive frames alternate, see [`GpuFrames`]).
+pub(super) type SessionKey = (usize, usize, usize);
+
 /// Sessions by padded input size, the most recently used last.
 pub(super) struct Sessions {
     model: Arc<Model>,
-    cache: Vec<((usize, usize), std::result::Result<Session, String>)>,
+    cache: Vec<(SessionKey, std::result::Result<Session, String>)>,
 }
 
 impl Sessions {
@@ -330,10 +334,20 @@ impl Sessions {
         }
     }
 
+    /// The session a frame was started on (still cached: at most one other frame starts before
+    /// a started one finishes, and the cache holds more than two).
+    fn started(&mut self, key: SessionKey) -> std::result::Result<&mut Session, String> {
+        match self.cache.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, Ok(s))) => Ok(s),
+            Some((_, Err(e))) => Err(e.clone()),
+            None => Err(format!("no session for {}x{} (HxW)", key.0, key.1)),
+        }
+    }
+
     fn get(
         &mut self,
         shapes: &[(String, Vec<usize>)],
-        key: (usize, usize),
+        key: SessionKey,
     ) -> std::result::Result<&mut Session, String> {
         let pos = match self.cache.iter().position(|(k, _)| *k == key) {
             Some(p) => p,
@@ -370,73 +384,158 @@ pub(super) struct Computed {
 }
 
 /// The GPU stage: run the model on the padded inputs, crop the output back to the crop's size;
-/// with `normals` (`--normals`), run the normal-map model on that completed depth.
-pub(super) fn compute_frame(
-    p: Prepared,
-    sessions: &mut Sessions,
-    normals: Option<&mut Sessions>,
-    output: &str,
-) -> std::result::Result<Computed, Box<FrameReport>> {
-    let Prepared {
-        frame,
-        placement,
-        inputs,
-        sparse,
-        gt,
-        intrinsics,
-    } = p;
-    let shapes: Vec<(String, Vec<usize>)> = inputs
-        .iter()
-        .map(|(n, t)| (n.to_string(), t.shape.clone()))
-        .collect();
-    let t0 = Instant::now();
-    let session = match sessions.get(&shapes, placement.padded) {
-        Ok(s) => s,
-        Err(e) => return Err(FrameReport::failed(&frame, e)),
-    };
-    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
-    let outs = match session.run(&named) {
-        Ok(o) => o,
-        Err(e) => {
-            return Err(FrameReport::failed(
+/// with `normals` (`--normals`), run the normal-map model on that completed depth. Consecutive
+/// frames alternate between two sessions of each size, so that frame i is uploaded and
+/// submitted before frame i - 1 is read back (twice the activation memory of one session).
+pub(super) struct GpuFrames<'a> {
+    pub sessions: Sessions,
+    pub normals: Option<Sessions>,
+    pub output: &'a str,
+    /// Frames started so far (their parity picks the session).
+    started: usize,
+}
+
+impl<'a> GpuFrames<'a> {
+    pub fn new(sessions: Sessions, normals: Option<Sessions>, output: &'a str) -> GpuFrames<'a> {
+        GpuFrames {
+            sessions,
+            normals,
+            output,
+            started: 0,
+        }
+    }
+}
+
+/// A frame whose model run has been submitted, or its failure.
+pub(super) enum StartedFrame {
+    Running {
+        frame: Frame,
+        placement: Placement,
+        sparse: Option<Tensor>,
+        gt: Option<Tensor>,
+        intrinsics: Option<Intrinsics>,
+        key: SessionKey,
+        t0: Instant,
+    },
+    Failed(Box<FrameReport>),
+}
+
+impl
+    super::pipeline::GpuStage<
+        std::result::Result<Prepared, Box<FrameReport>>,
+        Computed,
+        Box<FrameReport>,
+    > for GpuFrames<'_>
+{
+    type Started = StartedFrame;
+
+    fn start(&mut self, p: std::result::Result<Prepared, Box<FrameReport>>) -> StartedFrame {
+        let Prepared {
+            frame,
+            placement,
+            inputs,
+            sparse,
+            gt,
+            intrinsics,
+        } = match p {
+            Ok(p) => p,
+            Err(r) => return StartedFrame::Failed(r),
+        };
+        let shapes: Vec<(String, Vec<usize>)> = inputs
+            .iter()
+            .map(|(n, t)| (n.to_string(), t.shape.clone()))
+            .collect();
+        let t0 = Instant::now();
+        let key = (placement.padded.0, placement.padded.1, self.started % 2);
+        self.started += 1;
+        let session = match self.sessions.get(&shapes, key) {
+            Ok(s) => s,
+            Err(e) => return StartedFrame::Failed(FrameReport::failed(&frame, e)),
+        };
+        let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
+        if let Err(e) = session.start_tensors(&named) {
+            return StartedFrame::Failed(FrameReport::failed(
                 &frame,
                 format!("running the model: {e}"),
-            ))
+            ));
         }
-    };
-    let Some((_, out)) = outs.into_iter().find(|(n, _)| n == output) else {
-        return Err(FrameReport::failed(
-            &frame,
-            format!("the model produced no '{output}'"),
-        ));
-    };
-    let (h, w) = placement.cropped();
-    let pred = match crop::crop_top_left(out, h, w)
-        .map_err(|e| Error::input(output, message(e)))
-        .and_then(|t| as_depth_map(t, output))
-    {
-        Ok(t) => t,
-        Err(e) => return Err(FrameReport::failed(&frame, format!("output: {e}"))),
-    };
-    let normal_map = match normals.map(|s| normal_map(s, &pred)).transpose() {
-        Ok(n) => n,
-        Err(e) => return Err(FrameReport::failed(&frame, format!("normal map: {e}"))),
-    };
-    Ok(Computed {
-        frame,
-        sparse,
-        gt,
-        pred,
-        normal_map,
-        gpu_s: t0.elapsed().as_secs_f64(),
-        intrinsics,
-    })
+        StartedFrame::Running {
+            frame,
+            placement,
+            sparse,
+            gt,
+            intrinsics,
+            key,
+            t0,
+        }
+    }
+
+    fn finish(&mut self, s: StartedFrame) -> std::result::Result<Computed, Box<FrameReport>> {
+        let (frame, placement, sparse, gt, intrinsics, key, t0) = match s {
+            StartedFrame::Failed(r) => return Err(r),
+            StartedFrame::Running {
+                frame,
+                placement,
+                sparse,
+                gt,
+                intrinsics,
+                key,
+                t0,
+            } => (frame, placement, sparse, gt, intrinsics, key, t0),
+        };
+        let output = self.output;
+        let outs = match self
+            .sessions
+            .started(key)
+            .and_then(|s| s.finish().map_err(|e| e.to_string()))
+        {
+            Ok(o) => o,
+            Err(e) => {
+                return Err(FrameReport::failed(
+                    &frame,
+                    format!("running the model: {e}"),
+                ))
+            }
+        };
+        let Some((_, out)) = outs.into_iter().find(|(n, _)| n == output) else {
+            return Err(FrameReport::failed(
+                &frame,
+                format!("the model produced no '{output}'"),
+            ));
+        };
+        let (h, w) = placement.cropped();
+        let pred = match crop::crop_top_left(out, h, w)
+            .map_err(|e| Error::input(output, message(e)))
+            .and_then(|t| as_depth_map(t, output))
+        {
+            Ok(t) => t,
+            Err(e) => return Err(FrameReport::failed(&frame, format!("output: {e}"))),
+        };
+        let normal_map = match self
+            .normals
+            .as_mut()
+            .map(|s| normal_map(s, &pred))
+            .transpose()
+        {
+            Ok(n) => n,
+            Err(e) => return Err(FrameReport::failed(&frame, format!("normal map: {e}"))),
+        };
+        Ok(Computed {
+            frame,
+            sparse,
+            gt,
+            pred,
+            normal_map,
+            gpu_s: t0.elapsed().as_secs_f64(),
+            intrinsics,
+        })
+    }
 }
 
 /// The new normal map of the completed depth `pred` `[1, 1, H, W]`, on the device.
 fn normal_map(sessions: &mut Sessions, pred: &Tensor) -> std::result::Result<Tensor, String> {
     let shapes = [(normals::INPUT.to_string(), pred.shape.clone())];
-    let session = sessions.get(&shapes, (pred.shape[2], pred.shape[3]))?;
+    let session = sessions.get(&shapes, (pred.shape[2], pred.shape[3], 0))?;
     let outs = session
         .run(&[(normals::INPUT, pred)])
         .map_err(|e| e.to_string())?;

@@ -369,8 +369,11 @@ impl Plan {
         } = self;
         let start = Instant::now();
         let mut reports = skipped;
-        let mut sessions = Sessions::new(&model);
-        let mut normals_sessions = normals_model.as_ref().map(Sessions::new);
+        let mut gpu = frames::GpuFrames::new(
+            Sessions::new(&model),
+            normals_model.as_ref().map(Sessions::new),
+            &output,
+        );
         let readers = std::thread::available_parallelism()
             .map_or(2, |n| n.get())
             .clamp(1, 4)
@@ -391,12 +394,7 @@ impl Plan {
             frames,
             cfg,
             |f| frames::read_frame(f, &setup),
-            |prepared| match prepared {
-                Ok(p) => {
-                    frames::compute_frame(p, &mut sessions, normals_sessions.as_mut(), &output)
-                }
-                Err(r) => Err(r),
-            },
+            &mut gpu,
             |c| frames::write_frame(c, formats),
             |r| {
                 on_frame(&r);
@@ -404,8 +402,7 @@ impl Plan {
             },
         );
         let seconds = start.elapsed().as_secs_f64();
-        drop(sessions);
-        drop(normals_sessions);
+        drop(gpu);
         reports.sort_by_key(|r| r.index);
         let count = |s: Status| reports.iter().filter(|r| r.status == s).count();
         let (done, skipped, failed) = (

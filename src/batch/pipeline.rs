@@ -1,5 +1,7 @@
 //! The three-stage pipeline of `depthc complete`: CPU readers ahead of the GPU stage on the
-//! calling thread, then CPU writers.
+//! calling thread, then CPU writers. The GPU stage keeps two frames in flight: it starts frame
+//! i (upload and submit) before it finishes frame i - 1 (wait and read back), so on a GPU the
+//! upload of one frame and the readback of the previous overlap the compute.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -15,19 +17,32 @@ pub struct PipelineConfig {
     pub writers: usize,
 }
 
+/// The GPU stage: `start` begins a frame's work without waiting for it, `finish` waits for a
+/// started frame and gives it to the writers (`Ok`) or its final outcome (`Err`, a failed
+/// frame). Frames are started and finished in job order, at most two started and not finished.
+pub trait GpuStage<A, B, O> {
+    /// A frame started and not yet finished.
+    type Started;
+    /// Begins `a` (e.g. uploads and submits it).
+    fn start(&mut self, a: A) -> Self::Started;
+    /// Waits for a started frame and reads it back.
+    fn finish(&mut self, s: Self::Started) -> std::result::Result<B, O>;
+}
+
 /// Runs `jobs` through three stages: `read` on `readers` threads (at most `ahead` frames beyond
-/// the one being computed), `compute` on the calling thread, in job order (the GPU stage), and
-/// `write` on `writers` threads. `compute` returns `Ok` to hand a frame to the writers or `Err`
-/// with its final outcome (a failed frame); every outcome — from `compute` or `write` — goes to
-/// `done` on the calling thread, as soon as it is known (so not necessarily in job order).
-pub fn pipeline<J, A, B, O>(
+/// the one being computed), the GPU `stage` on the calling thread, in job order (frame i
+/// started before frame i - 1 is finished), and `write` on `writers` threads. Every outcome —
+/// from the stage or `write` — goes to `done` on the calling thread, as soon as it is known (so
+/// not necessarily in job order).
+pub fn pipeline<J, A, B, O, G>(
     jobs: Vec<J>,
     cfg: PipelineConfig,
     read: impl Fn(J) -> A + Sync,
-    mut compute: impl FnMut(A) -> std::result::Result<B, O>,
+    stage: &mut G,
     write: impl Fn(B) -> O + Sync,
     mut done: impl FnMut(O),
 ) where
+    G: GpuStage<A, B, O>,
     J: Send,
     A: Send,
     B: Send,
@@ -84,6 +99,14 @@ pub fn pipeline<J, A, B, O>(
         drop(out_tx);
         let mut pending: BTreeMap<usize, A> = BTreeMap::new();
         let mut want = 0;
+        let mut in_flight: Option<G::Started> = None;
+        let finish = |stage: &mut G, s: G::Started, done: &mut dyn FnMut(O)| match stage.finish(s) {
+            Ok(b) => write_tx.send(b).is_ok(),
+            Err(o) => {
+                done(o);
+                true
+            }
+        };
         while want < n {
             let a = match pending.remove(&want) {
                 Some(a) => a,
@@ -99,17 +122,18 @@ pub fn pipeline<J, A, B, O>(
             want += 1;
             *wanted.0.lock().unwrap_or_else(|p| p.into_inner()) = want;
             wanted.1.notify_all();
-            match compute(a) {
-                Ok(b) => {
-                    if write_tx.send(b).is_err() {
-                        break;
-                    }
+            let started = stage.start(a);
+            if let Some(previous) = in_flight.replace(started) {
+                if !finish(stage, previous, &mut done) {
+                    break;
                 }
-                Err(o) => done(o),
             }
             while let Ok(o) = out_rx.try_recv() {
                 done(o);
             }
+        }
+        if let Some(last) = in_flight.take() {
+            finish(stage, last, &mut done);
         }
         // Release readers still waiting for their turn (only when the loop stopped early).
         *wanted.0.lock().unwrap_or_else(|p| p.into_inner()) = usize::MAX;
@@ -128,8 +152,27 @@ mod tests {
 
     #[test]
     fn pipeline_keeps_order_and_reports_everything() {
+        /// Records the order of starts and finishes.
+        struct Stage {
+            events: Vec<String>,
+        }
+        impl GpuStage<usize, usize, String> for Stage {
+            type Started = usize;
+            fn start(&mut self, a: usize) -> usize {
+                self.events.push(format!("start {a}"));
+                a
+            }
+            fn finish(&mut self, a: usize) -> Result<usize, String> {
+                self.events.push(format!("finish {a}"));
+                if a % 10 == 3 {
+                    Err(format!("fail {a}"))
+                } else {
+                    Ok(a)
+                }
+            }
+        }
         let jobs: Vec<usize> = (0..50).collect();
-        let mut computed = Vec::new();
+        let mut stage = Stage { events: Vec::new() };
         let mut outcomes = Vec::new();
         pipeline(
             jobs,
@@ -144,18 +187,18 @@ mod tests {
                 ));
                 j
             },
-            |a| {
-                computed.push(a);
-                if a % 10 == 3 {
-                    Err(format!("fail {a}"))
-                } else {
-                    Ok(a)
-                }
-            },
+            &mut stage,
             |b| format!("ok {b}"),
             |o| outcomes.push(o),
         );
-        assert_eq!(computed, (0..50).collect::<Vec<_>>());
+        // Frame i starts before frame i - 1 finishes; both in job order.
+        let mut want = vec!["start 0".to_string()];
+        for i in 1..50 {
+            want.push(format!("start {i}"));
+            want.push(format!("finish {}", i - 1));
+        }
+        want.push("finish 49".into());
+        assert_eq!(stage.events, want);
         assert_eq!(outcomes.len(), 50);
         assert_eq!(outcomes.iter().filter(|o| o.starts_with("fail")).count(), 5);
     }

@@ -85,6 +85,13 @@ impl ContextOptions {
     }
 }
 
+/// A submission in flight ([`Context::submit`]), to be waited for with [`Context::wait`].
+#[must_use = "a submission's readbacks are mapped only once it is waited for"]
+pub struct Submitted {
+    index: wgpu::SubmissionIndex,
+    failure: Arc<Mutex<Option<String>>>,
+}
+
 /// A description of one adapter, for `depthc devices` and for choosing.
 #[derive(Debug, Clone)]
 pub struct AdapterSummary {
@@ -457,6 +464,62 @@ impl Context {
         result
     }
 
+    /// Submits `commands` and asks for `readbacks` to be mapped once they are done, without
+    /// waiting: [`Context::wait`] then blocks until they are (pipelined runs: the next frame's
+    /// work is submitted before this one's results are read). Unlike
+    /// [`Context::submit_and_wait`] it allocates a little per call (the mapping's failure slot).
+    pub fn submit(
+        &self,
+        commands: wgpu::CommandBuffer,
+        readbacks: &[wgpu::Buffer],
+    ) -> Result<Submitted> {
+        let _guard = locked(&self.poll_lock);
+        self.check_lost()?;
+        let index = self.queue.submit(Some(commands));
+        let failure = Arc::new(Mutex::new(None));
+        for buf in readbacks {
+            let failed = failure.clone();
+            buf.map_async(wgpu::MapMode::Read, .., move |r| {
+                if let Err(e) = r {
+                    locked(&failed).get_or_insert_with(|| e.to_string());
+                }
+            });
+        }
+        Ok(Submitted { index, failure })
+    }
+
+    /// Blocks until `submitted` is done (or the timeout passes) and its readbacks are mapped.
+    pub fn wait(&self, submitted: Submitted) -> Result<()> {
+        let _guard = locked(&self.poll_lock);
+        self.check_lost()?;
+        self.wait_locked(submitted.index)?;
+        if let Some(e) = locked(&submitted.failure).take() {
+            return Err(Error::Gpu(format!("reading results back: {e}")));
+        }
+        Ok(())
+    }
+
+    /// Polls until submission `index` is done; the caller holds `poll_lock`.
+    fn wait_locked(&self, index: wgpu::SubmissionIndex) -> Result<()> {
+        let waited = self.device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: Some(self.timeout),
+        });
+        if let Err(e) = waited {
+            // A destroyed or lost device fails the wait (its submission was dropped); wgpu runs
+            // the lost callback on the next maintenance, which this non-blocking poll is.
+            let _ = self.device.poll(wgpu::PollType::Poll);
+            self.check_lost()?;
+            return Err(match e {
+                wgpu::PollError::Timeout => Error::Timeout {
+                    seconds: self.timeout.as_secs_f64(),
+                },
+                e => Error::Gpu(format!("waiting for the GPU: {e}")),
+            });
+        }
+        self.check_lost()
+    }
+
     /// Submits `commands`, maps `readbacks` for reading and blocks until the GPU is done or the
     /// timeout passes. The only place the device is polled: the submission and the wait happen
     /// under `poll_lock`, so callers on several threads are served one after another.
@@ -480,23 +543,7 @@ impl Context {
                 }
             });
         }
-        let waited = self.device.poll(wgpu::PollType::Wait {
-            submission_index: Some(index),
-            timeout: Some(self.timeout),
-        });
-        if let Err(e) = waited {
-            // A destroyed or lost device fails the wait (its submission was dropped); wgpu runs
-            // the lost callback on the next maintenance, which this non-blocking poll is.
-            let _ = self.device.poll(wgpu::PollType::Poll);
-            self.check_lost()?;
-            return Err(match e {
-                wgpu::PollError::Timeout => Error::Timeout {
-                    seconds: self.timeout.as_secs_f64(),
-                },
-                e => Error::Gpu(format!("waiting for the GPU: {e}")),
-            });
-        }
-        self.check_lost()?;
+        self.wait_locked(index)?;
         // The map callbacks for this submission have run once the wait returns.
         if let Some(e) = self
             .map_failure

@@ -436,6 +436,12 @@ pub struct Session {
     u16_uploads: Vec<Option<U16Upload>>,
     /// By model input: the conversion the current run records (reused, so runs allocate nothing).
     u16_pending: Vec<Option<U16Scale>>,
+    /// The run [`Session::start`] submitted, until [`Session::finish_into`] waits for it.
+    in_flight: Option<crate::device::Submitted>,
+}
+
+fn in_flight_error() -> Error {
+    Error::Gpu("this session has a started run: finish it before running again".into())
 }
 
 /// Sessions move to, and models are shared between, threads.
@@ -772,6 +778,7 @@ impl Session {
             depth_u16,
             u16_uploads: (0..n_inputs).map(|_| None).collect(),
             u16_pending: vec![None; n_inputs],
+            in_flight: None,
         })
     }
 
@@ -1057,28 +1064,103 @@ impl Session {
         outputs: &mut [(&str, &mut [f32])],
     ) -> Result<()> {
         self.check_outputs(outputs)?;
+        if self.in_flight.is_some() {
+            return Err(in_flight_error());
+        }
         let ctx = self.model.ctx.clone();
         ctx.scoped("running the model", || {
-            self.upload_inputs(inputs)?;
-            let mut encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("depthc/run"),
-                });
-            self.record_conversions(&mut encoder);
-            self.record(&mut encoder, 0..self.steps.len());
-            for (id, staging) in self.model.output_ids.iter().zip(&self.staging) {
-                encoder.copy_buffer_to_buffer(
-                    &self.buffers[self.plan.buffer_of[id.0]],
-                    0,
-                    staging,
-                    0,
-                    staging.size(),
-                );
-            }
-            ctx.submit_and_wait(encoder.finish(), &self.staging)
+            let commands = self.record_run(inputs)?;
+            ctx.submit_and_wait(commands, &self.staging)
         })?;
         self.read_outputs_into(outputs)
+    }
+
+    /// Uploads `inputs` and records one whole run with its readback copies.
+    fn record_run(&mut self, inputs: &[(&str, Input)]) -> Result<wgpu::CommandBuffer> {
+        let ctx = self.model.ctx.clone();
+        self.upload_inputs(inputs)?;
+        let mut encoder = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("depthc/run"),
+            });
+        self.record_conversions(&mut encoder);
+        self.record(&mut encoder, 0..self.steps.len());
+        for (id, staging) in self.model.output_ids.iter().zip(&self.staging) {
+            encoder.copy_buffer_to_buffer(
+                &self.buffers[self.plan.buffer_of[id.0]],
+                0,
+                staging,
+                0,
+                staging.size(),
+            );
+        }
+        Ok(encoder.finish())
+    }
+
+    /// Starts a run and returns without waiting for it: the inputs are checked and uploaded
+    /// (so the caller's slices may be reused at once) and the work is submitted;
+    /// [`Session::finish_into`] / [`Session::finish`] wait for it and read the outputs. Another
+    /// session's run (e.g. the next frame's, on a second session of the same model) can be
+    /// started meanwhile, so that upload, compute and readback of consecutive frames overlap
+    /// (`depthc complete` does this). One run at a time per session.
+    pub fn start(&mut self, inputs: &[(&str, Input)]) -> Result<()> {
+        if self.in_flight.is_some() {
+            return Err(in_flight_error());
+        }
+        let ctx = self.model.ctx.clone();
+        let submitted = ctx.scoped("starting a run of the model", || {
+            let commands = self.record_run(inputs)?;
+            ctx.submit(commands, &self.staging)
+        })?;
+        self.in_flight = Some(submitted);
+        Ok(())
+    }
+
+    /// [`Session::start`] with host tensors (their shapes checked).
+    pub fn start_tensors(&mut self, inputs: &[(&str, &Tensor)]) -> Result<()> {
+        let inputs = self.tensor_inputs(inputs)?;
+        self.start(&inputs)
+    }
+
+    /// Waits for the run [`Session::start`] began and writes the outputs into the caller's
+    /// slices (as [`Session::run_into`] does).
+    pub fn finish_into(&mut self, outputs: &mut [(&str, &mut [f32])]) -> Result<()> {
+        let Some(submitted) = self.in_flight.take() else {
+            return Err(Error::Gpu(
+                "finish: no run of this session was started".into(),
+            ));
+        };
+        let checked = self.check_outputs(outputs);
+        let ctx = self.model.ctx.clone();
+        let waited = ctx.scoped("waiting for a run of the model", || ctx.wait(submitted));
+        if let Err(e) = checked.and(waited) {
+            // The readbacks may be mapped: unmap them so the session stays usable.
+            for staging in &self.staging {
+                staging.unmap();
+            }
+            return Err(e);
+        }
+        self.read_outputs_into(outputs)
+    }
+
+    /// [`Session::finish_into`] returning every output under its graph name.
+    pub fn finish(&mut self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = self.output_tensors();
+        let mut slices: Vec<(&str, &mut [f32])> = out
+            .iter_mut()
+            .map(|(n, t)| (n.as_str(), t.data.as_mut_slice()))
+            .collect();
+        self.finish_into(&mut slices)?;
+        Ok(out)
+    }
+
+    /// Zeroed host tensors for every output, in declaration order.
+    fn output_tensors(&self) -> Vec<(String, Tensor)> {
+        self.outputs
+            .iter()
+            .map(|o| (o.name.clone(), Tensor::zeros(o.shape.clone())))
+            .collect()
     }
 
     /// Checks host tensors against the planned shapes and views them as [`Input::F32`].
@@ -1106,11 +1188,7 @@ impl Session {
     /// every output under its graph name, in declaration order.
     pub fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Vec<(String, Tensor)>> {
         let inputs = self.tensor_inputs(inputs)?;
-        let mut out: Vec<(String, Tensor)> = self
-            .outputs
-            .iter()
-            .map(|o| (o.name.clone(), Tensor::zeros(o.shape.clone())))
-            .collect();
+        let mut out = self.output_tensors();
         let mut slices: Vec<(&str, &mut [f32])> = out
             .iter_mut()
             .map(|(n, t)| (n.as_str(), t.data.as_mut_slice()))
@@ -1126,6 +1204,9 @@ impl Session {
     /// ([`ProfileClock::WallPerSubmission`]: the waits make small nodes look slower). For
     /// benchmarks only.
     pub fn profile(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Profile> {
+        if self.in_flight.is_some() {
+            return Err(in_flight_error());
+        }
         let inputs = self.tensor_inputs(inputs)?;
         let ctx = self.model.ctx.clone();
         ctx.scoped("profiling the model", || {
