@@ -23,7 +23,25 @@ impl MemoryPlan {
 
     /// Places every tensor of `model` (sizes in bytes by tensor id) in a buffer.
     pub fn new(model: &Model, tensor_bytes: &[u64]) -> MemoryPlan {
+        Self::with_aliases(model, tensor_bytes, &vec![None; tensor_bytes.len()])
+    }
+
+    /// [`MemoryPlan::new`] where tensor `t` with `alias_of[t] = Some(s)` is `s` unchanged (a
+    /// node that passes its input through, [`crate::ops::Op::passes_through`]): it shares `s`'s
+    /// buffer, which then lives until the last reader of either. Aliases are intermediate
+    /// tensors (the caller does not alias a graph output).
+    pub fn with_aliases(
+        model: &Model,
+        tensor_bytes: &[u64],
+        alias_of: &[Option<TensorId>],
+    ) -> MemoryPlan {
         let n_tensors = tensor_bytes.len();
+        let root = |mut t: usize| {
+            while let Some(s) = alias_of[t] {
+                t = s.0;
+            }
+            t
+        };
         let mut buffer_of = vec![usize::MAX; n_tensors];
         let mut buffer_sizes: Vec<u64> = Vec::new();
         let dedicated = |t: TensorId| model.input_ids.contains(&t) || model.output_ids.contains(&t);
@@ -37,13 +55,19 @@ impl MemoryPlan {
         let mut last_use = vec![0usize; n_tensors];
         for (i, node) in model.nodes.iter().enumerate() {
             for t in node.outputs.iter().chain(&node.inputs) {
-                last_use[t.0] = last_use[t.0].max(i);
+                let r = root(t.0);
+                last_use[r] = last_use[r].max(i);
             }
         }
         let mut free: Vec<usize> = Vec::new();
         for (i, node) in model.nodes.iter().enumerate() {
             // Outputs are placed before this node's inputs are released: they never alias.
             for &t in &node.outputs {
+                if alias_of[t.0].is_some() {
+                    // The source is an input of this node, so it has its buffer already.
+                    buffer_of[t.0] = buffer_of[root(t.0)];
+                    continue;
+                }
                 if dedicated(t) || buffer_of[t.0] != usize::MAX {
                     continue;
                 }
@@ -74,7 +98,8 @@ impl MemoryPlan {
                 buffer_of[t.0] = b;
             }
             for &t in node.inputs.iter().chain(&node.outputs) {
-                if !dedicated(t)
+                if alias_of[t.0].is_none()
+                    && !dedicated(t)
                     && last_use[t.0] == i
                     && buffer_of[t.0] != usize::MAX
                     && !free.contains(&buffer_of[t.0])

@@ -700,7 +700,20 @@ impl Session {
         if let Some(refusal) = too_large(model, input_shapes, &shapes, limit) {
             return Err(Error::TooLarge(Box::new(refusal)));
         }
-        let plan = MemoryPlan::new(model, &tensor_bytes);
+        // Nodes that pass an input through at these shapes record nothing; their output shares
+        // the input's buffer (graph outputs keep buffers of their own).
+        let mut alias_of = vec![None; shapes.len()];
+        for node in &model.nodes {
+            let ins: Vec<Shape> = node.inputs.iter().map(|t| shapes[t.0].clone()).collect();
+            if let (Some(k), [out]) = (node.op.passes_through(&ins), node.outputs.as_slice()) {
+                if let Some(src) = node.inputs.get(k) {
+                    if !model.output_ids.contains(out) && shapes[src.0] == shapes[out.0] {
+                        alias_of[out.0] = Some(*src);
+                    }
+                }
+            }
+        }
+        let plan = MemoryPlan::with_aliases(model, &tensor_bytes, &alias_of);
         let planned = |decls: &[super::TensorDecl], ids: &[crate::graph::TensorId]| {
             decls
                 .iter()
@@ -749,6 +762,9 @@ impl Session {
         let variants = tune::choose_variants(model, &shapes, &plan, &buffers)?;
         let mut encoded: Vec<(usize, Step)> = Vec::new();
         for (i, node) in model.nodes.iter().enumerate() {
+            if node.outputs.iter().any(|t| alias_of[t.0].is_some()) {
+                continue; // passed through: nothing to record
+            }
             let ins: Vec<Shape> = node.inputs.iter().map(|t| shapes[t.0].clone()).collect();
             let outs: Vec<Shape> = node.outputs.iter().map(|t| shapes[t.0].clone()).collect();
             let steps = match &variants[i] {

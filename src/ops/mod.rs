@@ -83,6 +83,12 @@ pub trait Op: Send + Sync {
     }
     /// The GPU work for the given (already checked) shapes.
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step>;
+    /// The input that output 0 equals, unchanged, at these shapes (e.g. a `pad` by nothing),
+    /// if any: the session then gives the output that input's buffer and records nothing for
+    /// the node (unless the output is a graph output: then `encode` copies). Default: none.
+    fn passes_through(&self, _inputs: &[Shape]) -> Option<usize> {
+        None
+    }
     /// The implementations ("variants") the tuner may choose between for these shapes
     /// ([`crate::device::tune`]), the op's default first; names are short and stable (they are
     /// stored in the tuning cache). Empty (the default): one implementation, `encode`.

@@ -146,6 +146,11 @@ impl Pad {
 }
 
 impl Op for Pad {
+    /// Padding by nothing (a UNet's skip already the upsampled size) is the input itself.
+    fn passes_through(&self, inputs: &[Shape]) -> Option<usize> {
+        (self.amounts(inputs).ok()? == [0; 4]).then_some(0)
+    }
+
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let [n, c, h, w] = nchw(&inputs[0], "input x")?;
         let [t, b, l, r] = self.amounts(inputs)?;
@@ -541,5 +546,61 @@ mod tests {
         );
         // Cropping everything away.
         expect_err(json!({"pads": [-3, -2, 0, 0]}), one, &["crop", "nothing"]);
+    }
+
+    /// A `pad` like a same-sized input passes x through: in the middle of a graph the session
+    /// records nothing for it and later nodes read x's buffer (which must live long enough);
+    /// as a graph output it is still written.
+    #[test]
+    fn pad_by_nothing_passes_through_without_a_dispatch() {
+        use crate::exec::{Model, Session};
+        use crate::graph::{Graph, NodeSpec};
+        let mut rng = Rng::new(11);
+        let x = Tensor::new(vec![2, 3, 5, 7], rng.vec(2 * 3 * 5 * 7, -1.0, 1.0)).unwrap();
+        let like = Tensor::new(vec![2, 3, 5, 7], rng.vec(2 * 3 * 5 * 7, -1.0, 1.0)).unwrap();
+        let node = |name: &str, op: &str, ins: &[&str], out: &str| NodeSpec {
+            name: name.into(),
+            op: op.into(),
+            inputs: ins.iter().map(|s| s.to_string()).collect(),
+            outputs: vec![out.into()],
+            attrs: json!({}).as_object().cloned().unwrap(),
+            params: Default::default(),
+        };
+        let base = crate::testing::one_node_graph("pad", 2, 1, json!({}), &[]);
+        // in0 -relu-> r -pad(like in1)-> p -add(r)-> s -relu-> out0; also p itself as out1.
+        for p_is_output in [false, true] {
+            let mut g: Graph = base.clone();
+            g.nodes = vec![
+                node("first", "relu", &["in0"], "r"),
+                node("pad_by_nothing", "pad", &["r", "in1"], "p"),
+                node("sum", "add", &["p", "r"], "s"),
+                node("last", "relu", &["s"], "out0"),
+            ];
+            if p_is_output {
+                let mut o1 = g.outputs[0].clone();
+                o1.name = "p".into();
+                g.outputs.push(o1);
+            }
+            let model = Model::from_graph(&crate::testing::gpu(), g, "test graph").unwrap();
+            let named = [("in0", &x), ("in1", &like)];
+            let mut session = Session::for_inputs(&model, &named).unwrap();
+            let pad_node = model
+                .nodes
+                .iter()
+                .position(|n| n.name == "pad_by_nothing")
+                .unwrap();
+            assert_eq!(
+                session.step_nodes().contains(&pad_node),
+                p_is_output,
+                "pad recorded (as graph output: {p_is_output})"
+            );
+            let out = session.run(&named).unwrap();
+            let relu: Vec<f32> = x.data.iter().map(|v| v.max(0.0)).collect();
+            let want: Vec<f32> = relu.iter().map(|v| (2.0 * v).max(0.0)).collect();
+            assert_eq!(out[0].1.data, want);
+            if p_is_output {
+                assert_eq!(out[1].1.data, relu);
+            }
+        }
     }
 }
