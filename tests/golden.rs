@@ -214,6 +214,7 @@ fn ncnn_conf_l1_kitti_matches_original_with_every_kernel_variant() {
                 mode: TuneMode::Off,
                 cache: None,
                 force_variant: Some("o8p8r2".into()),
+                budget: None,
             },
             ..ContextOptions::default()
         })
@@ -236,6 +237,7 @@ fn ncnn_conf_l1_kitti_matches_original_with_every_kernel_variant() {
                     mode: TuneMode::Off,
                     cache: None,
                     force_variant: Some(v.clone()),
+                    budget: None,
                 },
                 ..ContextOptions::default()
             })

@@ -80,7 +80,14 @@ pub struct TuneOptions {
     /// Run this variant wherever an op offers it, without timing ([`TUNE_VARIANT_VAR`]); other
     /// nodes follow `mode`.
     pub force_variant: Option<String>,
+    /// Most time one session's creation spends timing ([`DEFAULT_BUDGET`] when `None`): the
+    /// nodes left when it is spent run their default variants, untimed and not cached, so the
+    /// next session goes on where this one stopped. Bounds the first frame's latency.
+    pub budget: Option<std::time::Duration>,
 }
+
+/// [`TuneOptions::budget`] by default.
+pub const DEFAULT_BUDGET: std::time::Duration = std::time::Duration::from_secs(20);
 
 impl TuneOptions {
     /// [`TUNE_VAR`], [`TUNE_CACHE_VAR`] and [`TUNE_VARIANT_VAR`] from the environment.
@@ -94,6 +101,7 @@ impl TuneOptions {
             mode,
             cache: nonempty(TUNE_CACHE_VAR).map(PathBuf::from),
             force_variant: nonempty(TUNE_VARIANT_VAR),
+            budget: None,
         })
     }
 }
@@ -162,6 +170,11 @@ impl Tuner {
     /// When this tuner times.
     pub fn mode(&self) -> TuneMode {
         self.options.mode
+    }
+
+    /// Most time one session's creation spends timing.
+    pub fn budget(&self) -> std::time::Duration {
+        self.options.budget.unwrap_or(DEFAULT_BUDGET)
     }
 
     /// The variant forced everywhere it is offered, if any.
@@ -314,6 +327,7 @@ mod tests {
             mode,
             cache: Some(path.clone()),
             force_variant: None,
+            budget: None,
         };
         let t = Tuner::new(&opts(TuneMode::Cached), info());
         assert_eq!(t.lookup("conv a"), None);

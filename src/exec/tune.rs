@@ -32,6 +32,7 @@ pub(super) fn choose_variants(
     buffers: &[wgpu::Buffer],
 ) -> Result<Vec<Option<String>>> {
     let tuner = model.ctx.tuner();
+    let started = Instant::now();
     let mut out = Vec::with_capacity(model.nodes.len());
     for (i, node) in model.nodes.iter().enumerate() {
         let ins: Vec<Shape> = node.inputs.iter().map(|t| shapes[t.0].clone()).collect();
@@ -54,6 +55,10 @@ pub(super) fn choose_variants(
             .filter(|e| variants.contains(&e.variant))
         {
             out.push(Some(e.variant));
+            continue;
+        }
+        if started.elapsed() > tuner.budget() {
+            out.push(None); // budget spent: the default, timed by a later session
             continue;
         }
         let ms = time_variants(model, i, &ins, &variants, plan, buffers)?;

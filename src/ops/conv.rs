@@ -1014,6 +1014,7 @@ mod tests {
                     mode: TuneMode::Off,
                     cache: None,
                     force_variant: Some(name.to_string()),
+                    budget: None,
                 },
                 ..ContextOptions::default()
             })
