@@ -28,6 +28,22 @@ fn invert_valid_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     iv_y[i] = select(x, iv.max_value - x, x > iv.threshold);
 }
 
+// Four elements per invocation with 16-byte loads and stores, used when the element count is a
+// multiple of 4 (ops::depthmap): index i counts vec4s.
+@group(0) @binding(1) var<storage, read> iv4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> iv4_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_SIZE)
+fn invert_valid4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= iv.n) {
+        return;
+    }
+    let x = iv4_x[i];
+    iv4_y[i] = select(x, vec4<f32>(iv.max_value) - x, x > vec4<f32>(iv.threshold));
+}
+
 // ---- select: y where the test on cond holds (and mask != 0), else x ----------------------------
 struct SelectParams {
     n: u32,
@@ -56,6 +72,30 @@ fn select_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
         take = take && sp_mask[i] != 0.0;
     }
     sp_out[i] = select(sp_x[i], sp_y[i], take);
+}
+
+// Four elements per invocation (16-byte loads and stores) when the element count is a multiple
+// of 4; sp.n counts vec4s.
+@group(0) @binding(1) var<storage, read> sp4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> sp4_y: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> sp4_cond: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> sp4_mask: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read_write> sp4_out: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_SIZE)
+fn select4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= sp.n) {
+        return;
+    }
+    let c = sp4_cond[i];
+    let t = vec4<f32>(sp.threshold);
+    var take = select((c < t), (c > t), sp.mode == 1u);
+    if (sp.use_mask != 0u) {
+        take = take & (sp4_mask[i] != vec4<f32>(0.0));
+    }
+    sp4_out[i] = select(sp4_x[i], sp4_y[i], take);
 }
 
 // ---- column_fill_up: per column, find the top-most x > threshold -------------------------------
@@ -103,6 +143,47 @@ fn column_fill_up_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
             cf_y[col + y * w] = select(1.0, 0.0, above);
         } else {
             cf_y[col + y * w] = select(cf_x[col + y * w], value, above);
+        }
+    }
+}
+
+// Four adjacent columns per invocation (16-byte loads and stores), used when W % 4 == 0; index i
+// counts groups of 4 columns, cf.columns counts them too. The search stops once all four have
+// found their top-most valid pixel.
+@group(0) @binding(1) var<storage, read> cf4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> cf4_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_SIZE)
+fn column_fill_up4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                       @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= cf.columns) {
+        return;
+    }
+    let w4 = cf.w / 4u;
+    let col = (i / w4) * cf.h * w4 + i % w4;
+    let thr = vec4<f32>(cf.threshold);
+    var top = vec4<u32>(cf.h);
+    var value = vec4<f32>(0.0);
+    var found = vec4<bool>(false);
+    for (var y = 0u; y < cf.h; y++) {
+        let v = cf4_x[col + y * w4];
+        let hit = (v > thr) & !found;
+        top = select(top, vec4<u32>(y), hit);
+        value = select(value, v, hit);
+        found = found | hit;
+        if (all(found)) {
+            break;
+        }
+    }
+    top = select(top, vec4<u32>(0u), top == vec4<u32>(cf.h));
+    for (var y = 0u; y < cf.h; y++) {
+        let above = vec4<u32>(y) < top;
+        let o = col + y * w4;
+        if (cf.mode == 1u) {
+            cf4_y[o] = select(vec4<f32>(1.0), vec4<f32>(0.0), above);
+        } else {
+            cf4_y[o] = select(cf4_x[o], value, above);
         }
     }
 }

@@ -226,3 +226,126 @@ fn morph_cols_inplace_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wo
         p += o3;
     }
 }
+
+// ---- four-wide variants (16-byte loads and stores), used when W % 4 == 0 so that every row
+// starts on a vec4 boundary (ops::morphology picks them) --------------------------------------
+
+fn morph_identity4() -> vec4<f32> {
+    return vec4<f32>(morph_identity());
+}
+
+fn morph_op4(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
+    if (MORPH_MAX) {
+        return max(a, b);
+    }
+    return min(a, b);
+}
+
+@group(0) @binding(1) var<storage, read> ms4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> ms4_y: array<vec4<f32>>;
+
+// Output pixel p of the 4 at x0 (p = 0..3, the components of one vec4) takes the element at
+// x0 + dx0 + j of a run iff p <= j <= p + (dx1 - dx0).
+fn morph_span_take(m: vec4<f32>, v: f32, j: i32, len: i32) -> vec4<f32> {
+    let p = vec4<i32>(0, 1, 2, 3);
+    let jv = vec4<i32>(j);
+    return select(m, morph_op4(m, vec4<f32>(v)), (jv >= p) & (jv <= p + vec4<i32>(len)));
+}
+
+// As morph_spans_f32, 4 pixels of a row per invocation, but each run is read as the aligned
+// vec4s that cover it (out-of-image vec4s are the identity: with W % 4 == 0 a vec4 lies wholly
+// inside or outside the row), so a run of length L costs about L / 4 + 2 loads instead of L + 3.
+@compute @workgroup_size(WG_SIZE)
+fn morph_spans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let q0 = i32(wid.x * WG_SIZE + lid); // vec4 index in the row: pixels 4 q0 .. 4 q0 + 3
+    let w4 = i32(ms.w / 4u);
+    let h = i32(ms.h);
+    if (q0 >= w4) {
+        return;
+    }
+    let y = i32(wid.y);
+    let base4 = i32(wid.z * ms.h) * w4;
+    let id = morph_identity4();
+    var m = id;
+    for (var k = 0u; k < ms.rows; k++) {
+        let s = ms.spans[k];
+        let yy = y + s.x;
+        if (yy < 0 || yy >= h) {
+            continue;
+        }
+        let row = base4 + yy * w4;
+        let len = s.z - s.y;
+        let shift = s.y & 3;              // position of j = 0 in the first vec4
+        let qa = q0 + (s.y >> 2);         // floor((4 q0 + dx0) / 4)
+        let qb = q0 + ((s.z + 3) >> 2);   // the vec4 holding 4 q0 + 3 + dx1
+        for (var q = qa; q <= qb; q++) {
+            let v = select(id, ms4_x[u32(row + clamp(q, 0, w4 - 1))], q >= 0 && q < w4);
+            let j = (q - qa) * 4 - shift;
+            m = morph_span_take(m, v.x, j, len);
+            m = morph_span_take(m, v.y, j + 1, len);
+            m = morph_span_take(m, v.z, j + 2, len);
+            m = morph_span_take(m, v.w, j + 3, len);
+        }
+    }
+    ms4_y[u32(base4 + y * w4 + q0)] = m;
+}
+
+@group(0) @binding(1) var<storage, read_write> mc4_y: array<vec4<f32>>;
+
+// As morph_cols_inplace_f32 on 4 adjacent columns per invocation (one vec4 per row); mc.total
+// counts groups of 4 columns.
+@compute @workgroup_size(WG_SIZE)
+fn morph_cols_inplace4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                           @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= mc.total) {
+        return;
+    }
+    let w = mc.w / 4u;
+    let h = mc.h;
+    let col = (i / w) * h * w + i % w;
+    let len = mc.arg + 1u;
+    for (var p = 1u; p < len;) {
+        let o1 = min(p, len - p);
+        let o2 = min(2u * p, len - p);
+        let o3 = min(3u * p, len - p);
+        for (var y = 0u; y < h; y++) {
+            let idx = col + y * w;
+            var m = mc4_y[idx];
+            if (y + o3 < h) {
+                m = morph_op4(morph_op4(m, mc4_y[idx + o1 * w]), morph_op4(mc4_y[idx + o2 * w], mc4_y[idx + o3 * w]));
+            } else {
+                if (y + o1 < h) {
+                    m = morph_op4(m, mc4_y[idx + o1 * w]);
+                }
+                if (y + o2 < h) {
+                    m = morph_op4(m, mc4_y[idx + o2 * w]);
+                }
+            }
+            mc4_y[idx] = m;
+        }
+        p += o3;
+    }
+    for (var p = 1u; p < len;) {
+        let o1 = min(p, len - p);
+        let o2 = min(2u * p, len - p);
+        let o3 = min(3u * p, len - p);
+        for (var y = h; y > 0u; y--) {
+            let yy = y - 1u;
+            let idx = col + yy * w;
+            var m = mc4_y[idx];
+            if (yy >= o3) {
+                m = morph_op4(morph_op4(m, mc4_y[idx - o1 * w]), morph_op4(mc4_y[idx - o2 * w], mc4_y[idx - o3 * w]));
+            } else {
+                if (yy >= o1) {
+                    m = morph_op4(m, mc4_y[idx - o1 * w]);
+                }
+                if (yy >= o2) {
+                    m = morph_op4(m, mc4_y[idx - o2 * w]);
+                }
+            }
+            mc4_y[idx] = m;
+        }
+        p += o3;
+    }
+}

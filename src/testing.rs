@@ -290,4 +290,37 @@ pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
     assert!(e <= tol, "{case}: relative L2 error {e:.3e} > {tol:.1e}");
 }
 
+/// The entry points `op` dispatches for inputs of `shapes`, in order: a test of a kernel chosen
+/// by shape (a vec4 variant where W % 4 == 0, say) checks with it that the path it means to
+/// reach is the one that ran.
+pub fn dispatched_entries(
+    op: &str,
+    attrs: serde_json::Value,
+    shapes: &[Vec<usize>],
+) -> crate::Result<Vec<&'static str>> {
+    let model = Model::from_graph(
+        &gpu(),
+        one_node_graph(op, shapes.len(), 1, attrs, &[]),
+        "test graph",
+    )?;
+    let node = &model.nodes[0];
+    let outs = node
+        .op
+        .output_shapes(shapes)
+        .map_err(|msg| crate::Error::Shape {
+            node: format!("{op}_under_test"),
+            op: op.to_string(),
+            msg,
+        })?;
+    let op = &node.op;
+    Ok(op
+        .encode(shapes, &outs)
+        .iter()
+        .filter_map(|s| match s {
+            crate::ops::Step::Dispatch { kernel, .. } => Some(kernel.def.entry),
+            crate::ops::Step::Copy { .. } => None,
+        })
+        .collect())
+}
+
 pub mod fuzz;

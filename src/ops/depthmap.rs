@@ -76,7 +76,59 @@ static COLUMN_FILL_UP: KernelDef = KernelDef {
     workgroup_size: WG_COLS,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&INVERT_VALID, &SELECT, &COLUMN_FILL_UP];
+/// Four elements per invocation with vec4 loads and stores, where the element count is a
+/// multiple of 4.
+static INVERT_VALID4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "invert_valid4_f32",
+    uniform: UniformDecl::of::<InvertParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+/// Four elements per invocation, where the element count is a multiple of 4.
+static SELECT4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "select4_f32",
+    uniform: UniformDecl::of::<SelectParams>(),
+    bindings: 6,
+    workgroup_size: WG,
+};
+
+/// Four adjacent columns per invocation, where W % 4 == 0.
+static COLUMN_FILL_UP4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "column_fill_up4_f32",
+    uniform: UniformDecl::of::<ColumnParams>(),
+    bindings: 3,
+    workgroup_size: WG_COLS,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &INVERT_VALID,
+    &INVERT_VALID4,
+    &SELECT,
+    &SELECT4,
+    &COLUMN_FILL_UP,
+    &COLUMN_FILL_UP4,
+];
+
+/// The kernel and its invocation count for a per-element op over `n` elements: the four-element
+/// one where `n % 4 == 0`.
+fn per_element<'k>(
+    one: &'k Arc<Kernel>,
+    four: &'k Arc<Kernel>,
+    n: usize,
+) -> (&'k Arc<Kernel>, usize) {
+    if n % 4 == 0 {
+        (four, n / 4)
+    } else {
+        (one, n)
+    }
+}
 
 fn finite(ctx: &BuildCtx, name: &str, v: f32) -> Result<f32> {
     if v.is_finite() {
@@ -90,6 +142,7 @@ fn finite(ctx: &BuildCtx, name: &str, v: f32) -> Result<f32> {
 
 struct InvertValid {
     kernel: Arc<Kernel>,
+    kernel4: Arc<Kernel>,
     threshold: f32,
     max: f32,
 }
@@ -105,6 +158,7 @@ pub fn build_invert_valid(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     attrs.finish("invert_valid")?;
     Ok(Box::new(InvertValid {
         kernel: ctx.kernel(&INVERT_VALID, &[])?,
+        kernel4: ctx.kernel(&INVERT_VALID4, &[])?,
         threshold,
         max,
     }))
@@ -118,7 +172,7 @@ impl Op for InvertValid {
         numel(&inputs[0]) as u64
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
-        let n = numel(&inputs[0]);
+        let (kernel, n) = per_element(&self.kernel, &self.kernel4, numel(&inputs[0]));
         let params = InvertParams {
             n: n as u32,
             threshold: self.threshold,
@@ -126,7 +180,7 @@ impl Op for InvertValid {
             _pad: 0,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(n, WG),
@@ -138,6 +192,7 @@ impl Op for InvertValid {
 
 struct Select {
     kernel: Arc<Kernel>,
+    kernel4: Arc<Kernel>,
     replace_valid: bool,
     threshold: f32,
     n_inputs: usize,
@@ -156,6 +211,7 @@ pub fn build_select(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     attrs.finish("select")?;
     Ok(Box::new(Select {
         kernel: ctx.kernel(&SELECT, &[])?,
+        kernel4: ctx.kernel(&SELECT4, &[])?,
         replace_valid: mode == "replace_valid",
         threshold,
         n_inputs: ctx.node.inputs.len(),
@@ -179,7 +235,7 @@ impl Op for Select {
         numel(&inputs[0]) as u64
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
-        let n = numel(&inputs[0]);
+        let (kernel, n) = per_element(&self.kernel, &self.kernel4, numel(&inputs[0]));
         let cond = if self.n_inputs >= 3 {
             Bind::Input(2)
         } else {
@@ -197,7 +253,7 @@ impl Op for Select {
             use_mask: (self.n_inputs == 4) as u32,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Input(1), cond, mask, Bind::Output(0)],
             workgroups: grid_1d(n, WG),
@@ -209,6 +265,7 @@ impl Op for Select {
 
 struct ColumnFillUp {
     kernel: Arc<Kernel>,
+    kernel4: Arc<Kernel>,
     mask: bool,
     threshold: f32,
 }
@@ -226,6 +283,7 @@ pub fn build_column_fill_up(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     attrs.finish("column_fill_up")?;
     Ok(Box::new(ColumnFillUp {
         kernel: ctx.kernel(&COLUMN_FILL_UP, &[])?,
+        kernel4: ctx.kernel(&COLUMN_FILL_UP4, &[])?,
         mask: mode == "mask",
         threshold,
     }))
@@ -241,7 +299,12 @@ impl Op for ColumnFillUp {
     }
     fn encode(&self, inputs: &[Shape], _: &[Shape]) -> Vec<Step> {
         let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
-        let columns = n * c * w;
+        // W % 4 == 0: four adjacent columns per invocation, `columns` counts the groups.
+        let (kernel, columns) = if w % 4 == 0 {
+            (&self.kernel4, n * c * w / 4)
+        } else {
+            (&self.kernel, n * c * w)
+        };
         let params = ColumnParams {
             columns: columns as u32,
             h: h as u32,
@@ -253,7 +316,7 @@ impl Op for ColumnFillUp {
             _p2: 0,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(columns, WG_COLS),
@@ -267,7 +330,33 @@ mod tests {
     use crate::testing::{run_op, Rng};
     use serde_json::json;
 
-    const SHAPES: [[usize; 4]; 4] = [[2, 1, 9, 13], [1, 3, 7, 5], [2, 3, 1, 11], [1, 1, 11, 1]];
+    /// Element counts not a multiple of 4 (the one-element kernels), then multiples of 4 with
+    /// W % 4 == 0 (every four-wide kernel) and W % 4 != 0 (four-element kernels, one-column
+    /// `column_fill_up`): odd H, batch 2, channels 3.
+    const SHAPES: [[usize; 4]; 8] = [
+        [2, 1, 9, 13],
+        [1, 3, 7, 5],
+        [2, 3, 1, 11],
+        [1, 1, 11, 1],
+        [2, 1, 5, 8],
+        [1, 3, 3, 4],
+        [2, 3, 7, 12],
+        [2, 1, 3, 6],
+    ];
+
+    /// Asserts `op` on inputs of `shape` dispatches `four` where `vec4` holds, else `one`.
+    fn assert_entry(
+        op: &str,
+        attrs: serde_json::Value,
+        shapes: &[Vec<usize>],
+        vec4: bool,
+        four: &str,
+        one: &str,
+    ) {
+        let got = crate::testing::dispatched_entries(op, attrs, shapes).unwrap();
+        let want = if vec4 { four } else { one };
+        assert_eq!(got, [want], "{op} on {shapes:?}");
+    }
 
     fn sparse(rng: &mut Rng, shape: &[usize], density: f32) -> Tensor {
         let n: usize = shape.iter().product();
@@ -320,6 +409,14 @@ mod tests {
                     &got[0],
                     &want,
                 );
+                assert_entry(
+                    "invert_valid",
+                    attrs,
+                    &[shape.to_vec()],
+                    x.data.len() % 4 == 0,
+                    "invert_valid4_f32",
+                    "invert_valid_f32",
+                );
             }
         }
     }
@@ -368,6 +465,14 @@ mod tests {
                         &got[0],
                         &Tensor::new(shape.to_vec(), want).unwrap(),
                     );
+                    assert_entry(
+                        "select",
+                        json!({"mode": mode}),
+                        &vec![shape.to_vec(); k],
+                        n % 4 == 0,
+                        "select4_f32",
+                        "select_f32",
+                    );
                 }
             }
         }
@@ -401,7 +506,7 @@ mod tests {
     #[test]
     fn column_fill_up_matches_reference() {
         let mut rng = Rng::fresh("column_fill_up_matches_reference");
-        for shape in SHAPES.iter().chain(&[[1, 1, 33, 7]]) {
+        for shape in SHAPES.iter().chain(&[[1, 1, 33, 7], [1, 2, 33, 16]]) {
             // Sparse enough that some columns are empty; negative values below the threshold too.
             let n: usize = shape.iter().product();
             let x = Tensor::new(shape.to_vec(), rng.sparse(n, 0.15, -1.0, 50.0)).unwrap();
@@ -422,6 +527,14 @@ mod tests {
                     &format!("column_fill_up {attrs} on {shape:?}"),
                     &got[0],
                     &column_ref(&x, thr, mask),
+                );
+                assert_entry(
+                    "column_fill_up",
+                    attrs,
+                    &[shape.to_vec()],
+                    shape[3] % 4 == 0,
+                    "column_fill_up4_f32",
+                    "column_fill_up_f32",
                 );
             }
         }

@@ -82,12 +82,52 @@ static BILATERAL_FILTER: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
+/// `median_blur5_f32` on 4 pixels of a row per invocation (vec4 loads and stores), W % 4 == 0.
+static MEDIAN_BLUR5_X4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "median_blur5_x4_f32",
+    uniform: UniformDecl::of::<MedianParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+/// `gaussian_blur_f32` on 4 pixels of a row per invocation, W % 4 == 0 and a kernel at most 9
+/// wide (`GB_RW` ≤ `GB_X4_MAX_RW`).
+static GAUSSIAN_BLUR_X4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "gaussian_blur_x4_f32",
+    uniform: UniformDecl::of::<GaussParams>(),
+    bindings: 4,
+    workgroup_size: WG,
+};
+
+/// Widest radius along W the four-pixel Gaussian reads from its 3 vec4s per row.
+const GB_X4_MAX_RW: usize = 4;
+
 pub(crate) static KERNELS: &[&KernelDef] = &[
     &MEDIAN_BLUR3,
     &MEDIAN_BLUR5,
+    &MEDIAN_BLUR5_X4,
     &GAUSSIAN_BLUR,
+    &GAUSSIAN_BLUR_X4,
     &BILATERAL_FILTER,
 ];
+
+/// The one-pixel kernel, or the four-pixel one (`x4`, where built) for rows with W % 4 == 0, and
+/// its workgroup grid (`grid_rows`, in groups of 4 pixels for the latter).
+fn pick_rows<'k>(
+    one: &'k Arc<Kernel>,
+    x4: Option<&'k Arc<Kernel>>,
+    s: &Shape,
+) -> (&'k Arc<Kernel>, [u32; 3]) {
+    let [_, y, z] = grid_rows(s, WG);
+    match x4.filter(|_| s[3] % 4 == 0) {
+        Some(k) => (k, [(s[3] / 4).div_ceil(WG as usize).max(1) as u32, y, z]),
+        None => (one, grid_rows(s, WG)),
+    }
+}
 
 fn image_shape(inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
     check_rows_grid(&inputs[0])?;
@@ -98,6 +138,8 @@ fn image_shape(inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
 
 struct Median {
     kernel: Arc<Kernel>,
+    /// Four pixels per invocation (ksize 5).
+    kernel_x4: Option<Arc<Kernel>>,
     ksize: usize,
 }
 
@@ -117,8 +159,13 @@ pub fn build_median_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             )))
         }
     };
+    let kernel_x4 = match ksize {
+        5 => Some(ctx.kernel(&MEDIAN_BLUR5_X4, &[])?),
+        _ => None,
+    };
     Ok(Box::new(Median {
         kernel: ctx.kernel(def, &[])?,
+        kernel_x4,
         ksize,
     }))
 }
@@ -137,11 +184,12 @@ impl Op for Median {
             w: inputs[0][3] as u32,
             _pad: 0,
         };
+        let (kernel, workgroups) = pick_rows(&self.kernel, self.kernel_x4.as_ref(), &inputs[0]);
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_rows(&inputs[0], WG),
+            workgroups,
         }]
     }
 }
@@ -190,6 +238,8 @@ pub fn gaussian_kernel(n: usize, sigma: f64) -> Vec<f32> {
 
 struct Gaussian {
     kernel: Arc<Kernel>,
+    /// Four pixels per invocation (kernels at most `2 GB_X4_MAX_RW + 1` wide).
+    kernel_x4: Option<Arc<Kernel>>,
     weights: Arc<wgpu::Buffer>,
     ksize: [usize; 2],
 }
@@ -219,8 +269,14 @@ pub fn build_gaussian_blur(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("GB_RH", (ksize[0] / 2) as f64),
         ("GB_RW", (ksize[1] / 2) as f64),
     ];
+    let kernel_x4 = if ksize[1] / 2 <= GB_X4_MAX_RW {
+        Some(ctx.kernel(&GAUSSIAN_BLUR_X4, &radii)?)
+    } else {
+        None
+    };
     Ok(Box::new(Gaussian {
         kernel: ctx.kernel(&GAUSSIAN_BLUR, &radii)?,
+        kernel_x4,
         weights: ctx.upload("weights", &w)?,
         ksize,
     }))
@@ -240,15 +296,16 @@ impl Op for Gaussian {
             w: inputs[0][3] as u32,
             _pad: 0,
         };
+        let (kernel, workgroups) = pick_rows(&self.kernel, self.kernel_x4.as_ref(), &inputs[0]);
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
                 Bind::Param(self.weights.clone()),
                 Bind::Output(0),
             ],
-            workgroups: grid_rows(&inputs[0], WG),
+            workgroups,
         }]
     }
 }
@@ -364,16 +421,29 @@ mod tests {
     // The references below do not call `gaussian_kernel` or `bilateral_taps`: their weights are
     // written here from OpenCV's definitions, so a wrong engine kernel cannot agree with itself.
     use crate::exec::Tensor;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, dispatched_entries, run_op, Rng};
     use serde_json::json;
 
-    const SHAPES: [[usize; 4]; 5] = [
+    /// W % 4 != 0 (one pixel per invocation), then W % 4 == 0 (the four-pixel kernels: W = 4 is
+    /// one vec4 with both borders, 8 has no interior vec4, 16 has some), odd H, batch 2.
+    const SHAPES: [[usize; 4]; 9] = [
         [2, 1, 9, 13],
         [1, 3, 7, 5],
         [2, 3, 1, 11],
         [1, 1, 11, 1],
         [1, 1, 2, 3],
+        [2, 1, 9, 16],
+        [1, 3, 7, 4],
+        [2, 3, 1, 8],
+        [1, 1, 11, 20],
     ];
+
+    /// Asserts the kernel `op` dispatches on `shape` is the four-pixel one iff `x4` says so.
+    fn assert_x4(op: &str, attrs: &serde_json::Value, shape: &[usize], x4: bool) {
+        let got = dispatched_entries(op, attrs.clone(), &[shape.to_vec()]).unwrap();
+        assert_eq!(got.len(), 1, "{op} {attrs} on {shape:?}: {got:?}");
+        assert_eq!(got[0].contains("_x4_"), x4, "{op} {attrs} on {shape:?}: {got:?}");
+    }
 
     /// OpenCV's borderInterpolate for BORDER_REFLECT_101.
     fn reflect101(mut p: i64, n: i64) -> usize {
@@ -508,12 +578,25 @@ mod tests {
                 let want = median_ref(&x, k);
                 // A median is one of the inputs: exact.
                 assert_eq!(got[0].data, want.data, "median_blur {k} on {shape:?}");
+                assert_x4(
+                    "median_blur",
+                    &json!({"ksize": k}),
+                    &shape,
+                    k == 5 && shape[3] % 4 == 0,
+                );
             }
         }
-        // Dense values with no ties as well.
-        let x = Tensor::new(vec![2, 1, 6, 7], rng.vec(84, -1.0, 1.0)).unwrap();
-        let got = run_op("median_blur", json!({}), &[], std::slice::from_ref(&x), 1).unwrap();
-        assert_eq!(got[0].data, median_ref(&x, 5).data, "median_blur 5 dense");
+        // Dense values with no ties as well, for both kernels.
+        for shape in [vec![2, 1, 6, 7], vec![2, 1, 5, 12]] {
+            let n = shape.iter().product();
+            let x = Tensor::new(shape.clone(), rng.vec(n, -1.0, 1.0)).unwrap();
+            let got = run_op("median_blur", json!({}), &[], std::slice::from_ref(&x), 1).unwrap();
+            assert_eq!(
+                got[0].data,
+                median_ref(&x, 5).data,
+                "median_blur 5 dense {shape:?}"
+            );
+        }
     }
 
     #[test]
@@ -577,6 +660,13 @@ mod tests {
                     &got[0],
                     &gaussian_ref(&x, &ky, &kx),
                     1e-6,
+                );
+                // The four-pixel kernel takes W % 4 == 0 and kernels up to 9 wide.
+                assert_x4(
+                    "gaussian_blur",
+                    &attrs,
+                    &shape,
+                    shape[3] % 4 == 0 && kx.len() <= 9,
                 );
             }
         }

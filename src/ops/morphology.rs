@@ -84,7 +84,62 @@ static MORPH_COLS_INPLACE: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&MORPH_DIRECT, &MORPH_SPANS, &MORPH_COLS_INPLACE];
+/// The span kernel reading aligned vec4s and writing one vec4 per invocation (W % 4 == 0).
+static MORPH_SPANS4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "morph_spans4_f32",
+    uniform: UniformDecl::of::<SpanParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+/// The column pass on 4 adjacent columns per invocation (W % 4 == 0).
+static MORPH_COLS_INPLACE4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "morph_cols_inplace4_f32",
+    uniform: UniformDecl::of::<MorphParams>(),
+    bindings: 2,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &MORPH_DIRECT,
+    &MORPH_SPANS,
+    &MORPH_SPANS4,
+    &MORPH_COLS_INPLACE,
+    &MORPH_COLS_INPLACE4,
+];
+
+/// A kernel with its four-wide variant (vec4 loads and stores), the latter used where W % 4 == 0.
+struct Pair {
+    one: Arc<Kernel>,
+    four: Arc<Kernel>,
+}
+
+impl Pair {
+    fn build(
+        ctx: &BuildCtx,
+        one: &'static KernelDef,
+        four: &'static KernelDef,
+        consts: &[(&str, f64)],
+    ) -> Result<Pair> {
+        Ok(Pair {
+            one: ctx.kernel(one, consts)?,
+            four: ctx.kernel(four, consts)?,
+        })
+    }
+
+    /// The kernel for rows of `w` pixels and whether it is the four-wide one.
+    fn pick(&self, w: usize) -> (&Arc<Kernel>, bool) {
+        if w % 4 == 0 {
+            (&self.four, true)
+        } else {
+            (&self.one, false)
+        }
+    }
+}
 /// Largest footprint side accepted.
 const MAX_SIDE: usize = 255;
 
@@ -263,15 +318,15 @@ enum Plan {
     /// Row pass (the span kernel with the single run `[-rw, rw]`, input → output), then the
     /// column pass of radius `rh` in place.
     Separable {
-        rows: Arc<Kernel>,
-        cols: Arc<Kernel>,
+        rows: Pair,
+        cols: Pair,
         rw: usize,
         rh: usize,
     },
     /// Footprints whose rows are single runs (diamond, cross, ...), at most `MAX_SPANS` rows:
     /// one pass, the runs in the uniform.
     Spans {
-        kernel: Arc<Kernel>,
+        kernel: Pair,
         spans: Vec<[i32; 3]>,
         rw: usize,
     },
@@ -303,14 +358,14 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let taps = fp.cells.iter().filter(|&&c| c).count();
     let plan = if fp.is_full() && fp.kh > 1 && fp.kw > 1 {
         Plan::Separable {
-            rows: ctx.kernel(&MORPH_SPANS, &consts)?,
-            cols: ctx.kernel(&MORPH_COLS_INPLACE, &consts)?,
+            rows: Pair::build(ctx, &MORPH_SPANS, &MORPH_SPANS4, &consts)?,
+            cols: Pair::build(ctx, &MORPH_COLS_INPLACE, &MORPH_COLS_INPLACE4, &consts)?,
             rw: fp.kw / 2,
             rh: fp.kh / 2,
         }
     } else if let Some(spans) = fp.row_spans().filter(|s| s.len() <= MAX_SPANS) {
         Plan::Spans {
-            kernel: ctx.kernel(&MORPH_SPANS, &consts)?,
+            kernel: Pair::build(ctx, &MORPH_SPANS, &MORPH_SPANS4, &consts)?,
             spans,
             rw: fp.kw / 2,
         }
@@ -331,8 +386,10 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     Ok(Box::new(Morph { plan, taps }))
 }
 
-/// A dispatch of the span kernel: `SPAN_PX` pixels per invocation, `SPAN_PX · WG` per workgroup.
-fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
+/// A dispatch of the span kernel (either variant): `SPAN_PX` pixels per invocation, `SPAN_PX · WG`
+/// per workgroup.
+fn spans_step(kernels: &Pair, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
+    let (kernel, _) = kernels.pick(x[3]);
     let mut params = SpanParams {
         total: numel(x) as u32,
         h: x[2] as u32,
@@ -396,7 +453,9 @@ impl Op for Morph {
             Plan::Spans { kernel, spans, rw } => vec![spans_step(kernel, spans, *rw, x)],
             Plan::Separable { rows, cols, rw, rh } => {
                 let r = *rw as i32;
-                let columns = n * c * w;
+                // The four-wide column pass counts groups of 4 columns.
+                let (cols, four) = cols.pick(w);
+                let columns = if four { n * c * w / 4 } else { n * c * w };
                 vec![
                     spans_step(rows, &[[0, -r, r]], *rw, x),
                     Step::Dispatch {
@@ -424,7 +483,7 @@ impl Op for Morph {
 mod tests {
     use super::Footprint;
     use crate::exec::Tensor;
-    use crate::testing::{run_op, Rng};
+    use crate::testing::{dispatched_entries, run_op, Rng};
     use serde_json::json;
 
     /// The (dy, dx) of the set elements of `rows` ('0'/'1', anchor at the centre), written here
@@ -515,6 +574,13 @@ mod tests {
             vec![1, 1, 11, 1],
             vec![1, 1, 71, 9],
             vec![1, 1, 3, 261],
+            // W % 4 == 0: the four-wide span and column kernels (W = 4 has both borders in one
+            // vec4; 260 is wider than the 31 x 31 window's reach on either side)
+            vec![2, 1, 9, 12],
+            vec![1, 3, 7, 4],
+            vec![2, 3, 1, 8],
+            vec![1, 1, 71, 8],
+            vec![1, 1, 3, 260],
         ];
         // (attributes, the footprint as rows written out here)
         let cases: Vec<(serde_json::Value, Vec<String>)> = vec![
@@ -579,11 +645,14 @@ mod tests {
                 let offs = offsets_of_rows(rows);
                 for (op, max) in [("dilate", true), ("erode", false)] {
                     let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
-                    exact(
-                        &format!("{op} {attrs} on {shape:?}"),
-                        &got[0],
-                        &morph_ref(&x, &offs, max),
-                    );
+                    let case = format!("{op} {attrs} on {shape:?}");
+                    exact(&case, &got[0], &morph_ref(&x, &offs, max));
+                    // Every span or column kernel dispatched is the four-wide one iff W % 4 == 0.
+                    let entries =
+                        dispatched_entries(op, attrs.clone(), std::slice::from_ref(shape)).unwrap();
+                    for e in entries.iter().filter(|e| !e.starts_with("morph_direct")) {
+                        assert_eq!(e.contains('4'), shape[3] % 4 == 0, "{case}: {entries:?}");
+                    }
                 }
             }
         }
