@@ -252,6 +252,20 @@ fn morph_span_take(m: vec4<f32>, v: f32, j: i32, len: i32) -> vec4<f32> {
     return select(m, morph_op4(m, vec4<f32>(v)), (jv >= p) & (jv <= p + vec4<i32>(len)));
 }
 
+// The vec4 q of a row, the identity outside it (with W % 4 == 0 a vec4 lies wholly inside or
+// outside the row).
+fn morph_load4(row: i32, q: i32, w4: i32) -> vec4<f32> {
+    return select(morph_identity4(), ms4_x[u32(row + clamp(q, 0, w4 - 1))], q >= 0 && q < w4);
+}
+
+// The 4 elements of v, at j .. j + 3 of the run, into the outputs whose window holds them.
+fn morph_take4(m: vec4<f32>, v: vec4<f32>, j: i32, len: i32) -> vec4<f32> {
+    var r = morph_span_take(m, v.x, j, len);
+    r = morph_span_take(r, v.y, j + 1, len);
+    r = morph_span_take(r, v.z, j + 2, len);
+    return morph_span_take(r, v.w, j + 3, len);
+}
+
 // As morph_spans_f32, 4 pixels of a row per invocation, but each run is read as the aligned
 // vec4s that cover it (out-of-image vec4s are the identity: with W % 4 == 0 a vec4 lies wholly
 // inside or outside the row), so a run of length L costs about L / 4 + 2 loads instead of L + 3.
@@ -278,14 +292,24 @@ fn morph_spans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoca
         let shift = s.y & 3;              // position of j = 0 in the first vec4
         let qa = q0 + (s.y >> 2);         // floor((4 q0 + dx0) / 4)
         let qb = q0 + ((s.z + 3) >> 2);   // the vec4 holding 4 q0 + 3 + dx1
-        for (var q = qa; q <= qb; q++) {
-            let v = select(id, ms4_x[u32(row + clamp(q, 0, w4 - 1))], q >= 0 && q < w4);
-            let j = (q - qa) * 4 - shift;
-            m = morph_span_take(m, v.x, j, len);
-            m = morph_span_take(m, v.y, j + 1, len);
-            m = morph_span_take(m, v.z, j + 2, len);
-            m = morph_span_take(m, v.w, j + 3, len);
+        // The vec4s whose 4 elements all lie in every output's run (3 <= j, j + 3 <= len) fold
+        // into one shared value at 3 operations per vec4; the vec4s at the two ends go element by
+        // element. Three loops with uniform bounds rather than a branch, which llvmpipe would run
+        // both sides of.
+        let mid_lo = qa + (shift + 6) / 4;              // first q with j >= 3
+        let mid_hi = qa + (len - 3 + shift + 4) / 4 - 1; // last q with j + 3 <= len
+        var c = morph_identity();
+        for (var q = qa; q < min(mid_lo, qb + 1); q++) {
+            m = morph_take4(m, morph_load4(row, q, w4), (q - qa) * 4 - shift, len);
         }
+        for (var q = mid_lo; q <= mid_hi; q++) {
+            let v = morph_load4(row, q, w4);
+            c = morph_op(c, morph_op(morph_op(v.x, v.y), morph_op(v.z, v.w)));
+        }
+        for (var q = max(mid_hi + 1, mid_lo); q <= qb; q++) {
+            m = morph_take4(m, morph_load4(row, q, w4), (q - qa) * 4 - shift, len);
+        }
+        m = morph_op4(m, vec4<f32>(c));
     }
     ms4_y[u32(base4 + y * w4 + q0)] = m;
 }
