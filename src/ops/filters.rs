@@ -442,7 +442,11 @@ mod tests {
     fn assert_x4(op: &str, attrs: &serde_json::Value, shape: &[usize], x4: bool) {
         let got = dispatched_entries(op, attrs.clone(), &[shape.to_vec()]).unwrap();
         assert_eq!(got.len(), 1, "{op} {attrs} on {shape:?}: {got:?}");
-        assert_eq!(got[0].contains("_x4_"), x4, "{op} {attrs} on {shape:?}: {got:?}");
+        assert_eq!(
+            got[0].contains("_x4_"),
+            x4,
+            "{op} {attrs} on {shape:?}: {got:?}"
+        );
     }
 
     /// OpenCV's borderInterpolate for BORDER_REFLECT_101.

@@ -8,7 +8,9 @@
 //! doubling, so every walk only reads rows it has not overwritten yet (exact, because clipped
 //! windows compose). Footprints whose rows are single runs (diamond, cross, and the row pass)
 //! go through a kernel computing 4 pixels of a row per invocation from runs in its uniform; any
-//! other footprint through a direct kernel over the list of footprint offsets.
+//! other footprint through a direct kernel over the list of footprint offsets. Where W % 4 == 0
+//! the separable passes have four-wide variants with 16-byte loads and stores: the row pass reads
+//! its run as aligned vec4s, the column pass walks 4 adjacent columns per invocation.
 
 use super::kernel::uniform_struct;
 use super::{
@@ -325,8 +327,11 @@ enum Plan {
     },
     /// Footprints whose rows are single runs (diamond, cross, ...), at most `MAX_SPANS` rows:
     /// one pass, the runs in the uniform.
+    /// Always the one-pixel span kernel: the four-wide one reads whole aligned vec4s, more
+    /// components than short misaligned runs need, and on AVX2 llvmpipe (a load costs per
+    /// component fetched) that made the 5x5 diamond slower.
     Spans {
-        kernel: Pair,
+        kernel: Arc<Kernel>,
         spans: Vec<[i32; 3]>,
         rw: usize,
     },
@@ -365,7 +370,7 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     } else if let Some(spans) = fp.row_spans().filter(|s| s.len() <= MAX_SPANS) {
         Plan::Spans {
-            kernel: Pair::build(ctx, &MORPH_SPANS, &MORPH_SPANS4, &consts)?,
+            kernel: ctx.kernel(&MORPH_SPANS, &consts)?,
             spans,
             rw: fp.kw / 2,
         }
@@ -388,8 +393,7 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 
 /// A dispatch of the span kernel (either variant): `SPAN_PX` pixels per invocation, `SPAN_PX · WG`
 /// per workgroup.
-fn spans_step(kernels: &Pair, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
-    let (kernel, _) = kernels.pick(x[3]);
+fn spans_step(kernel: &Arc<Kernel>, spans: &[[i32; 3]], rw: usize, x: &Shape) -> Step {
     let mut params = SpanParams {
         total: numel(x) as u32,
         h: x[2] as u32,
@@ -455,6 +459,7 @@ impl Op for Morph {
                 let r = *rw as i32;
                 // The four-wide column pass counts groups of 4 columns.
                 let (cols, four) = cols.pick(w);
+                let (rows, _) = rows.pick(w);
                 let columns = if four { n * c * w / 4 } else { n * c * w };
                 vec![
                     spans_step(rows, &[[0, -r, r]], *rw, x),
@@ -647,11 +652,16 @@ mod tests {
                     let got = run_op(op, attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
                     let case = format!("{op} {attrs} on {shape:?}");
                     exact(&case, &got[0], &morph_ref(&x, &offs, max));
-                    // Every span or column kernel dispatched is the four-wide one iff W % 4 == 0.
+                    // A full rectangle (separable) dispatches the four-wide row and column kernels
+                    // iff W % 4 == 0; other footprints never do.
+                    let separable = rows.len() > 1
+                        && rows[0].len() > 1
+                        && rows.iter().all(|r| !r.contains('0'));
                     let entries =
                         dispatched_entries(op, attrs.clone(), std::slice::from_ref(shape)).unwrap();
-                    for e in entries.iter().filter(|e| !e.starts_with("morph_direct")) {
-                        assert_eq!(e.contains('4'), shape[3] % 4 == 0, "{case}: {entries:?}");
+                    for e in &entries {
+                        let want = separable && shape[3] % 4 == 0;
+                        assert_eq!(e.contains('4'), want, "{case}: {entries:?}");
                     }
                 }
             }
