@@ -4,6 +4,8 @@
 // where OpenCV interpolates a 4096-bin table).
 // One invocation per output element, on a row grid (ops::morphology::grid_rows): WG_SIZE pixels
 // of one row per workgroup, x = wid.x * WG_SIZE + lid, y = wid.y, plane = wid.z (= n * C + c).
+// The `_x4` variants (W % 4 == 0) take 4 pixels per invocation on the same grid in groups of 4:
+// q = wid.x * WG_SIZE + lid is the vec4 index in the row.
 
 // Invocations per workgroup, set by the Rust side (ops::filters::WG).
 override WG_SIZE: u32;
