@@ -34,7 +34,7 @@ fn invert_valid_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
 @group(0) @binding(2) var<storage, read_write> iv4_y: array<vec4<f32>>;
 
 @compute @workgroup_size(WG_SIZE)
-fn invert_valid4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn invert_valid_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
     let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= iv.n) {
@@ -83,7 +83,7 @@ fn select_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
 @group(0) @binding(5) var<storage, read_write> sp4_out: array<vec4<f32>>;
 
 @compute @workgroup_size(WG_SIZE)
-fn select4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn select_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= sp.n) {
@@ -154,7 +154,7 @@ fn column_fill_up_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
 @group(0) @binding(2) var<storage, read_write> cf4_y: array<vec4<f32>>;
 
 @compute @workgroup_size(WG_SIZE)
-fn column_fill_up4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn column_fill_up_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) lid: u32) {
     let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= cf.columns) {

@@ -270,7 +270,7 @@ fn morph_take4(m: vec4<f32>, v: vec4<f32>, j: i32, len: i32) -> vec4<f32> {
 // vec4s that cover it (out-of-image vec4s are the identity: with W % 4 == 0 a vec4 lies wholly
 // inside or outside the row), so a run of length L costs about L / 4 + 2 loads instead of L + 3.
 @compute @workgroup_size(WG_SIZE)
-fn morph_spans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn morph_spans_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let q0 = i32(wid.x * WG_SIZE + lid); // vec4 index in the row: pixels 4 q0 .. 4 q0 + 3
     let w4 = i32(ms.w / 4u);
     let h = i32(ms.h);
@@ -319,7 +319,7 @@ fn morph_spans4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoca
 // As morph_cols_inplace_f32 on 4 adjacent columns per invocation (one vec4 per row); mc.total
 // counts groups of 4 columns.
 @compute @workgroup_size(WG_SIZE)
-fn morph_cols_inplace4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn morph_cols_inplace_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                            @builtin(local_invocation_index) lid: u32) {
     let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
     if (i >= mc.total) {

@@ -81,7 +81,7 @@ static COLUMN_FILL_UP: KernelDef = KernelDef {
 static INVERT_VALID4: KernelDef = KernelDef {
     family: FAMILY,
     wgsl: WGSL,
-    entry: "invert_valid4_f32",
+    entry: "invert_valid_x4_f32",
     uniform: UniformDecl::of::<InvertParams>(),
     bindings: 3,
     workgroup_size: WG,
@@ -91,7 +91,7 @@ static INVERT_VALID4: KernelDef = KernelDef {
 static SELECT4: KernelDef = KernelDef {
     family: FAMILY,
     wgsl: WGSL,
-    entry: "select4_f32",
+    entry: "select_x4_f32",
     uniform: UniformDecl::of::<SelectParams>(),
     bindings: 6,
     workgroup_size: WG,
@@ -101,7 +101,7 @@ static SELECT4: KernelDef = KernelDef {
 static COLUMN_FILL_UP4: KernelDef = KernelDef {
     family: FAMILY,
     wgsl: WGSL,
-    entry: "column_fill_up4_f32",
+    entry: "column_fill_up_x4_f32",
     uniform: UniformDecl::of::<ColumnParams>(),
     bindings: 3,
     workgroup_size: WG_COLS,
@@ -414,7 +414,7 @@ mod tests {
                     attrs,
                     &[shape.to_vec()],
                     x.data.len() % 4 == 0,
-                    "invert_valid4_f32",
+                    "invert_valid_x4_f32",
                     "invert_valid_f32",
                 );
             }
@@ -470,7 +470,7 @@ mod tests {
                         json!({"mode": mode}),
                         &vec![shape.to_vec(); k],
                         n % 4 == 0,
-                        "select4_f32",
+                        "select_x4_f32",
                         "select_f32",
                     );
                 }
@@ -533,7 +533,7 @@ mod tests {
                     attrs,
                     &[shape.to_vec()],
                     shape[3] % 4 == 0,
-                    "column_fill_up4_f32",
+                    "column_fill_up_x4_f32",
                     "column_fill_up_f32",
                 );
             }

@@ -90,7 +90,7 @@ static MORPH_COLS_INPLACE: KernelDef = KernelDef {
 static MORPH_SPANS4: KernelDef = KernelDef {
     family: FAMILY,
     wgsl: WGSL,
-    entry: "morph_spans4_f32",
+    entry: "morph_spans_x4_f32",
     uniform: UniformDecl::of::<SpanParams>(),
     bindings: 3,
     workgroup_size: WG,
@@ -100,7 +100,7 @@ static MORPH_SPANS4: KernelDef = KernelDef {
 static MORPH_COLS_INPLACE4: KernelDef = KernelDef {
     family: FAMILY,
     wgsl: WGSL,
-    entry: "morph_cols_inplace4_f32",
+    entry: "morph_cols_inplace_x4_f32",
     uniform: UniformDecl::of::<MorphParams>(),
     bindings: 2,
     workgroup_size: WG,
