@@ -1,12 +1,14 @@
 use super::parse_size;
 use depthc::io::crop::round_up;
+use depthc::device::ceiling::{self, CeilingKind, CeilingOptions};
 use depthc::{Context, Model, Profile, ProfileClock, Result, Session, Tensor};
 use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Model file or built-in model name.
-    model: String,
+    /// Model file or built-in model name (not with --ceiling).
+    #[arg(required_unless_present = "ceiling", conflicts_with = "ceiling")]
+    model: Option<String>,
     /// Input size HxW.
     #[arg(long, default_value = "352x1216")]
     size: String,
@@ -21,13 +23,23 @@ pub struct BenchArgs {
     /// implies --per-op.
     #[arg(long, value_name = "FILE")]
     trace: Option<std::path::PathBuf>,
+    /// Instead of a model, the device's own ceiling: an FMA loop, sgemm and a copy kernel in a
+    /// few variants each (GFLOP/s, GB/s); --iters timed repetitions, the median.
+    #[arg(long, conflicts_with_all = ["per_op", "trace"])]
+    ceiling: bool,
+    /// With --ceiling: small sizes, a smoke test (the figures mean nothing).
+    #[arg(long, requires = "ceiling")]
+    quick: bool,
 }
 
 pub fn main(args: BenchArgs) -> Result<()> {
     let (h0, w0) = parse_size(&args.size)?;
     let ctx = Context::new()?;
     println!("device: {}", ctx.describe());
-    let model = depthc::models::resolve(&ctx, &args.model)?;
+    let Some(model_name) = args.model.as_deref() else {
+        return ceiling(&ctx, &args);
+    };
+    let model = depthc::models::resolve(&ctx, model_name)?;
     depthc::inputs::bind(model.inputs())?;
     // Padded as `run` and `complete` pad a frame of this size.
     let m = model.spatial_multiple().unwrap_or(1);
@@ -51,7 +63,7 @@ pub fn main(args: BenchArgs) -> Result<()> {
     let median = times[times.len() / 2];
     println!(
         "{}: {h}x{w}, {:.2} GFLOP, median {:.1} ms over {} runs (min {:.1}), {:.2} GFLOP/s",
-        args.model,
+        model_name,
         flops as f64 / 1e9,
         median * 1e3,
         times.len(),
@@ -113,6 +125,66 @@ pub fn main(args: BenchArgs) -> Result<()> {
                 .map_err(|e| depthc::Error::io(path, e))?;
             println!("wrote {}", path.display());
         }
+    }
+    Ok(())
+}
+
+/// `depthc bench --ceiling`: every row as it is measured, then the best of each kernel and shape.
+fn ceiling(ctx: &Context, args: &BenchArgs) -> Result<()> {
+    let mut opts = if args.quick {
+        CeilingOptions::quick()
+    } else {
+        CeilingOptions::default()
+    };
+    opts.reps = args.iters.max(1);
+    println!(
+        "{:<6} {:<26} {:<24} {:>10} {:>10}",
+        "kernel", "variant", "size", "ms", "rate"
+    );
+    let kind = |k: CeilingKind| match k {
+        CeilingKind::Fma => "fma",
+        CeilingKind::Sgemm => "sgemm",
+        CeilingKind::Copy => "copy",
+    };
+    let report = ceiling::measure(ctx, &opts, |m| {
+        println!(
+            "{:<6} {:<26} {:<24} {:>10.3} {:>10.2} {}",
+            kind(m.kind),
+            m.variant,
+            m.size,
+            m.median.as_secs_f64() * 1e3,
+            m.rate(),
+            m.unit()
+        );
+    })?;
+    println!(
+        "{} ({} repetitions, median)",
+        match report.clock {
+            ProfileClock::GpuTimestamps => "GPU timestamps between the runs of one submission",
+            ProfileClock::WallPerSubmission => "wall clock, one submission per run",
+        },
+        opts.reps
+    );
+    let mut best: Vec<(CeilingKind, Option<String>)> = vec![(CeilingKind::Fma, None)];
+    best.extend(
+        opts.gemm_shapes
+            .iter()
+            .map(|(m, n, k)| (CeilingKind::Sgemm, Some(format!("{m}x{n}x{k}")))),
+    );
+    for (k, size) in best {
+        if let Some(m) = report.best(k, size.as_deref()) {
+            println!(
+                "best {} {}: {:.2} {} ({})",
+                kind(k),
+                size.unwrap_or_default(),
+                m.rate(),
+                m.unit(),
+                m.variant
+            );
+        }
+    }
+    for m in report.rows.iter().filter(|m| m.kind == CeilingKind::Copy) {
+        println!("copy {}: {:.2} {} ({})", m.variant, m.rate(), m.unit(), m.size);
     }
     Ok(())
 }

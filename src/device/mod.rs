@@ -14,6 +14,7 @@
 //! `Context` can be created. Buffers are created through [`Context::create_buffer`], which
 //! refuses sizes over the device limits with [`Error::Limit`] before wgpu sees them.
 
+pub mod ceiling;
 mod pipelines;
 
 pub use pipelines::{Kernel, PipelineCache};

@@ -326,6 +326,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         linear::KERNELS,
         norm::KERNELS,
         attention::KERNELS,
+        crate::device::ceiling::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Times every model here on depthc (Vulkan) and on the same PyTorch reference modules (CUDA where
+# there is a GPU, else the CPU), same machine, same run, and writes a markdown table
+# (target/bench/gpu.md unless --out). Arguments go to benches/gpu_bench.py (--help lists them).
+# DEPTHC_BIN=PATH uses that depthc binary instead of building the release one.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
+if [ -z "${DEPTHC_BIN:-}" ]; then
+  cargo build --release --quiet
+  DEPTHC_BIN=target/release/depthc
+fi
+exec python3 benches/gpu_bench.py --depthc "$DEPTHC_BIN" "$@"
