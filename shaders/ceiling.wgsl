@@ -3,14 +3,15 @@
 //
 //   fma_loop_f32  ACC independent vec4 accumulators per invocation, each x <- fma(x, m, a),
 //                 FMA_UNROLL rounds per loop trip: arithmetic with no memory traffic.
-//   sgemm_f32     C = A B, register-tiled: TM rows x 4 * TNV columns of C per invocation.
+//   sgemm_f32     C = A B, register-tiled: TM rows x 4 * TNV columns of C per invocation, one
+//                 dispatch per column tile.
 //   copy_f32      dst = src, one f32 per invocation; copy_vec4_f32 one vec4.
 //
 // As in conv.wgsl, every register index is a constant once the override constants are applied
 // (the guarded statements below are the unrolled loops; dead ones fold away), so lavapipe keeps
-// the accumulators in registers. In sgemm_f32 the lanes of a workgroup share their columns of C
-// and differ in rows: each B load has one address for the whole workgroup (k is uniform), and
-// only the A loads differ per lane.
+// the accumulators in registers. In sgemm_f32 all lanes share their columns of C and differ in
+// rows: B comes from a uniform buffer (the column tile's panel: the same address in every lane,
+// as conv.wgsl reads its weights), A from storage as vec4s along k (4 k steps per load).
 
 struct FmaParams {
     invocations: u32,
@@ -22,12 +23,12 @@ struct FmaParams {
 struct GemmParams {
     m: u32,
     n: u32,
-    k: u32,
-    ldb4: u32,    // B's row stride in vec4s: a multiple of TNV, columns past n are zero
-    ctiles: u32,  // column tiles: ldb4 / TNV
+    k4: u32,      // vec4s per row of A (k rounded up to 4, zero-padded)
+    ct: u32,      // the column tile of this dispatch
     rows: u32,    // rows of C one workgroup covers: WG_SIZE * TM
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
 }
 
 struct CopyParams {
@@ -51,8 +52,9 @@ const FMA_UNROLL: u32 = 8u;
 @group(0) @binding(0) var<uniform> gp: GemmParams;
 @group(0) @binding(0) var<uniform> kp: CopyParams;
 @group(0) @binding(1) var<storage, read_write> fma_out: array<f32>;
-@group(0) @binding(1) var<storage, read> ga: array<f32>;
-@group(0) @binding(2) var<storage, read> gb: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> ga4: array<vec4<f32>>;
+// One column tile's B panel: row kk's TNV vec4s at kk * TNV (4 * k4 * TNV <= 4096).
+@group(0) @binding(2) var<uniform> gbp: array<vec4<f32>, 4096>;
 @group(0) @binding(3) var<storage, read_write> gc: array<f32>;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
@@ -126,6 +128,7 @@ fn fma_loop_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
 
 alias Tile = array<vec4<f32>, 64>;
 alias BRow = array<vec4<f32>, 8>;
+alias ARows = array<vec4<f32>, 8>;
 
 // Row i of the tile: acc[i * TNV + j] += a * b[j] for the TNV column groups.
 fn gemm_row(acc: ptr<function, Tile>, b: ptr<function, BRow>, i: u32, a: f32) {
@@ -139,6 +142,28 @@ fn gemm_row(acc: ptr<function, Tile>, b: ptr<function, BRow>, i: u32, a: f32) {
     if (TNV > 5u) { (*acc)[r + 5u] = fma(av, (*b)[5], (*acc)[r + 5u]); }
     if (TNV > 6u) { (*acc)[r + 6u] = fma(av, (*b)[6], (*acc)[r + 6u]); }
     if (TNV > 7u) { (*acc)[r + 7u] = fma(av, (*b)[7], (*acc)[r + 7u]); }
+}
+
+// One k of the tile: B row `kk` of the panel against component s of every row's A vec4.
+fn gemm_k(acc: ptr<function, Tile>, av: ptr<function, ARows>, kk: u32, s: u32) {
+    var b: BRow;
+    let bb = kk * TNV;
+    b[0] = gbp[bb];
+    if (TNV > 1u) { b[1] = gbp[bb + 1u]; }
+    if (TNV > 2u) { b[2] = gbp[bb + 2u]; }
+    if (TNV > 3u) { b[3] = gbp[bb + 3u]; }
+    if (TNV > 4u) { b[4] = gbp[bb + 4u]; }
+    if (TNV > 5u) { b[5] = gbp[bb + 5u]; }
+    if (TNV > 6u) { b[6] = gbp[bb + 6u]; }
+    if (TNV > 7u) { b[7] = gbp[bb + 7u]; }
+    gemm_row(acc, &b, 0u, (*av)[0][s]);
+    if (TM > 1u) { gemm_row(acc, &b, 1u, (*av)[1][s]); }
+    if (TM > 2u) { gemm_row(acc, &b, 2u, (*av)[2][s]); }
+    if (TM > 3u) { gemm_row(acc, &b, 3u, (*av)[3][s]); }
+    if (TM > 4u) { gemm_row(acc, &b, 4u, (*av)[4][s]); }
+    if (TM > 5u) { gemm_row(acc, &b, 5u, (*av)[5][s]); }
+    if (TM > 6u) { gemm_row(acc, &b, 6u, (*av)[6][s]); }
+    if (TM > 7u) { gemm_row(acc, &b, 7u, (*av)[7][s]); }
 }
 
 // Column group j of row i of the tile into C, the columns past n left out.
@@ -166,47 +191,36 @@ fn gemm_store_row(acc: ptr<function, Tile>, i: u32, row0: u32, col0: u32) {
     }
 }
 
-// A: m x k row-major; B: k rows of ldb4 vec4s; C: m x n row-major. Workgroup g covers column
-// tile g % ctiles (4 * TNV columns) of rows (g / ctiles) * rows ..; lane lid the TM rows from
-// its first one. Rows past m read row m - 1 and store nothing.
+// A row, its vec4 q, or row m - 1's past m (loaded, never stored).
+fn a_load(row: u32, q: u32) -> vec4<f32> {
+    return ga4[min(row, gp.m - 1u) * gp.k4 + q];
+}
+
+// One dispatch per column tile gp.ct (4 * TNV columns; its B panel bound as gbp); workgroup g
+// covers rows g * gp.rows .., lane lid the TM rows from its first one. A's rows are padded
+// with zeros to k4 vec4s, the panel's rows past k are zero.
 @compute @workgroup_size(WG_SIZE)
 fn sgemm_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
     let g = wid.y * nwg.x + wid.x;
-    let ct = g % gp.ctiles;
-    let row0 = (g / gp.ctiles) * gp.rows + lid * TM;
-    let last = gp.m - 1u;
-    let k = gp.k;
-    let a0 = min(row0, last) * k;
-    let a1 = min(row0 + 1u, last) * k;
-    let a2 = min(row0 + 2u, last) * k;
-    let a3 = min(row0 + 3u, last) * k;
-    let a4 = min(row0 + 4u, last) * k;
-    let a5 = min(row0 + 5u, last) * k;
-    let a6 = min(row0 + 6u, last) * k;
-    let a7 = min(row0 + 7u, last) * k;
+    let row0 = g * gp.rows + lid * TM;
     var acc: Tile; // zero
-    var b: BRow;
-    for (var kk = 0u; kk < k; kk++) {
-        let bb = kk * gp.ldb4 + ct * TNV;
-        b[0] = gb[bb];
-        if (TNV > 1u) { b[1] = gb[bb + 1u]; }
-        if (TNV > 2u) { b[2] = gb[bb + 2u]; }
-        if (TNV > 3u) { b[3] = gb[bb + 3u]; }
-        if (TNV > 4u) { b[4] = gb[bb + 4u]; }
-        if (TNV > 5u) { b[5] = gb[bb + 5u]; }
-        if (TNV > 6u) { b[6] = gb[bb + 6u]; }
-        if (TNV > 7u) { b[7] = gb[bb + 7u]; }
-        gemm_row(&acc, &b, 0u, ga[a0 + kk]);
-        if (TM > 1u) { gemm_row(&acc, &b, 1u, ga[a1 + kk]); }
-        if (TM > 2u) { gemm_row(&acc, &b, 2u, ga[a2 + kk]); }
-        if (TM > 3u) { gemm_row(&acc, &b, 3u, ga[a3 + kk]); }
-        if (TM > 4u) { gemm_row(&acc, &b, 4u, ga[a4 + kk]); }
-        if (TM > 5u) { gemm_row(&acc, &b, 5u, ga[a5 + kk]); }
-        if (TM > 6u) { gemm_row(&acc, &b, 6u, ga[a6 + kk]); }
-        if (TM > 7u) { gemm_row(&acc, &b, 7u, ga[a7 + kk]); }
+    var av: ARows;
+    for (var q = 0u; q < gp.k4; q++) {
+        av[0] = a_load(row0, q);
+        if (TM > 1u) { av[1] = a_load(row0 + 1u, q); }
+        if (TM > 2u) { av[2] = a_load(row0 + 2u, q); }
+        if (TM > 3u) { av[3] = a_load(row0 + 3u, q); }
+        if (TM > 4u) { av[4] = a_load(row0 + 4u, q); }
+        if (TM > 5u) { av[5] = a_load(row0 + 5u, q); }
+        if (TM > 6u) { av[6] = a_load(row0 + 6u, q); }
+        if (TM > 7u) { av[7] = a_load(row0 + 7u, q); }
+        gemm_k(&acc, &av, 4u * q, 0u);
+        gemm_k(&acc, &av, 4u * q + 1u, 1u);
+        gemm_k(&acc, &av, 4u * q + 2u, 2u);
+        gemm_k(&acc, &av, 4u * q + 3u, 3u);
     }
-    let col0 = ct * TNV * 4u;
+    let col0 = gp.ct * TNV * 4u;
     gemm_store_row(&acc, 0u, row0, col0);
     gemm_store_row(&acc, 1u, row0, col0);
     gemm_store_row(&acc, 2u, row0, col0);

@@ -3,7 +3,7 @@
 //! against a CPU product on awkward shapes, the copies bit for bit; and the command's table.
 
 use depthc::device::ceiling::{
-    copy, fma_loop, fma_loop_reference, sgemm, FMA_ACCUMULATORS, GEMM_TILES,
+    copy, fma_loop, fma_loop_reference, sgemm, sgemm_fits, GemmTile, FMA_ACCUMULATORS, GEMM_TILES,
 };
 use depthc::testing::with_timeout;
 use depthc::{Context, Error};
@@ -11,7 +11,9 @@ use std::process::Command;
 
 /// Deterministic values in [-1, 1).
 fn values(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     (0..n)
         .map(|_| {
             s = s
@@ -55,10 +57,11 @@ fn sgemm_matches_a_cpu_product_with_every_tile() {
         let ctx = Context::new().expect("a Vulkan device (lavapipe in CI)");
         // (M, N, K): odd everything; N < 4 and K = 1; M over one workgroup's rows (64 × tile
         // rows) for the small tiles, with a partial last row block.
-        for (m, n, k) in [(37, 29, 53), (1, 3, 1), (131, 6, 7)] {
+        // And K = 1024: the largest B panel (64 KiB) for 4 vec4 columns, several column tiles.
+        for (m, n, k) in [(37, 29, 53), (1, 3, 1), (131, 6, 7), (5, 40, 1024)] {
             let a = values(m * k, 1);
             let b = values(k * n, 2);
-            for &tile in GEMM_TILES {
+            for &tile in GEMM_TILES.iter().filter(|t| sgemm_fits(k, **t)) {
                 let c = sgemm(&ctx, tile, (m, n, k), &a, &b).expect("sgemm");
                 assert_eq!(c.len(), m * n);
                 for i in 0..m {
@@ -78,6 +81,19 @@ fn sgemm_matches_a_cpu_product_with_every_tile() {
                 }
             }
         }
+        let wide = GemmTile {
+            rows: 1,
+            vec4_cols: 8,
+        };
+        assert!(!sgemm_fits(1024, wide));
+        match sgemm(&ctx, wide, (1, 1, 1024), &[0.0; 1024], &[0.0; 1024]) {
+            Err(Error::Limit {
+                needed: 8192,
+                limit: 4096,
+                ..
+            }) => {}
+            other => panic!("a 128 KiB B panel: expected a limit error, got {other:?}"),
+        }
         match sgemm(&ctx, GEMM_TILES[0], (2, 2, 2), &[0.0; 3], &[0.0; 4]) {
             Err(Error::Input { .. }) => {}
             other => panic!("3 values for a 2x2 A: expected an input error, got {other:?}"),
@@ -91,9 +107,15 @@ fn copies_are_exact() {
         let ctx = Context::new().expect("a Vulkan device (lavapipe in CI)");
         let data = values(1001, 3);
         let got = copy(&ctx, false, &data).expect("copy_f32");
-        assert!(got.iter().map(|v| v.to_bits()).eq(data.iter().map(|v| v.to_bits())));
+        assert!(got
+            .iter()
+            .map(|v| v.to_bits())
+            .eq(data.iter().map(|v| v.to_bits())));
         let got = copy(&ctx, true, &data[..1000]).expect("copy_vec4_f32");
-        assert!(got.iter().map(|v| v.to_bits()).eq(data[..1000].iter().map(|v| v.to_bits())));
+        assert!(got
+            .iter()
+            .map(|v| v.to_bits())
+            .eq(data[..1000].iter().map(|v| v.to_bits())));
         assert!(
             matches!(copy(&ctx, true, &data), Err(Error::Input { .. })),
             "a vec4 copy of 1001 values must be refused"
@@ -131,7 +153,12 @@ fn bench_ceiling_prints_every_variant_and_the_best() {
             let rate: f64 = f[f.len() - 2].parse().unwrap_or(f64::NAN);
             assert!(rate.is_finite() && rate > 0.0, "{row}");
         }
-        for line in ["best fma", "best sgemm 64x64x64", "best sgemm 256x32x288", "copy vec4:"] {
+        for line in [
+            "best fma",
+            "best sgemm 64x64x64",
+            "best sgemm 256x32x288",
+            "copy vec4:",
+        ] {
             assert!(stdout.contains(line), "no '{line}' in\n{stdout}");
         }
         let ctx = Context::new().expect("a Vulkan device (lavapipe in CI)");

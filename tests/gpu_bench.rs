@@ -35,7 +35,9 @@ fn gpu_sh_quick_writes_the_table() {
         let table = std::fs::read_to_string(&out_md).expect("the table");
         let _ = std::fs::remove_dir_all(&dir);
         assert!(
-            table.contains("| model | size | depthc ms | torch ms | ratio (depthc / torch) | reference |"),
+            table.contains(
+                "| model | size | depthc ms | torch ms | ratio (depthc / torch) | reference |"
+            ),
             "{table}"
         );
         let row = table
@@ -50,6 +52,9 @@ fn gpu_sh_quick_writes_the_table() {
         );
         assert!(d > 0.0 && t > 0.0, "{row}");
         assert!((r - d / t).abs() <= 0.01 * r.max(0.01) + 0.006, "{row}");
-        assert!(table.contains(" (cpu);"), "the header names the PyTorch device: {table}");
+        assert!(
+            table.contains(" (cpu);"),
+            "the header names the PyTorch device: {table}"
+        );
     });
 }

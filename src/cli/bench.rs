@@ -1,6 +1,6 @@
 use super::parse_size;
-use depthc::io::crop::round_up;
 use depthc::device::ceiling::{self, CeilingKind, CeilingOptions};
+use depthc::io::crop::round_up;
 use depthc::{Context, Model, Profile, ProfileClock, Result, Session, Tensor};
 use std::time::Instant;
 
@@ -184,7 +184,13 @@ fn ceiling(ctx: &Context, args: &BenchArgs) -> Result<()> {
         }
     }
     for m in report.rows.iter().filter(|m| m.kind == CeilingKind::Copy) {
-        println!("copy {}: {:.2} {} ({})", m.variant, m.rate(), m.unit(), m.size);
+        println!(
+            "copy {}: {:.2} {} ({})",
+            m.variant,
+            m.rate(),
+            m.unit(),
+            m.size
+        );
     }
     Ok(())
 }

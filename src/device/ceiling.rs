@@ -36,14 +36,17 @@ uniform_struct! {
     struct GemmParams {
         m: u32,
         n: u32,
-        k: u32,
-        ldb4: u32,
-        ctiles: u32,
+        k4: u32,
+        ct: u32,
         rows: u32,
         _pad0: u32,
         _pad1: u32,
+        _pad2: u32,
     }
 }
+
+/// vec4s of one B panel (`sgemm_f32`'s uniform `gbp`): 64 KiB.
+const PANEL_VEC4: usize = 4096;
 
 uniform_struct! {
     struct CopyParams {
@@ -115,28 +118,57 @@ impl std::fmt::Display for GemmTile {
     }
 }
 
-/// The tiles [`measure`] tries: 8 to 64 f32 accumulators per invocation (below, at and above
-/// 16 and 32 vector registers).
+/// The tiles [`measure`] tries: 8 to 128 f32 accumulators per invocation (below, at and above
+/// 16 and 32 vector registers: lavapipe spills the rest to the stack, which can still pay when
+/// it saves loads).
 pub const GEMM_TILES: &[GemmTile] = &[
-    GemmTile { rows: 1, vec4_cols: 2 },
-    GemmTile { rows: 2, vec4_cols: 2 },
-    GemmTile { rows: 1, vec4_cols: 4 },
-    GemmTile { rows: 2, vec4_cols: 4 },
-    GemmTile { rows: 4, vec4_cols: 2 },
-    GemmTile { rows: 1, vec4_cols: 8 },
-    GemmTile { rows: 4, vec4_cols: 4 },
+    GemmTile {
+        rows: 1,
+        vec4_cols: 2,
+    },
+    GemmTile {
+        rows: 2,
+        vec4_cols: 2,
+    },
+    GemmTile {
+        rows: 2,
+        vec4_cols: 4,
+    },
+    GemmTile {
+        rows: 4,
+        vec4_cols: 2,
+    },
+    GemmTile {
+        rows: 1,
+        vec4_cols: 8,
+    },
+    GemmTile {
+        rows: 4,
+        vec4_cols: 4,
+    },
+    GemmTile {
+        rows: 8,
+        vec4_cols: 4,
+    },
+    GemmTile {
+        rows: 4,
+        vec4_cols: 8,
+    },
 ];
 
-/// One dispatch, ready to record.
+/// One run of a kernel (one or more dispatches), ready to record.
 struct Prepared {
     kernel: Arc<Kernel>,
-    bind_group: wgpu::BindGroup,
-    workgroups: [u32; 3],
-    /// Kept alive with the bind group.
+    dispatches: Vec<(wgpu::BindGroup, [u32; 3])>,
+    /// Kept alive with the bind groups.
     _buffers: Vec<wgpu::Buffer>,
 }
 
-fn kernel(ctx: &Context, def: &'static KernelDef, constants: &[(&str, f64)]) -> Result<Arc<Kernel>> {
+fn kernel(
+    ctx: &Context,
+    def: &'static KernelDef,
+    constants: &[(&str, f64)],
+) -> Result<Arc<Kernel>> {
     let mut all = constants.to_vec();
     all.push((WG_SIZE, def.workgroup_size as f64));
     ctx.pipelines.get(ctx, def, &all)
@@ -182,8 +214,7 @@ fn prepare(
     });
     Prepared {
         kernel,
-        bind_group,
-        workgroups,
+        dispatches: vec![(bind_group, workgroups)],
         _buffers: buffers,
     }
 }
@@ -194,9 +225,10 @@ fn record(encoder: &mut wgpu::CommandEncoder, p: &Prepared) {
         timestamp_writes: None,
     });
     pass.set_pipeline(&p.kernel.pipeline);
-    pass.set_bind_group(0, &p.bind_group, &[]);
-    let [x, y, z] = p.workgroups;
-    pass.dispatch_workgroups(x, y, z);
+    for (bind_group, [x, y, z]) in &p.dispatches {
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups(*x, *y, *z);
+    }
 }
 
 /// Runs `p` once and reads `bytes` of `out` back as f32.
@@ -206,15 +238,21 @@ fn run_and_read(ctx: &Context, p: &Prepared, out: &wgpu::Buffer, bytes: u64) -> 
         bytes.max(4),
         wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
     )?;
-    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("ceiling/run"),
-    });
+    let mut encoder = ctx
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("ceiling/run"),
+        });
     record(&mut encoder, p);
     encoder.copy_buffer_to_buffer(out, 0, &readback, 0, bytes);
     ctx.submit_and_wait(encoder.finish(), std::slice::from_ref(&readback))?;
     let values = match readback.get_mapped_range(..) {
         Ok(view) => bytemuck::cast_slice::<u8, f32>(&view[..bytes as usize]).to_vec(),
-        Err(e) => return Err(Error::Gpu(format!("reading the ceiling result back: {e:?}"))),
+        Err(e) => {
+            return Err(Error::Gpu(format!(
+                "reading the ceiling result back: {e:?}"
+            )))
+        }
     };
     readback.unmap();
     Ok(values)
@@ -252,9 +290,11 @@ fn time(ctx: &Context, p: &Prepared, reps: usize) -> Result<(Vec<Duration>, Prof
         bytes,
         wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
     )?;
-    let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("ceiling/timed"),
-    });
+    let mut encoder = ctx
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("ceiling/timed"),
+        });
     for r in 0..reps {
         encoder.write_timestamp(&set, r as u32);
         record(&mut encoder, p);
@@ -327,7 +367,13 @@ pub fn fma_loop(
 }
 
 /// [`fma_loop`] evaluated on the CPU: the same start values, recurrence and sum.
-pub fn fma_loop_reference(accumulators: u32, invocations: u32, iters: u32, m: f32, a: f32) -> Vec<f32> {
+pub fn fma_loop_reference(
+    accumulators: u32,
+    invocations: u32,
+    iters: u32,
+    m: f32,
+    a: f32,
+) -> Vec<f32> {
     (0..invocations)
         .map(|i| {
             let base = (i % 1024) as f32 * (1.0 / 1024.0);
@@ -359,22 +405,32 @@ fn check_tile(tile: GemmTile) -> Result<()> {
     Ok(())
 }
 
-/// B's row stride in vec4s for `n` columns and `tile`: whole column tiles.
-fn ldb4(n: usize, tile: GemmTile) -> usize {
-    n.div_ceil(4).div_ceil(tile.vec4_cols as usize) * tile.vec4_cols as usize
+/// Whether `sgemm_f32` with `tile` takes a K of `k`: one column tile's B panel
+/// (4 · ⌈k / 4⌉ rows × `tile.vec4_cols` vec4s) fits its 64 KiB uniform buffer.
+pub fn sgemm_fits(k: usize, tile: GemmTile) -> bool {
+    4 * k.div_ceil(4) * tile.vec4_cols as usize <= PANEL_VEC4
 }
 
-fn gemm_dims(m: usize, n: usize, k: usize) -> Result<()> {
+fn gemm_dims(m: usize, n: usize, k: usize, tile: GemmTile) -> Result<()> {
     if m == 0 || n == 0 || k == 0 {
         return Err(Error::Input {
             name: "sgemm".into(),
             msg: format!("empty product {m}x{n}x{k} (M x N x K)"),
         });
     }
+    if !sgemm_fits(k, tile) {
+        return Err(Error::Limit {
+            what: format!("sgemm_f32 {tile}: a B panel of K = {k} rows (vec4s, 64 KiB uniform)"),
+            needed: (4 * k.div_ceil(4) * tile.vec4_cols as usize) as u64,
+            limit: PANEL_VEC4 as u64,
+        });
+    }
     Ok(())
 }
 
-/// Uploads A and B (B with rows padded to [`ldb4`]), or leaves them zero when `data` is `None`.
+/// Uploads A (rows zero-padded to whole vec4s) and B (one panel per column tile: 4 · ⌈k / 4⌉
+/// rows × `tile.vec4_cols` vec4s, zero past k and n), or leaves them zero when `data` is `None`;
+/// one dispatch per column tile.
 fn prepare_sgemm(
     ctx: &Context,
     tile: GemmTile,
@@ -382,40 +438,106 @@ fn prepare_sgemm(
     data: Option<(&[f32], &[f32])>,
 ) -> Result<(Prepared, wgpu::Buffer)> {
     check_tile(tile)?;
-    gemm_dims(m, n, k)?;
-    let ld = ldb4(n, tile);
+    gemm_dims(m, n, k, tile)?;
+    let k4 = k.div_ceil(4);
+    let tnv = tile.vec4_cols as usize;
+    let ctiles = n.div_ceil(4 * tnv);
     let kern = kernel(
         ctx,
         &SGEMM,
         &[("TM", tile.rows as f64), ("TNV", tile.vec4_cols as f64)],
     )?;
     let rows = WG * tile.rows;
-    let ctiles = (ld / tile.vec4_cols as usize) as u32;
-    let params = GemmParams {
-        m: m as u32,
-        n: n as u32,
-        k: k as u32,
-        ldb4: ld as u32,
-        ctiles,
-        rows,
-        _pad0: 0,
-        _pad1: 0,
-    };
-    let ga = storage(ctx, "ceiling/sgemm A", (m * k * 4) as u64)?;
-    let gb = storage(ctx, "ceiling/sgemm B", (k * ld * 16) as u64)?;
+    let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+    let panel_floats = 4 * k4 * tnv * 4;
+    let panel_stride = (panel_floats * 4).div_ceil(align) * align;
+    let ga = storage(ctx, "ceiling/sgemm A", (m * k4 * 16) as u64)?;
+    // Every binding is the whole 64 KiB the shader declares, the last one included.
+    let gb = ctx.create_buffer(
+        "ceiling/sgemm B panels",
+        ((ctiles - 1) * panel_stride + PANEL_VEC4 * 16) as u64,
+        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+    )?;
     let gc = storage(ctx, "ceiling/sgemm C", (m * n * 4) as u64)?;
     if let Some((a, b)) = data {
-        ctx.queue.write_buffer(&ga, 0, bytemuck::cast_slice(a));
-        let mut padded = vec![0f32; k * ld * 4];
-        for (row, src) in padded.chunks_mut(ld * 4).zip(b.chunks(n)) {
-            row[..n].copy_from_slice(src);
+        let mut padded = vec![0f32; m * k4 * 4];
+        for (row, src) in padded.chunks_mut(k4 * 4).zip(a.chunks(k)) {
+            row[..k].copy_from_slice(src);
         }
-        ctx.queue.write_buffer(&gb, 0, bytemuck::cast_slice(&padded));
+        ctx.queue
+            .write_buffer(&ga, 0, bytemuck::cast_slice(&padded));
+        let mut panels = vec![0f32; (ctiles - 1) * panel_stride / 4 + panel_floats];
+        for ct in 0..ctiles {
+            let panel = &mut panels[ct * panel_stride / 4..][..panel_floats];
+            for kk in 0..k {
+                for c in 0..4 * tnv {
+                    let col = ct * 4 * tnv + c;
+                    if col < n {
+                        panel[kk * 4 * tnv + c] = b[kk * n + col];
+                    }
+                }
+            }
+        }
+        ctx.queue
+            .write_buffer(&gb, 0, bytemuck::cast_slice(&panels));
     }
-    let u = uniform(ctx, "ceiling/sgemm params", &params)?;
-    let groups = ctiles as usize * m.div_ceil(rows as usize);
+    let params = ctx.create_buffer(
+        "ceiling/sgemm params",
+        (ctiles * align) as u64,
+        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+    )?;
+    let groups = m.div_ceil(rows as usize);
     let grid = grid_1d(groups * WG as usize, WG);
-    let p = prepare(ctx, kern, vec![u, ga, gb, gc.clone()], grid);
+    let mut dispatches = Vec::with_capacity(ctiles);
+    for ct in 0..ctiles {
+        let p = GemmParams {
+            m: m as u32,
+            n: n as u32,
+            k4: k4 as u32,
+            ct: ct as u32,
+            rows,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
+        ctx.queue
+            .write_buffer(&params, (ct * align) as u64, bytemuck::bytes_of(&p));
+        let binding = |buffer, offset: usize, size: usize| {
+            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer,
+                offset: offset as u64,
+                size: wgpu::BufferSize::new(size as u64),
+            })
+        };
+        let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&kern.label),
+            layout: &kern.layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: binding(&params, ct * align, std::mem::size_of::<GemmParams>()),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: ga.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: binding(&gb, ct * panel_stride, PANEL_VEC4 * 16),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: gc.as_entire_binding(),
+                },
+            ],
+        });
+        dispatches.push((bind_group, grid));
+    }
+    let p = Prepared {
+        kernel: kern,
+        dispatches,
+        _buffers: vec![params, ga, gb, gc.clone()],
+    };
     Ok((p, gc))
 }
 
@@ -441,14 +563,23 @@ pub fn sgemm(
     })
 }
 
-fn prepare_copy(ctx: &Context, vec4: bool, data: Option<&[f32]>, len: usize) -> Result<(Prepared, wgpu::Buffer)> {
+fn prepare_copy(
+    ctx: &Context,
+    vec4: bool,
+    data: Option<&[f32]>,
+    len: usize,
+) -> Result<(Prepared, wgpu::Buffer)> {
     if vec4 && len % 4 != 0 {
         return Err(Error::Input {
             name: "copy_vec4_f32".into(),
             msg: format!("{len} values: the vec4 copy needs a multiple of 4"),
         });
     }
-    let (def, n) = if vec4 { (&COPY_VEC4, len / 4) } else { (&COPY, len) };
+    let (def, n) = if vec4 {
+        (&COPY_VEC4, len / 4)
+    } else {
+        (&COPY, len)
+    };
     let k = kernel(ctx, def, &[])?;
     let src = storage(ctx, "ceiling/copy src", (len * 4) as u64)?;
     let dst = storage(ctx, "ceiling/copy dst", (len * 4) as u64)?;
@@ -627,7 +758,7 @@ pub fn measure(
             );
         }
         for &(m, n, k) in &opts.gemm_shapes {
-            for &tile in GEMM_TILES {
+            for &tile in GEMM_TILES.iter().filter(|t| sgemm_fits(k, **t)) {
                 let (p, _) = prepare_sgemm(ctx, tile, (m, n, k), None)?;
                 time(ctx, &p, 1)?;
                 let (t, c) = time(ctx, &p, reps)?;
