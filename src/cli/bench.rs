@@ -174,9 +174,9 @@ fn ceiling(ctx: &Context, args: &BenchArgs) -> Result<()> {
     for (k, size) in best {
         if let Some(m) = report.best(k, size.as_deref()) {
             println!(
-                "best {} {}: {:.2} {} ({})",
+                "best {}{}: {:.2} {} ({})",
                 kind(k),
-                size.unwrap_or_default(),
+                size.map(|s| format!(" {s}")).unwrap_or_default(),
                 m.rate(),
                 m.unit(),
                 m.variant
