@@ -4,10 +4,10 @@
 # (target/bench/gpu.md unless --out). Arguments go to benches/gpu_bench.py (--help lists them).
 # DEPTHC_BIN=PATH uses that depthc binary instead of building the release one.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+repo="$(cd "$(dirname "$0")/.." && pwd)"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 if [ -z "${DEPTHC_BIN:-}" ]; then
-  cargo build --release --quiet
-  DEPTHC_BIN=target/release/depthc
+  cargo build --release --quiet --manifest-path "$repo/Cargo.toml"
+  DEPTHC_BIN="$repo/target/release/depthc"
 fi
-exec python3 benches/gpu_bench.py --depthc "$DEPTHC_BIN" "$@"
+exec python3 "$repo/benches/gpu_bench.py" --depthc "$DEPTHC_BIN" "$@"
