@@ -193,7 +193,9 @@ def depthc_ms(depthc, model, size, iters):
     out = subprocess.run([depthc, "bench", model, "--size", size, "--iters", str(iters)],
                          capture_output=True, text=True)
     if out.returncode != 0:
-        raise RuntimeError(f"depthc bench {model}: {out.stderr.strip() or out.stdout.strip()}")
+        # the last line says why (the first is the device); a negative code is a signal
+        last = (out.stderr.strip() or out.stdout.strip() or "no output").splitlines()[-1]
+        raise RuntimeError(f"depthc bench {os.path.basename(model)} exited {out.returncode}: {last}")
     device = re.search(r"^device: (.*)$", out.stdout, re.M)
     median = re.search(r"median ([0-9.]+) ms", out.stdout)
     if not median:
