@@ -4,6 +4,9 @@
 // in-bounds elements summed row-major in f32, divided by PyTorch's divisor.
 // One invocation per output element; linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE
 // + lid (see ops::grid_1d), decomposed as (plane * ho + oy) * wo + ox with plane = n * C + c.
+// `<op>4_f32` (2×2 windows, stride 2, no padding, W % 8 == 0): four consecutive outputs of a row
+// per invocation, from two vec4s of each of the two input rows, the same comparisons in the
+// same order as the one-output kernel.
 
 // Invocations per workgroup, set by the Rust side (ops::pool::WG).
 override WG_SIZE: u32;
@@ -163,4 +166,110 @@ fn avg_pool2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
         }
     }
     ap_y[i] = s / f32(divisor);
+}
+
+// ---- 2×2 stride-2 windows, four outputs per invocation (total = N * C * ho * wo / 4) ----------
+fn is_nan4(v: vec4<f32>) -> vec4<bool> {
+    return (bitcast<vec4<u32>>(v) & vec4<u32>(0x7fffffffu)) > vec4<u32>(0x7f800000u);
+}
+
+// Where tap t replaces the running maximum m (per output): `v > max || isnan(v)`.
+fn wins4(t: vec4<f32>, m: vec4<f32>) -> vec4<bool> {
+    return (t > m) | is_nan4(t);
+}
+
+// The four windows' taps from the eight inputs a, b of a row: left (even) and right columns.
+fn even4(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(a.xz, b.xz);
+}
+
+fn odd4(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(a.yw, b.yw);
+}
+
+@group(0) @binding(0) var<uniform> cp4: PoolParams;
+@group(0) @binding(1) var<storage, read> cp4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> cp4_c: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> cp4_xo: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> cp4_co: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_SIZE)
+fn conf_max_pool2d4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= cp4.total) {
+        return;
+    }
+    let wo4 = cp4.wo / 4u;
+    let w4 = cp4.w / 4u;
+    let ox = (i % wo4) * 4u;
+    let row = i / wo4;
+    let oy = row % cp4.ho;
+    let plane = row / cp4.ho;
+    // Input columns 2·ox .. 2·ox + 7 of rows 2·oy and 2·oy + 1: vec4s ox / 2 and ox / 2 + 1.
+    let r0 = (plane * cp4.h + 2u * oy) * w4 + ox / 2u;
+    let r1 = r0 + w4;
+    let c0a = cp4_c[r0];
+    let c0b = cp4_c[r0 + 1u];
+    let c1a = cp4_c[r1];
+    let c1b = cp4_c[r1 + 1u];
+    let x0a = cp4_x[r0];
+    let x0b = cp4_x[r0 + 1u];
+    let x1a = cp4_x[r1];
+    let x1b = cp4_x[r1 + 1u];
+    // Row-major window order, as conf_max_pool2d_f32; the first tap's x when nothing wins.
+    var m = vec4<f32>(neg_inf());
+    var best = even4(x0a, x0b);
+    var t = even4(c0a, c0b);
+    var win = wins4(t, m);
+    m = select(m, t, win);
+    t = odd4(c0a, c0b);
+    win = wins4(t, m);
+    m = select(m, t, win);
+    best = select(best, odd4(x0a, x0b), win);
+    t = even4(c1a, c1b);
+    win = wins4(t, m);
+    m = select(m, t, win);
+    best = select(best, even4(x1a, x1b), win);
+    t = odd4(c1a, c1b);
+    win = wins4(t, m);
+    m = select(m, t, win);
+    best = select(best, odd4(x1a, x1b), win);
+    cp4_xo[i] = best;
+    cp4_co[i] = m * cp4.scale;
+}
+
+@group(0) @binding(0) var<uniform> mp4: PoolParams;
+@group(0) @binding(1) var<storage, read> mp4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> mp4_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_SIZE)
+fn max_pool2d4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= mp4.total) {
+        return;
+    }
+    let wo4 = mp4.wo / 4u;
+    let w4 = mp4.w / 4u;
+    let ox = (i % wo4) * 4u;
+    let row = i / wo4;
+    let oy = row % mp4.ho;
+    let plane = row / mp4.ho;
+    let r0 = (plane * mp4.h + 2u * oy) * w4 + ox / 2u;
+    let r1 = r0 + w4;
+    let a0 = mp4_x[r0];
+    let b0 = mp4_x[r0 + 1u];
+    let a1 = mp4_x[r1];
+    let b1 = mp4_x[r1 + 1u];
+    var m = vec4<f32>(neg_inf());
+    var t = even4(a0, b0);
+    m = select(m, t, wins4(t, m));
+    t = odd4(a0, b0);
+    m = select(m, t, wins4(t, m));
+    t = even4(a1, b1);
+    m = select(m, t, wins4(t, m));
+    t = odd4(a1, b1);
+    m = select(m, t, wins4(t, m));
+    mp4_y[i] = m;
 }

@@ -283,6 +283,30 @@ pub fn run_op_ranks(
     run_graph(g, inputs)
 }
 
+/// The entry points `op` dispatches for these input shapes (`"copy"` for a buffer copy), from
+/// a one-node model built on the test device: which kernel variant a shape gets.
+pub fn dispatched_entries(
+    op: &str,
+    attrs: serde_json::Value,
+    inputs: &[Vec<usize>],
+    n_outputs: usize,
+) -> Vec<&'static str> {
+    let graph = one_node_graph(op, inputs.len(), n_outputs, attrs.clone(), &[]);
+    let model = Model::from_graph(&gpu(), graph, "test graph")
+        .unwrap_or_else(|e| panic!("{op} {attrs}: {e}"));
+    let op_ = &model.nodes[0].op;
+    let outputs = op_
+        .output_shapes(inputs)
+        .unwrap_or_else(|e| panic!("{op} {attrs} {inputs:?}: {e}"));
+    op_.encode(inputs, &outputs)
+        .iter()
+        .map(|s| match s {
+            crate::ops::Step::Dispatch { kernel, .. } => kernel.def.entry,
+            crate::ops::Step::Copy { .. } => "copy",
+        })
+        .collect()
+}
+
 /// Asserts relative L2 ≤ `tol`, with a message naming the case.
 pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
     assert_eq!(got.shape, want.shape, "{case}: shape");

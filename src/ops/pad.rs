@@ -2,6 +2,10 @@
 //! second input (as UNets do before concatenating an upsampled map with a skip), in PyTorch's
 //! `F.pad` modes `constant`, `reflect`, `replicate` and `circular`. Negative amounts crop
 //! (constant mode only).
+//!
+//! Kernels, picked per shape: all-zero amounts (a UNet's `like` pad when the sizes already
+//! agree) are one buffer copy; where both widths are multiples of 4, `pad4_f32` writes four
+//! columns per invocation from vec4 loads; otherwise `pad_f32`, one element per invocation.
 
 use super::kernel::uniform_struct;
 use super::{
@@ -36,6 +40,8 @@ enum Mode {
 
 struct Pad {
     kernel: Arc<Kernel>,
+    /// Four columns per invocation (both widths multiples of 4).
+    kernel4: Arc<Kernel>,
     pads: Pads,
     mode: Mode,
     value: f32,
@@ -63,7 +69,16 @@ static PAD: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&PAD];
+static PAD4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "pad4_f32",
+    uniform: UniformDecl::of::<PadParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&PAD, &PAD4];
 
 /// `pad`: x [, like] → y, attributes `pads` [top, bottom, left, right] (absent with `like`;
 /// default all 0; negative crops, constant mode only), `mode` (`"constant"`, `"reflect"`,
@@ -117,8 +132,10 @@ pub fn build_pad(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         Mode::Circular => 3,
     };
     let kernel = ctx.kernel(&PAD, &[("PAD_MODE", code as f64)])?;
+    let kernel4 = ctx.kernel(&PAD4, &[("PAD_MODE", code as f64)])?;
     Ok(Box::new(Pad {
         kernel,
+        kernel4,
         pads,
         mode,
         value,
@@ -188,10 +205,25 @@ impl Op for Pad {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         // Shapes were checked by output_shapes.
-        let [t, _, l, _] = self.amounts(inputs).unwrap_or([0; 4]);
+        let pads = self.amounts(inputs).unwrap_or([0; 4]);
         let n = numel(&outputs[0]);
+        if pads == [0; 4] {
+            return vec![Step::Copy {
+                src: Bind::Input(0),
+                src_offset: 0,
+                dst: Bind::Output(0),
+                dst_offset: 0,
+                size: 4 * n as u64,
+            }];
+        }
+        let [t, _, l, _] = pads;
+        let (kernel, threads) = if w % 4 == 0 && ow % 4 == 0 {
+            (&self.kernel4, n / 4)
+        } else {
+            (&self.kernel, n)
+        };
         let params = PadParams {
-            n: n as u32,
+            n: threads as u32,
             in_h: h as u32,
             in_w: w as u32,
             out_h: oh as u32,
@@ -201,10 +233,10 @@ impl Op for Pad {
             value: self.value,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, WG),
+            workgroups: grid_1d(threads, WG),
         }]
     }
 }
@@ -212,7 +244,7 @@ impl Op for Pad {
 #[cfg(test)]
 mod tests {
     use crate::exec::Tensor;
-    use crate::testing::{run_op, Rng};
+    use crate::testing::{dispatched_entries, run_op, Rng};
     use serde_json::{json, Value};
 
     /// PyTorch `F.pad` on the last two dims, written per mode; negative pads crop.
@@ -424,6 +456,66 @@ mod tests {
                 got[0].data, want.data,
                 "{shape:?} {attrs} like {like:?}: padding is a copy, must be exact"
             );
+        }
+    }
+
+    /// The kernel each shape gets, and its output: `pad4_f32` where both widths are multiples
+    /// of 4 (every mode; left pads 0 to 3 mod 4, so every offset within a vec4; negative and
+    /// asymmetric pads; odd H, batch 2, C = 3 and 5), a buffer copy for all-zero pads, `pad_f32`
+    /// for other widths.
+    #[test]
+    fn pad_vec4_and_copy_match_reference() {
+        let mut rng = Rng::fresh("pad_vec4_and_copy_match_reference");
+        let (v4, v1, copy) = ("pad4_f32", "pad_f32", "copy");
+        // (x shape, attrs, like shape, expected [top, bottom, left, right], mode, value, kernel)
+        type Case = (
+            [usize; 4],
+            Value,
+            Option<[usize; 4]>,
+            [i64; 4],
+            &'static str,
+            f32,
+            &'static str,
+        );
+        let c = "constant";
+        let cases: Vec<Case> = vec![
+            ([2, 3, 5, 8], json!({"pads": [1, 2, 0, 4]}), None, [1, 2, 0, 4], c, 0.0, v4),
+            ([1, 5, 3, 8], json!({"pads": [2, 0, 1, 3], "value": 1.5}), None, [2, 0, 1, 3], c, 1.5, v4),
+            ([2, 3, 7, 4], json!({"pads": [0, 1, 2, 2]}), None, [0, 1, 2, 2], c, 0.0, v4),
+            ([1, 3, 5, 12], json!({"pads": [1, 1, 3, 1]}), None, [1, 1, 3, 1], c, 0.0, v4),
+            ([2, 5, 5, 12], json!({"pads": [-1, -2, -1, -3], "value": -1.0}), None, [-1, -2, -1, -3], c, -1.0, v4),
+            ([1, 3, 6, 8], json!({"pads": [-2, 1, -4, 4]}), None, [-2, 1, -4, 4], c, 0.0, v4),
+            ([2, 3, 5, 8], json!({"pads": [4, 4, 2, 6], "mode": "reflect"}), None, [4, 4, 2, 6], "reflect", 0.0, v4),
+            ([1, 5, 3, 4], json!({"pads": [5, 1, 3, 9], "mode": "replicate"}), None, [5, 1, 3, 9], "replicate", 0.0, v4),
+            ([2, 3, 5, 8], json!({"pads": [5, 2, 7, 1], "mode": "circular"}), None, [5, 2, 7, 1], "circular", 0.0, v4),
+            ([2, 3, 5, 4], json!({}), Some([1, 1, 8, 12]), [1, 2, 4, 4], c, 0.0, v4),
+            ([2, 5, 5, 8], json!({"value": 2.0}), Some([1, 1, 7, 12]), [1, 1, 2, 2], c, 2.0, v4),
+            // all-zero pads: one copy, whatever the width
+            ([2, 3, 5, 7], json!({"pads": [0, 0, 0, 0]}), None, [0, 0, 0, 0], c, 0.0, copy),
+            ([2, 5, 3, 8], json!({}), Some([1, 1, 3, 8]), [0, 0, 0, 0], c, 0.0, copy),
+            ([1, 3, 3, 5], json!({"mode": "reflect"}), Some([1, 1, 3, 5]), [0, 0, 0, 0], "reflect", 0.0, copy),
+            // a width not a multiple of 4
+            ([2, 3, 5, 8], json!({"pads": [0, 0, 1, 2]}), None, [0, 0, 1, 2], c, 0.0, v1),
+            ([1, 3, 5, 6], json!({"pads": [1, 0, 1, 1], "mode": "replicate"}), None, [1, 0, 1, 1], "replicate", 0.0, v1),
+        ];
+        for (shape, attrs, like, amounts, mode, value, kernel) in cases {
+            let case = format!("{shape:?} {attrs} like {like:?}");
+            let x =
+                Tensor::new(shape.to_vec(), rng.vec(shape.iter().product(), -2.0, 2.0)).unwrap();
+            let mut ins = vec![x.clone()];
+            if let Some(l) = like {
+                ins.push(Tensor::new(l.to_vec(), rng.vec(l.iter().product(), -2.0, 2.0)).unwrap());
+            }
+            let shapes: Vec<Vec<usize>> = ins.iter().map(|t| t.shape.clone()).collect();
+            assert_eq!(
+                dispatched_entries("pad", attrs.clone(), &shapes, 1),
+                [kernel],
+                "{case}: kernel"
+            );
+            let got = run_op("pad", attrs.clone(), &[], &ins, 1).unwrap();
+            let want = pad_ref(&x, amounts, mode, value);
+            assert_eq!(got[0].shape, want.shape, "{case}: shape");
+            assert_eq!(got[0].data, want.data, "{case}: padding is a copy, must be exact");
         }
     }
 

@@ -5,6 +5,10 @@
 //! replaces the running maximum only when strictly greater (or NaN), so the first maximum wins;
 //! average pooling sums the window row-major in f32 and divides by PyTorch's divisor. Output
 //! sizes follow PyTorch's `pooling_output_shape`, `ceil_mode` included.
+//!
+//! `max_pool2d` and `conf_max_pool2d` with 2×2 windows, stride 2 and no padding (the UNet and
+//! NCNN downsamplings) take a kernel computing four outputs per invocation from vec4 loads where
+//! W % 8 == 0 and every window is whole; other shapes take the one-output kernels.
 
 use super::kernel::uniform_struct;
 use super::{grid_1d, nchw, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
@@ -62,7 +66,31 @@ static AVG_POOL2D: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&CONF_MAX_POOL2D, &MAX_POOL2D, &AVG_POOL2D];
+static CONF_MAX_POOL2D4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "conf_max_pool2d4_f32",
+    uniform: UniformDecl::of::<PoolParams>(),
+    bindings: 5,
+    workgroup_size: WG,
+};
+
+static MAX_POOL2D4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "max_pool2d4_f32",
+    uniform: UniformDecl::of::<PoolParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &CONF_MAX_POOL2D,
+    &MAX_POOL2D,
+    &AVG_POOL2D,
+    &CONF_MAX_POOL2D4,
+    &MAX_POOL2D4,
+];
 
 /// PyTorch `pooling_output_shape` for one axis: floor (or, with `ceil`, ceiling) of
 /// `(size + 2p − d·(k − 1) − 1) / s` plus one, where in ceil mode the last window must start
@@ -156,6 +184,22 @@ impl Window {
         Ok(vec![n, c, ho, wo])
     }
 
+    /// Whether the window is the one the four-output kernels implement: 2×2, stride 2, no
+    /// padding, no dilation.
+    fn is_2x2_stride_2(&self) -> bool {
+        self.kernel == [2, 2]
+            && self.stride == [2, 2]
+            && self.padding == [0, 0]
+            && self.dilation == [1, 1]
+    }
+
+    /// Whether a four-output kernel (built when [`Window::is_2x2_stride_2`]) applies to input
+    /// `x` and output `out`: rows of whole vec4s on both sides (W % 8 == 0) and no partial
+    /// window at the bottom (ceil mode with an odd H).
+    fn vec4_applies(x: &Shape, out: &Shape) -> bool {
+        x[3] % 8 == 0 && out[3] * 2 == x[3] && out[2] * 2 <= x[2]
+    }
+
     fn params(&self, x: &Shape, out: &Shape, scale: f32, count_include_pad: bool) -> PoolParams {
         PoolParams {
             total: out.iter().product::<usize>() as u32,
@@ -177,6 +221,8 @@ impl Window {
 
 struct ConfMaxPool {
     kernel: Arc<Kernel>,
+    /// Four outputs per invocation, for a 2×2 stride-2 window.
+    kernel4: Option<Arc<Kernel>>,
     win: Window,
     scale: f32,
 }
@@ -194,7 +240,17 @@ pub fn build_conf_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         return Err(ctx.err(format!("conf_scale must be finite, got {scale}")));
     }
     let kernel = ctx.kernel(&CONF_MAX_POOL2D, &[])?;
-    Ok(Box::new(ConfMaxPool { kernel, win, scale }))
+    let kernel4 = if win.is_2x2_stride_2() {
+        Some(ctx.kernel(&CONF_MAX_POOL2D4, &[])?)
+    } else {
+        None
+    };
+    Ok(Box::new(ConfMaxPool {
+        kernel,
+        kernel4,
+        win,
+        scale,
+    }))
 }
 
 impl Op for ConfMaxPool {
@@ -213,9 +269,16 @@ impl Op for ConfMaxPool {
         (outputs[0].iter().product::<usize>() * self.win.kernel[0] * self.win.kernel[1]) as u64
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let params = self.win.params(&inputs[0], &outputs[0], self.scale, false);
+        let mut params = self.win.params(&inputs[0], &outputs[0], self.scale, false);
+        let kernel = match &self.kernel4 {
+            Some(k4) if Window::vec4_applies(&inputs[0], &outputs[0]) => {
+                params.total /= 4;
+                k4
+            }
+            _ => &self.kernel,
+        };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![
                 Bind::Input(0),
@@ -231,6 +294,8 @@ impl Op for ConfMaxPool {
 /// `max_pool2d` and `avg_pool2d`: one input, one output, one kernel.
 struct Pool {
     kernel: Arc<Kernel>,
+    /// `max_pool2d` with a 2×2 stride-2 window: four outputs per invocation.
+    kernel4: Option<Arc<Kernel>>,
     win: Window,
     /// `avg_pool2d`: divide by the whole window, padding included (PyTorch's default).
     count_include_pad: bool,
@@ -244,11 +309,18 @@ impl Op for Pool {
         (outputs[0].iter().product::<usize>() * self.win.kernel[0] * self.win.kernel[1]) as u64
     }
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let params = self
+        let mut params = self
             .win
             .params(&inputs[0], &outputs[0], 1.0, self.count_include_pad);
+        let kernel = match &self.kernel4 {
+            Some(k4) if Window::vec4_applies(&inputs[0], &outputs[0]) => {
+                params.total /= 4;
+                k4
+            }
+            _ => &self.kernel,
+        };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
             workgroups: grid_1d(params.total as usize, WG),
@@ -270,8 +342,14 @@ pub fn build_max_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         ("MP_DW", win.dilation[1] as f64),
     ];
     let kernel = ctx.kernel(&MAX_POOL2D, &dilation)?;
+    let kernel4 = if win.is_2x2_stride_2() {
+        Some(ctx.kernel(&MAX_POOL2D4, &[])?)
+    } else {
+        None
+    };
     Ok(Box::new(Pool {
         kernel,
+        kernel4,
         win,
         count_include_pad: false,
     }))
@@ -290,6 +368,7 @@ pub fn build_avg_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     let kernel = ctx.kernel(&AVG_POOL2D, &[])?;
     Ok(Box::new(Pool {
         kernel,
+        kernel4: None,
         win,
         count_include_pad,
     }))
@@ -298,7 +377,7 @@ pub fn build_avg_pool2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 #[cfg(test)]
 mod tests {
     use crate::exec::Tensor;
-    use crate::testing::{assert_close, run_op, Rng};
+    use crate::testing::{assert_close, dispatched_entries, run_op, Rng};
     use serde_json::json;
 
     /// PyTorch CPU max pooling with argmax: (value, flat index into the plane) per output.
@@ -597,6 +676,124 @@ mod tests {
             let case = format!("n{n} c{c} {h}x{w} {attrs}");
             assert_eq!(got[0].shape, vec![n, c, ho, wo], "{case}");
             assert!(same_bits(&got[0].data, &want), "{case}: values differ");
+        }
+    }
+
+    /// Values where the comparison order shows: ties, ±0, −∞ and NaN among negatives.
+    fn awkward_values(rng: &mut Rng, n: usize) -> Vec<f32> {
+        (0..n)
+            .map(|_| match rng.below(10) {
+                0 => f32::NAN,
+                1 => 0.0,
+                2 => -0.0,
+                3 => f32::NEG_INFINITY,
+                4 => -1.0,
+                _ => rng.range(-10.0, -1.0),
+            })
+            .collect()
+    }
+
+    /// The four-output `max_pool2d4_f32` (2×2, stride 2, no padding, W % 8 == 0, whole windows)
+    /// bit for bit against the reference, with ties, ±0, −∞ and NaN; odd H, batch 2, C = 3 and
+    /// 5; and the cases that must take the one-output kernel (W % 8 != 0, a partial ceil-mode
+    /// window, another window).
+    #[test]
+    fn max_pool2d_vec4_matches_reference() {
+        let mut rng = Rng::fresh("max_pool2d_vec4_matches_reference");
+        let (v4, v1) = ("max_pool2d4_f32", "max_pool2d_f32");
+        // (n, c, h, w, attrs, kernel expected)
+        let cases = [
+            (2, 3, 13, 16, json!({}), v4),
+            (1, 5, 8, 24, json!({"ceil_mode": true}), v4),
+            (2, 5, 7, 8, json!({"kernel": 2, "stride": 2, "padding": 0, "dilation": 1}), v4),
+            (1, 3, 2, 40, json!({}), v4),
+            (2, 3, 13, 16, json!({"ceil_mode": true}), v1),
+            (1, 5, 6, 12, json!({}), v1),
+            (2, 3, 9, 17, json!({}), v1),
+            (1, 3, 8, 16, json!({"stride": 1}), v1),
+            (1, 3, 8, 16, json!({"kernel": 3, "stride": 2, "padding": 1}), v1),
+        ];
+        for (n, c, h, w, attrs, kernel) in cases {
+            let mut attrs = attrs;
+            if attrs.get("kernel").is_none() {
+                attrs["kernel"] = json!([2, 2]);
+            }
+            let case = format!("n{n} c{c} {h}x{w} {attrs}");
+            assert_eq!(
+                dispatched_entries("max_pool2d", attrs.clone(), &[vec![n, c, h, w]], 1),
+                [kernel],
+                "{case}: kernel"
+            );
+            let x = Tensor::new(vec![n, c, h, w], awkward_values(&mut rng, n * c * h * w)).unwrap();
+            let got = run_op("max_pool2d", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+            let k = attrs["kernel"].as_u64().map_or([2, 2], |k| [k as usize; 2]);
+            let stride = attrs["stride"].as_u64().map_or(k, |s| [s as usize; 2]);
+            let p = attrs["padding"].as_u64().map_or([0, 0], |p| [p as usize; 2]);
+            let ceil = attrs["ceil_mode"].as_bool().unwrap_or(false);
+            let ho = out_size(h, k[0], stride[0], p[0], 1, ceil);
+            let wo = out_size(w, k[1], stride[1], p[1], 1, ceil);
+            let mut want = Vec::new();
+            for pl in 0..n * c {
+                let plane = &x.data[pl * h * w..(pl + 1) * h * w];
+                let out = pool_ref(plane, h, w, k, stride, p, [1, 1], ho, wo);
+                want.extend(out.into_iter().map(|(m, _)| m));
+            }
+            assert_eq!(got[0].shape, vec![n, c, ho, wo], "{case}");
+            assert!(same_bits(&got[0].data, &want), "{case}: values differ");
+        }
+    }
+
+    /// The four-output `conf_max_pool2d4_f32` (2×2, stride 2, W % 8 == 0) bit for bit: the
+    /// carried x and the scaled maximum, with tied and NaN confidences; odd H, batch 2, C = 3
+    /// and 5; and the shapes and windows that must take the one-output kernel.
+    #[test]
+    fn conf_max_pool2d_vec4_matches_reference() {
+        let mut rng = Rng::fresh("conf_max_pool2d_vec4_matches_reference");
+        let (v4, v1) = ("conf_max_pool2d4_f32", "conf_max_pool2d_f32");
+        // (n, c, h, w, kernel, stride, kernel expected)
+        let cases = [
+            (2, 3, 13, 16, [2, 2], [2, 2], v4),
+            (1, 5, 8, 24, [2, 2], [2, 2], v4),
+            (2, 5, 7, 8, [2, 2], [2, 2], v4),
+            (1, 3, 22, 152, [2, 2], [2, 2], v4),
+            (2, 3, 6, 12, [2, 2], [2, 2], v1),
+            (1, 5, 9, 18, [2, 2], [2, 2], v1),
+            (1, 3, 8, 16, [2, 2], [1, 2], v1),
+            (2, 3, 9, 24, [3, 3], [3, 3], v1),
+        ];
+        for (n, c, h, w, k, stride, kernel) in cases {
+            let attrs = json!({"kernel": k, "stride": stride, "conf_scale": 0.25});
+            let case = format!("n{n} c{c} {h}x{w} {attrs}");
+            let shape = vec![n, c, h, w];
+            assert_eq!(
+                dispatched_entries("conf_max_pool2d", attrs.clone(), &[shape.clone(), shape.clone()], 2),
+                [kernel],
+                "{case}: kernel"
+            );
+            let len = n * c * h * w;
+            let x = Tensor::new(shape.clone(), rng.vec(len, 0.0, 80.0)).unwrap();
+            let mut conf = tied_conf(&mut rng, len);
+            for v in conf.iter_mut() {
+                if rng.below(20) == 0 {
+                    *v = f32::NAN;
+                }
+            }
+            let cf = Tensor::new(shape, conf).unwrap();
+            let got = run_op("conf_max_pool2d", attrs.clone(), &[], &[x.clone(), cf.clone()], 2)
+                .unwrap();
+            let (ho, wo) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
+            let (mut want_x, mut want_c) = (Vec::new(), Vec::new());
+            for pl in 0..n * c {
+                let span = pl * h * w..(pl + 1) * h * w;
+                let (xp, cp) = (&x.data[span.clone()], &cf.data[span]);
+                for (m, at) in pool_ref(cp, h, w, k, stride, [0, 0], [1, 1], ho, wo) {
+                    want_x.push(xp[at]);
+                    want_c.push(m * 0.25);
+                }
+            }
+            assert_eq!(got[0].shape, vec![n, c, ho, wo], "{case}");
+            assert!(same_bits(&got[0].data, &want_x), "{case}: x' differs");
+            assert!(same_bits(&got[1].data, &want_c), "{case}: c' differs");
         }
     }
 

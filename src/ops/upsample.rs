@@ -4,6 +4,11 @@
 //! f32 rounding included;
 //! nearest uses the SPEC's exact integer rule `src = floor(dst·in/out)`, which equals PyTorch's
 //! f32 formula except at rare size pairs (e.g. 26→22 at dst 11, where PyTorch gives one less).
+//!
+//! Each op has a one-output-per-invocation kernel (any shape) and a four-columns-per-invocation
+//! one with vec4 loads and stores (`<op>4_f32`), picked per shape: both widths multiples of 4 and
+//! upsampling along W (bilinear: W ratio at most 0.75, or 1), so that the taps of four outputs
+//! lie in two aligned input vec4s. Both do the same arithmetic in the same order.
 
 use super::kernel::uniform_struct;
 use super::{
@@ -62,7 +67,48 @@ static UPSAMPLE_BILINEAR: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&UPSAMPLE_NEAREST, &UPSAMPLE_BILINEAR];
+static UPSAMPLE_NEAREST4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "upsample_nearest4_f32",
+    uniform: UniformDecl::of::<NearestParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+static UPSAMPLE_BILINEAR4: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "upsample_bilinear4_f32",
+    uniform: UniformDecl::of::<BilinearParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[
+    &UPSAMPLE_NEAREST,
+    &UPSAMPLE_BILINEAR,
+    &UPSAMPLE_NEAREST4,
+    &UPSAMPLE_BILINEAR4,
+];
+
+/// Largest output W of the vec4 bilinear kernel: below it the f32 source coordinates of four
+/// neighbouring outputs are exact enough that a W ratio ≤ 0.75 keeps their taps within eight
+/// inputs (the rounding error is far below the 0.75 of slack).
+const MAX_VEC4_BILINEAR_W: usize = 1 << 20;
+
+/// Whether the vec4 bilinear kernel applies to input width `w`, output width `ow` and the f32
+/// W ratio the kernels use: four outputs' taps span at most 3·ratio + 2 inputs from the first
+/// (≤ 5 from the vec4 holding it when ratio ≤ 0.75; exactly 4 when ratio is 1).
+fn bilinear_vec4(w: usize, ow: usize, ratio_w: f32) -> bool {
+    w % 4 == 0 && ow % 4 == 0 && ow <= MAX_VEC4_BILINEAR_W && (ratio_w <= 0.75 || ratio_w == 1.0)
+}
+
+/// Whether the vec4 nearest kernel applies: with w ≤ ow, four consecutive outputs read at most
+/// four consecutive inputs (exact integer rule).
+fn nearest_vec4(w: usize, ow: usize) -> bool {
+    w % 4 == 0 && ow % 4 == 0 && w <= ow
+}
 
 /// Largest output H or W: the kernels turn destination indices into f32, exact below 2^24.
 const MAX_SIDE: usize = 1 << 24;
@@ -101,6 +147,8 @@ enum SizeRule {
 
 struct Nearest {
     kernel: Arc<Kernel>,
+    /// Four columns per invocation, where [`nearest_vec4`] allows.
+    kernel4: Arc<Kernel>,
     rule: SizeRule,
 }
 
@@ -143,7 +191,12 @@ pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     };
     let kernel = ctx.kernel(&UPSAMPLE_NEAREST, &[])?;
-    Ok(Box::new(Nearest { kernel, rule }))
+    let kernel4 = ctx.kernel(&UPSAMPLE_NEAREST4, &[])?;
+    Ok(Box::new(Nearest {
+        kernel,
+        kernel4,
+        rule,
+    }))
 }
 
 impl Op for Nearest {
@@ -179,9 +232,13 @@ impl Op for Nearest {
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
-        let n = numel(&outputs[0]);
+        let (kernel, threads) = if nearest_vec4(w, ow) {
+            (&self.kernel4, numel(&outputs[0]) / 4)
+        } else {
+            (&self.kernel, numel(&outputs[0]))
+        };
         let params = NearestParams {
-            n: n as u32,
+            n: threads as u32,
             in_h: h as u32,
             in_w: w as u32,
             out_h: oh as u32,
@@ -191,10 +248,10 @@ impl Op for Nearest {
             _p2: 0,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, WG),
+            workgroups: grid_1d(threads, WG),
         }]
     }
 }
@@ -213,6 +270,8 @@ enum BilinearSize {
 
 struct Bilinear {
     kernel: Arc<Kernel>,
+    /// Four columns per invocation, where [`bilinear_vec4`] allows.
+    kernel4: Arc<Kernel>,
     size: BilinearSize,
     align_corners: bool,
 }
@@ -266,8 +325,10 @@ pub fn build_upsample_bilinear(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     };
     let kernel = ctx.kernel(&UPSAMPLE_BILINEAR, &[])?;
+    let kernel4 = ctx.kernel(&UPSAMPLE_BILINEAR4, &[])?;
     Ok(Box::new(Bilinear {
         kernel,
+        kernel4,
         size,
         align_corners,
     }))
@@ -329,22 +390,27 @@ impl Op for Bilinear {
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
-        let n = numel(&outputs[0]);
+        let ratio_w = self.ratio(1, w, ow);
+        let (kernel, threads) = if bilinear_vec4(w, ow, ratio_w) {
+            (&self.kernel4, numel(&outputs[0]) / 4)
+        } else {
+            (&self.kernel, numel(&outputs[0]))
+        };
         let params = BilinearParams {
-            n: n as u32,
+            n: threads as u32,
             in_h: h as u32,
             in_w: w as u32,
             out_h: oh as u32,
             out_w: ow as u32,
             ratio_h: self.ratio(0, h, oh),
-            ratio_w: self.ratio(1, w, ow),
+            ratio_w,
             align_corners: self.align_corners as u32,
         };
         vec![Step::Dispatch {
-            kernel: self.kernel.clone(),
+            kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(n, WG),
+            workgroups: grid_1d(threads, WG),
         }]
     }
 }
@@ -353,7 +419,9 @@ impl Op for Bilinear {
 mod tests {
     use crate::exec::Tensor;
     use crate::graph::Dim;
-    use crate::testing::{assert_close, one_node_graph, run_graph, run_op, Rng};
+    use crate::testing::{
+        assert_close, dispatched_entries, one_node_graph, run_graph, run_op, Rng,
+    };
     use serde_json::{json, Value};
 
     /// The SPEC's nearest source index, exact.
@@ -581,6 +649,104 @@ mod tests {
                 .unwrap();
                 let want = bilinear_scale_ref(&x, scale.unwrap_or([2, 2]), align_corners);
                 assert_close(&format!("bilinear {shape:?} {attrs}"), &got[0], &want, 1e-6);
+            }
+        }
+    }
+
+    /// The four-column `upsample_nearest4_f32` where both widths are multiples of 4 and W does
+    /// not shrink (the network's `like` ×2 included), the one-output kernel elsewhere: odd H,
+    /// batch 2, C = 3 and 5, W ratios 1, 1/2, 1/3, 3/5; each case states the kernel it expects.
+    #[test]
+    fn upsample_nearest_vec4_matches_reference() {
+        let mut rng = Rng::fresh("upsample_nearest_vec4_matches_reference");
+        let (v4, v1) = ("upsample_nearest4_f32", "upsample_nearest_f32");
+        // (x shape, attrs, like shape, output H, W, expected kernel)
+        type Case = ([usize; 4], Value, Option<[usize; 4]>, [usize; 2], &'static str);
+        let cases: Vec<Case> = vec![
+            ([2, 3, 5, 8], json!({}), Some([1, 1, 10, 16]), [10, 16], v4),
+            ([1, 5, 7, 4], json!({"scale": [2, 2]}), None, [14, 8], v4),
+            ([2, 5, 3, 12], json!({"size": [9, 20]}), None, [9, 20], v4),
+            ([1, 3, 5, 4], json!({"scale": [1, 3]}), None, [5, 12], v4),
+            ([2, 3, 4, 8], json!({"size": [5, 8]}), None, [5, 8], v4),
+            ([1, 3, 22, 76], json!({}), Some([1, 1, 44, 152]), [44, 152], v4),
+            // W shrinks, or a width is not a multiple of 4: one output per invocation
+            ([2, 3, 5, 8], json!({"size": [10, 4]}), None, [10, 4], v1),
+            ([1, 5, 5, 6], json!({"scale": [2, 2]}), None, [10, 12], v1),
+            ([2, 3, 5, 4], json!({"size": [7, 10]}), None, [7, 10], v1),
+        ];
+        for (shape, attrs, like, [oh, ow], kernel) in cases {
+            let case = format!("{shape:?} {attrs} like {like:?}");
+            let x = random(&mut rng, shape);
+            let mut ins = vec![x.clone()];
+            if let Some(l) = like {
+                ins.push(random(&mut rng, l));
+            }
+            let shapes: Vec<Vec<usize>> = ins.iter().map(|t| t.shape.clone()).collect();
+            assert_eq!(
+                dispatched_entries("upsample_nearest", attrs.clone(), &shapes, 1),
+                [kernel],
+                "{case}: kernel"
+            );
+            let got = run_op("upsample_nearest", attrs.clone(), &[], &ins, 1).unwrap();
+            let want = nearest_ref(&x, oh, ow);
+            assert_eq!(got[0].shape, want.shape, "{case}: shape");
+            assert_eq!(got[0].data, want.data, "{case}: a gather, must be exact");
+        }
+    }
+
+    /// The four-column `upsample_bilinear4_f32` (both widths multiples of 4, W ratio ≤ 0.75 or
+    /// 1) against the reference, both corner conventions: the networks' ×2 (and the NCNN-conf
+    /// decoder's 22×76 → 44×152 level), ×3, ×4, size and `like` targets, ratio exactly 1 and
+    /// 0.75, odd H, batch 2, C = 3 and 5; and the shapes that must take the one-output kernel
+    /// (ratio 0.8, W shrinking, a width not a multiple of 4).
+    #[test]
+    fn upsample_bilinear_vec4_matches_reference() {
+        let mut rng = Rng::fresh("upsample_bilinear_vec4_matches_reference");
+        let (v4, v1) = ("upsample_bilinear4_f32", "upsample_bilinear_f32");
+        let (sz, sc) = (Ratio::Size, Ratio::Scale);
+        // (x shape, attrs, like shape, output H, W, ratios, expected kernel)
+        type Case = (
+            [usize; 4],
+            Value,
+            Option<[usize; 4]>,
+            [usize; 2],
+            [Ratio; 2],
+            &'static str,
+        );
+        let cases: Vec<Case> = vec![
+            ([2, 3, 5, 8], json!({}), None, [10, 16], [sc(2.0), sc(2.0)], v4),
+            ([1, 5, 22, 76], json!({"scale": [2, 2]}), None, [44, 152], [sc(2.0), sc(2.0)], v4),
+            ([2, 5, 7, 4], json!({"scale": [3, 3]}), None, [21, 12], [sc(3.0), sc(3.0)], v4),
+            ([1, 3, 3, 4], json!({"scale": [1, 4]}), None, [3, 16], [sc(1.0), sc(4.0)], v4),
+            ([2, 3, 9, 8], json!({"scale": [2, 1]}), None, [18, 8], [sc(2.0), sc(1.0)], v4),
+            ([1, 5, 4, 12], json!({"size": [7, 16]}), None, [7, 16], [sz, sz], v4),
+            ([2, 3, 5, 4], json!({}), Some([1, 1, 9, 20]), [9, 20], [sz, sz], v4),
+            ([1, 3, 6, 8], json!({"size": [3, 12]}), None, [3, 12], [sz, sz], v4),
+            // ratio 0.8, W shrinking, widths not multiples of 4
+            ([2, 3, 5, 16], json!({"size": [10, 20]}), None, [10, 20], [sz, sz], v1),
+            ([1, 5, 5, 8], json!({"size": [10, 4]}), None, [10, 4], [sz, sz], v1),
+            ([2, 3, 5, 6], json!({}), None, [10, 12], [sc(2.0), sc(2.0)], v1),
+            ([1, 3, 5, 4], json!({"size": [9, 10]}), None, [9, 10], [sz, sz], v1),
+        ];
+        for (shape, attrs, like, out, ratio, kernel) in cases {
+            for align_corners in [false, true] {
+                let x = random(&mut rng, shape);
+                let mut ins = vec![x.clone()];
+                if let Some(l) = like {
+                    ins.push(random(&mut rng, l));
+                }
+                let mut attrs = attrs.clone();
+                attrs["align_corners"] = json!(align_corners);
+                let case = format!("{shape:?} {attrs} like {like:?}");
+                let shapes: Vec<Vec<usize>> = ins.iter().map(|t| t.shape.clone()).collect();
+                assert_eq!(
+                    dispatched_entries("upsample_bilinear", attrs.clone(), &shapes, 1),
+                    [kernel],
+                    "{case}: kernel"
+                );
+                let got = run_op("upsample_bilinear", attrs.clone(), &[], &ins, 1).unwrap();
+                let want = bilinear_ref(&x, out, ratio, align_corners);
+                assert_close(&case, &got[0], &want, 1e-6);
             }
         }
     }
