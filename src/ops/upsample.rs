@@ -22,6 +22,9 @@ const FAMILY: &str = "upsample";
 const WGSL: &str = include_str!("../../shaders/upsample.wgsl");
 /// Invocations per workgroup of every kernel (the shader's `WG_SIZE`).
 const WG: u32 = 256;
+/// Invocations per workgroup of the four-column kernels, which give each output row one
+/// workgroup (its invocations stride along the row's vec4 columns).
+const ROW_WG: u32 = 64;
 
 uniform_struct! {
     struct NearestParams {
@@ -73,7 +76,7 @@ static UPSAMPLE_NEAREST4: KernelDef = KernelDef {
     entry: "upsample_nearest4_f32",
     uniform: UniformDecl::of::<NearestParams>(),
     bindings: 3,
-    workgroup_size: WG,
+    workgroup_size: ROW_WG,
 };
 
 static UPSAMPLE_BILINEAR4: KernelDef = KernelDef {
@@ -82,7 +85,7 @@ static UPSAMPLE_BILINEAR4: KernelDef = KernelDef {
     entry: "upsample_bilinear4_f32",
     uniform: UniformDecl::of::<BilinearParams>(),
     bindings: 3,
-    workgroup_size: WG,
+    workgroup_size: ROW_WG,
 };
 
 pub(crate) static KERNELS: &[&KernelDef] = &[
@@ -232,13 +235,15 @@ impl Op for Nearest {
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
-        let (kernel, threads) = if nearest_vec4(w, ow) {
-            (&self.kernel4, numel(&outputs[0]) / 4)
+        // (kernel, its `n`, workgroups): output rows for the four-column kernel, else elements
+        let n = numel(&outputs[0]);
+        let (kernel, count, workgroups) = if nearest_vec4(w, ow) {
+            (&self.kernel4, n / ow, grid_1d(n / ow, 1))
         } else {
-            (&self.kernel, numel(&outputs[0]))
+            (&self.kernel, n, grid_1d(n, WG))
         };
         let params = NearestParams {
-            n: threads as u32,
+            n: count as u32,
             in_h: h as u32,
             in_w: w as u32,
             out_h: oh as u32,
@@ -251,7 +256,7 @@ impl Op for Nearest {
             kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(threads, WG),
+            workgroups,
         }]
     }
 }
@@ -391,13 +396,14 @@ impl Op for Bilinear {
         let (h, w) = (inputs[0][2], inputs[0][3]);
         let (oh, ow) = (outputs[0][2], outputs[0][3]);
         let ratio_w = self.ratio(1, w, ow);
-        let (kernel, threads) = if bilinear_vec4(w, ow, ratio_w) {
-            (&self.kernel4, numel(&outputs[0]) / 4)
+        let n = numel(&outputs[0]);
+        let (kernel, count, workgroups) = if bilinear_vec4(w, ow, ratio_w) {
+            (&self.kernel4, n / ow, grid_1d(n / ow, 1))
         } else {
-            (&self.kernel, numel(&outputs[0]))
+            (&self.kernel, n, grid_1d(n, WG))
         };
         let params = BilinearParams {
-            n: threads as u32,
+            n: count as u32,
             in_h: h as u32,
             in_w: w as u32,
             out_h: oh as u32,
@@ -410,7 +416,7 @@ impl Op for Bilinear {
             kernel: kernel.clone(),
             uniform: Uniform::of(&params),
             binds: vec![Bind::Input(0), Bind::Output(0)],
-            workgroups: grid_1d(threads, WG),
+            workgroups,
         }]
     }
 }
