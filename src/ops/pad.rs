@@ -479,24 +479,152 @@ mod tests {
         );
         let c = "constant";
         let cases: Vec<Case> = vec![
-            ([2, 3, 5, 8], json!({"pads": [1, 2, 0, 4]}), None, [1, 2, 0, 4], c, 0.0, v4),
-            ([1, 5, 3, 8], json!({"pads": [2, 0, 1, 3], "value": 1.5}), None, [2, 0, 1, 3], c, 1.5, v4),
-            ([2, 3, 7, 4], json!({"pads": [0, 1, 2, 2]}), None, [0, 1, 2, 2], c, 0.0, v4),
-            ([1, 3, 5, 12], json!({"pads": [1, 1, 3, 1]}), None, [1, 1, 3, 1], c, 0.0, v4),
-            ([2, 5, 5, 12], json!({"pads": [-1, -2, -1, -3], "value": -1.0}), None, [-1, -2, -1, -3], c, -1.0, v4),
-            ([1, 3, 6, 8], json!({"pads": [-2, 1, -4, 4]}), None, [-2, 1, -4, 4], c, 0.0, v4),
-            ([2, 3, 5, 8], json!({"pads": [4, 4, 2, 6], "mode": "reflect"}), None, [4, 4, 2, 6], "reflect", 0.0, v4),
-            ([1, 5, 3, 4], json!({"pads": [5, 1, 3, 9], "mode": "replicate"}), None, [5, 1, 3, 9], "replicate", 0.0, v4),
-            ([2, 3, 5, 8], json!({"pads": [5, 2, 7, 1], "mode": "circular"}), None, [5, 2, 7, 1], "circular", 0.0, v4),
-            ([2, 3, 5, 4], json!({}), Some([1, 1, 8, 12]), [1, 2, 4, 4], c, 0.0, v4),
-            ([2, 5, 5, 8], json!({"value": 2.0}), Some([1, 1, 7, 12]), [1, 1, 2, 2], c, 2.0, v4),
+            (
+                [2, 3, 5, 8],
+                json!({"pads": [1, 2, 0, 4]}),
+                None,
+                [1, 2, 0, 4],
+                c,
+                0.0,
+                v4,
+            ),
+            (
+                [1, 5, 3, 8],
+                json!({"pads": [2, 0, 1, 3], "value": 1.5}),
+                None,
+                [2, 0, 1, 3],
+                c,
+                1.5,
+                v4,
+            ),
+            (
+                [2, 3, 7, 4],
+                json!({"pads": [0, 1, 2, 2]}),
+                None,
+                [0, 1, 2, 2],
+                c,
+                0.0,
+                v4,
+            ),
+            (
+                [1, 3, 5, 12],
+                json!({"pads": [1, 1, 3, 1]}),
+                None,
+                [1, 1, 3, 1],
+                c,
+                0.0,
+                v4,
+            ),
+            (
+                [2, 5, 5, 12],
+                json!({"pads": [-1, -2, -1, -3], "value": -1.0}),
+                None,
+                [-1, -2, -1, -3],
+                c,
+                -1.0,
+                v4,
+            ),
+            (
+                [1, 3, 6, 8],
+                json!({"pads": [-2, 1, -4, 4]}),
+                None,
+                [-2, 1, -4, 4],
+                c,
+                0.0,
+                v4,
+            ),
+            (
+                [2, 3, 5, 8],
+                json!({"pads": [4, 4, 2, 6], "mode": "reflect"}),
+                None,
+                [4, 4, 2, 6],
+                "reflect",
+                0.0,
+                v4,
+            ),
+            (
+                [1, 5, 3, 4],
+                json!({"pads": [5, 1, 3, 9], "mode": "replicate"}),
+                None,
+                [5, 1, 3, 9],
+                "replicate",
+                0.0,
+                v4,
+            ),
+            (
+                [2, 3, 5, 8],
+                json!({"pads": [5, 2, 7, 1], "mode": "circular"}),
+                None,
+                [5, 2, 7, 1],
+                "circular",
+                0.0,
+                v4,
+            ),
+            (
+                [2, 3, 5, 4],
+                json!({}),
+                Some([1, 1, 8, 12]),
+                [1, 2, 4, 4],
+                c,
+                0.0,
+                v4,
+            ),
+            (
+                [2, 5, 5, 8],
+                json!({"value": 2.0}),
+                Some([1, 1, 7, 12]),
+                [1, 1, 2, 2],
+                c,
+                2.0,
+                v4,
+            ),
             // all-zero pads: one copy, whatever the width
-            ([2, 3, 5, 7], json!({"pads": [0, 0, 0, 0]}), None, [0, 0, 0, 0], c, 0.0, copy),
-            ([2, 5, 3, 8], json!({}), Some([1, 1, 3, 8]), [0, 0, 0, 0], c, 0.0, copy),
-            ([1, 3, 3, 5], json!({"mode": "reflect"}), Some([1, 1, 3, 5]), [0, 0, 0, 0], "reflect", 0.0, copy),
+            (
+                [2, 3, 5, 7],
+                json!({"pads": [0, 0, 0, 0]}),
+                None,
+                [0, 0, 0, 0],
+                c,
+                0.0,
+                copy,
+            ),
+            (
+                [2, 5, 3, 8],
+                json!({}),
+                Some([1, 1, 3, 8]),
+                [0, 0, 0, 0],
+                c,
+                0.0,
+                copy,
+            ),
+            (
+                [1, 3, 3, 5],
+                json!({"mode": "reflect"}),
+                Some([1, 1, 3, 5]),
+                [0, 0, 0, 0],
+                "reflect",
+                0.0,
+                copy,
+            ),
             // a width not a multiple of 4
-            ([2, 3, 5, 8], json!({"pads": [0, 0, 1, 2]}), None, [0, 0, 1, 2], c, 0.0, v1),
-            ([1, 3, 5, 6], json!({"pads": [1, 0, 1, 1], "mode": "replicate"}), None, [1, 0, 1, 1], "replicate", 0.0, v1),
+            (
+                [2, 3, 5, 8],
+                json!({"pads": [0, 0, 1, 2]}),
+                None,
+                [0, 0, 1, 2],
+                c,
+                0.0,
+                v1,
+            ),
+            (
+                [1, 3, 5, 6],
+                json!({"pads": [1, 0, 1, 1], "mode": "replicate"}),
+                None,
+                [1, 0, 1, 1],
+                "replicate",
+                0.0,
+                v1,
+            ),
         ];
         for (shape, attrs, like, amounts, mode, value, kernel) in cases {
             let case = format!("{shape:?} {attrs} like {like:?}");
@@ -515,7 +643,10 @@ mod tests {
             let got = run_op("pad", attrs.clone(), &[], &ins, 1).unwrap();
             let want = pad_ref(&x, amounts, mode, value);
             assert_eq!(got[0].shape, want.shape, "{case}: shape");
-            assert_eq!(got[0].data, want.data, "{case}: padding is a copy, must be exact");
+            assert_eq!(
+                got[0].data, want.data,
+                "{case}: padding is a copy, must be exact"
+            );
         }
     }
 

@@ -705,13 +705,27 @@ mod tests {
         let cases = [
             (2, 3, 13, 16, json!({}), v4),
             (1, 5, 8, 24, json!({"ceil_mode": true}), v4),
-            (2, 5, 7, 8, json!({"kernel": 2, "stride": 2, "padding": 0, "dilation": 1}), v4),
+            (
+                2,
+                5,
+                7,
+                8,
+                json!({"kernel": 2, "stride": 2, "padding": 0, "dilation": 1}),
+                v4,
+            ),
             (1, 3, 2, 40, json!({}), v4),
             (2, 3, 13, 16, json!({"ceil_mode": true}), v1),
             (1, 5, 6, 12, json!({}), v1),
             (2, 3, 9, 17, json!({}), v1),
             (1, 3, 8, 16, json!({"stride": 1}), v1),
-            (1, 3, 8, 16, json!({"kernel": 3, "stride": 2, "padding": 1}), v1),
+            (
+                1,
+                3,
+                8,
+                16,
+                json!({"kernel": 3, "stride": 2, "padding": 1}),
+                v1,
+            ),
         ];
         for (n, c, h, w, attrs, kernel) in cases {
             let mut attrs = attrs;
@@ -725,10 +739,19 @@ mod tests {
                 "{case}: kernel"
             );
             let x = Tensor::new(vec![n, c, h, w], awkward_values(&mut rng, n * c * h * w)).unwrap();
-            let got = run_op("max_pool2d", attrs.clone(), &[], std::slice::from_ref(&x), 1).unwrap();
+            let got = run_op(
+                "max_pool2d",
+                attrs.clone(),
+                &[],
+                std::slice::from_ref(&x),
+                1,
+            )
+            .unwrap();
             let k = attrs["kernel"].as_u64().map_or([2, 2], |k| [k as usize; 2]);
             let stride = attrs["stride"].as_u64().map_or(k, |s| [s as usize; 2]);
-            let p = attrs["padding"].as_u64().map_or([0, 0], |p| [p as usize; 2]);
+            let p = attrs["padding"]
+                .as_u64()
+                .map_or([0, 0], |p| [p as usize; 2]);
             let ceil = attrs["ceil_mode"].as_bool().unwrap_or(false);
             let ho = out_size(h, k[0], stride[0], p[0], 1, ceil);
             let wo = out_size(w, k[1], stride[1], p[1], 1, ceil);
@@ -766,7 +789,12 @@ mod tests {
             let case = format!("n{n} c{c} {h}x{w} {attrs}");
             let shape = vec![n, c, h, w];
             assert_eq!(
-                dispatched_entries("conf_max_pool2d", attrs.clone(), &[shape.clone(), shape.clone()], 2),
+                dispatched_entries(
+                    "conf_max_pool2d",
+                    attrs.clone(),
+                    &[shape.clone(), shape.clone()],
+                    2
+                ),
                 [kernel],
                 "{case}: kernel"
             );
@@ -779,8 +807,14 @@ mod tests {
                 }
             }
             let cf = Tensor::new(shape, conf).unwrap();
-            let got = run_op("conf_max_pool2d", attrs.clone(), &[], &[x.clone(), cf.clone()], 2)
-                .unwrap();
+            let got = run_op(
+                "conf_max_pool2d",
+                attrs.clone(),
+                &[],
+                &[x.clone(), cf.clone()],
+                2,
+            )
+            .unwrap();
             let (ho, wo) = ((h - k[0]) / stride[0] + 1, (w - k[1]) / stride[1] + 1);
             let (mut want_x, mut want_c) = (Vec::new(), Vec::new());
             for pl in 0..n * c {

@@ -667,14 +667,26 @@ mod tests {
         let mut rng = Rng::fresh("upsample_nearest_vec4_matches_reference");
         let (v4, v1) = ("upsample_nearest4_f32", "upsample_nearest_f32");
         // (x shape, attrs, like shape, output H, W, expected kernel)
-        type Case = ([usize; 4], Value, Option<[usize; 4]>, [usize; 2], &'static str);
+        type Case = (
+            [usize; 4],
+            Value,
+            Option<[usize; 4]>,
+            [usize; 2],
+            &'static str,
+        );
         let cases: Vec<Case> = vec![
             ([2, 3, 5, 8], json!({}), Some([1, 1, 10, 16]), [10, 16], v4),
             ([1, 5, 7, 4], json!({"scale": [2, 2]}), None, [14, 8], v4),
             ([2, 5, 3, 12], json!({"size": [9, 20]}), None, [9, 20], v4),
             ([1, 3, 5, 4], json!({"scale": [1, 3]}), None, [5, 12], v4),
             ([2, 3, 4, 8], json!({"size": [5, 8]}), None, [5, 8], v4),
-            ([1, 3, 22, 76], json!({}), Some([1, 1, 44, 152]), [44, 152], v4),
+            (
+                [1, 3, 22, 76],
+                json!({}),
+                Some([1, 1, 44, 152]),
+                [44, 152],
+                v4,
+            ),
             // W shrinks, or a width is not a multiple of 4: one output per invocation
             ([2, 3, 5, 8], json!({"size": [10, 4]}), None, [10, 4], v1),
             ([1, 5, 5, 6], json!({"scale": [2, 2]}), None, [10, 12], v1),
@@ -720,19 +732,103 @@ mod tests {
             &'static str,
         );
         let cases: Vec<Case> = vec![
-            ([2, 3, 5, 8], json!({}), None, [10, 16], [sc(2.0), sc(2.0)], v4),
-            ([1, 5, 22, 76], json!({"scale": [2, 2]}), None, [44, 152], [sc(2.0), sc(2.0)], v4),
-            ([2, 5, 7, 4], json!({"scale": [3, 3]}), None, [21, 12], [sc(3.0), sc(3.0)], v4),
-            ([1, 3, 3, 4], json!({"scale": [1, 4]}), None, [3, 16], [sc(1.0), sc(4.0)], v4),
-            ([2, 3, 9, 8], json!({"scale": [2, 1]}), None, [18, 8], [sc(2.0), sc(1.0)], v4),
-            ([1, 5, 4, 12], json!({"size": [7, 16]}), None, [7, 16], [sz, sz], v4),
-            ([2, 3, 5, 4], json!({}), Some([1, 1, 9, 20]), [9, 20], [sz, sz], v4),
-            ([1, 3, 6, 8], json!({"size": [3, 12]}), None, [3, 12], [sz, sz], v4),
+            (
+                [2, 3, 5, 8],
+                json!({}),
+                None,
+                [10, 16],
+                [sc(2.0), sc(2.0)],
+                v4,
+            ),
+            (
+                [1, 5, 22, 76],
+                json!({"scale": [2, 2]}),
+                None,
+                [44, 152],
+                [sc(2.0), sc(2.0)],
+                v4,
+            ),
+            (
+                [2, 5, 7, 4],
+                json!({"scale": [3, 3]}),
+                None,
+                [21, 12],
+                [sc(3.0), sc(3.0)],
+                v4,
+            ),
+            (
+                [1, 3, 3, 4],
+                json!({"scale": [1, 4]}),
+                None,
+                [3, 16],
+                [sc(1.0), sc(4.0)],
+                v4,
+            ),
+            (
+                [2, 3, 9, 8],
+                json!({"scale": [2, 1]}),
+                None,
+                [18, 8],
+                [sc(2.0), sc(1.0)],
+                v4,
+            ),
+            (
+                [1, 5, 4, 12],
+                json!({"size": [7, 16]}),
+                None,
+                [7, 16],
+                [sz, sz],
+                v4,
+            ),
+            (
+                [2, 3, 5, 4],
+                json!({}),
+                Some([1, 1, 9, 20]),
+                [9, 20],
+                [sz, sz],
+                v4,
+            ),
+            (
+                [1, 3, 6, 8],
+                json!({"size": [3, 12]}),
+                None,
+                [3, 12],
+                [sz, sz],
+                v4,
+            ),
             // ratio 0.8, W shrinking, widths not multiples of 4
-            ([2, 3, 5, 16], json!({"size": [10, 20]}), None, [10, 20], [sz, sz], v1),
-            ([1, 5, 5, 8], json!({"size": [10, 4]}), None, [10, 4], [sz, sz], v1),
-            ([2, 3, 5, 6], json!({}), None, [10, 12], [sc(2.0), sc(2.0)], v1),
-            ([1, 3, 5, 4], json!({"size": [9, 10]}), None, [9, 10], [sz, sz], v1),
+            (
+                [2, 3, 5, 16],
+                json!({"size": [10, 20]}),
+                None,
+                [10, 20],
+                [sz, sz],
+                v1,
+            ),
+            (
+                [1, 5, 5, 8],
+                json!({"size": [10, 4]}),
+                None,
+                [10, 4],
+                [sz, sz],
+                v1,
+            ),
+            (
+                [2, 3, 5, 6],
+                json!({}),
+                None,
+                [10, 12],
+                [sc(2.0), sc(2.0)],
+                v1,
+            ),
+            (
+                [1, 3, 5, 4],
+                json!({"size": [9, 10]}),
+                None,
+                [9, 10],
+                [sz, sz],
+                v1,
+            ),
         ];
         for (shape, attrs, like, out, ratio, kernel) in cases {
             for align_corners in [false, true] {
