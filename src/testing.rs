@@ -308,44 +308,36 @@ pub fn run_op_ranks(
     run_graph(g, inputs)
 }
 
+/// The entry points `op` dispatches for these input shapes, in order (`"copy"` for a buffer
+/// copy), from a one-node model built on the test device: a test of a kernel chosen by shape (a
+/// vec4 variant where W % 4 == 0, say) checks with it that the path it means to reach ran.
+pub fn dispatched_entries(
+    op: &str,
+    attrs: serde_json::Value,
+    inputs: &[Vec<usize>],
+    n_outputs: usize,
+) -> Vec<&'static str> {
+    let graph = one_node_graph(op, inputs.len(), n_outputs, attrs.clone(), &[]);
+    let model = Model::from_graph(&gpu(), graph, "test graph")
+        .unwrap_or_else(|e| panic!("{op} {attrs}: {e}"));
+    let op_ = &model.nodes[0].op;
+    let outputs = op_
+        .output_shapes(inputs)
+        .unwrap_or_else(|e| panic!("{op} {attrs} {inputs:?}: {e}"));
+    op_.encode(inputs, &outputs)
+        .iter()
+        .map(|s| match s {
+            crate::ops::Step::Dispatch { kernel, .. } => kernel.def.entry,
+            crate::ops::Step::Copy { .. } => "copy",
+        })
+        .collect()
+}
+
 /// Asserts relative L2 ≤ `tol`, with a message naming the case.
 pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
     assert_eq!(got.shape, want.shape, "{case}: shape");
     let e = rel_l2(&got.data, &want.data);
     assert!(e <= tol, "{case}: relative L2 error {e:.3e} > {tol:.1e}");
-}
-
-/// The entry points `op` dispatches for inputs of `shapes`, in order: a test of a kernel chosen
-/// by shape (a vec4 variant where W % 4 == 0, say) checks with it that the path it means to
-/// reach is the one that ran.
-pub fn dispatched_entries(
-    op: &str,
-    attrs: serde_json::Value,
-    shapes: &[Vec<usize>],
-) -> crate::Result<Vec<&'static str>> {
-    let model = Model::from_graph(
-        &gpu(),
-        one_node_graph(op, shapes.len(), 1, attrs, &[]),
-        "test graph",
-    )?;
-    let node = &model.nodes[0];
-    let outs = node
-        .op
-        .output_shapes(shapes)
-        .map_err(|msg| crate::Error::Shape {
-            node: format!("{op}_under_test"),
-            op: op.to_string(),
-            msg,
-        })?;
-    let op = &node.op;
-    Ok(op
-        .encode(shapes, &outs)
-        .iter()
-        .filter_map(|s| match s {
-            crate::ops::Step::Dispatch { kernel, .. } => Some(kernel.def.entry),
-            crate::ops::Step::Copy { .. } => None,
-        })
-        .collect())
 }
 
 pub mod fuzz;

@@ -353,7 +353,7 @@ mod tests {
         four: &str,
         one: &str,
     ) {
-        let got = crate::testing::dispatched_entries(op, attrs, shapes).unwrap();
+        let got = crate::testing::dispatched_entries(op, attrs, shapes, 1);
         let want = if vec4 { four } else { one };
         assert_eq!(got, [want], "{op} on {shapes:?}");
     }

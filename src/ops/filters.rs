@@ -440,7 +440,7 @@ mod tests {
 
     /// Asserts the kernel `op` dispatches on `shape` is the four-pixel one iff `x4` says so.
     fn assert_x4(op: &str, attrs: &serde_json::Value, shape: &[usize], x4: bool) {
-        let got = dispatched_entries(op, attrs.clone(), &[shape.to_vec()]).unwrap();
+        let got = dispatched_entries(op, attrs.clone(), &[shape.to_vec()], 1);
         assert_eq!(got.len(), 1, "{op} {attrs} on {shape:?}: {got:?}");
         assert_eq!(
             got[0].contains("_x4_"),

@@ -658,7 +658,7 @@ mod tests {
                         && rows[0].len() > 1
                         && rows.iter().all(|r| !r.contains('0'));
                     let entries =
-                        dispatched_entries(op, attrs.clone(), std::slice::from_ref(shape)).unwrap();
+                        dispatched_entries(op, attrs.clone(), std::slice::from_ref(shape), 1);
                     for e in &entries {
                         let want = separable && shape[3] % 4 == 0;
                         assert_eq!(e.contains('4'), want, "{case}: {entries:?}");
