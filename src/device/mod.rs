@@ -56,6 +56,10 @@ pub struct ContextOptions {
     /// Open the device without GPU timestamp queries even where the adapter has them (to use
     /// and test the wall-clock fallback of [`crate::Session::profile`]).
     pub no_timestamps: bool,
+    /// Test hook until conv2d's tuner lands: build every 3x3 stride-1 `conv2d` as Winograd
+    /// F(m x m, 3x3), m = 2 or 4, wherever `ops::winograd::applies` (`DEPTHC_CONV_WINOGRAD`).
+    #[doc(hidden)]
+    pub conv_winograd: Option<usize>,
 }
 
 impl ContextOptions {
@@ -70,9 +74,22 @@ impl ContextOptions {
             })?),
             _ => None,
         };
+        let conv_winograd = match std::env::var("DEPTHC_CONV_WINOGRAD") {
+            Ok(v) if !v.trim().is_empty() => match v.trim() {
+                "2" => Some(2),
+                "4" => Some(4),
+                _ => {
+                    return Err(Error::Gpu(format!(
+                        "DEPTHC_CONV_WINOGRAD={v}: expected 2 or 4"
+                    )))
+                }
+            },
+            _ => None,
+        };
         Ok(ContextOptions {
             adapter,
             max_binding_bytes,
+            conv_winograd,
             ..ContextOptions::default()
         })
     }
@@ -121,6 +138,8 @@ pub struct Context {
     /// Whether the device was opened with timestamp queries between passes
     /// (`TIMESTAMP_QUERY` + `TIMESTAMP_QUERY_INSIDE_ENCODERS`).
     timestamps: bool,
+    /// [`ContextOptions::conv_winograd`].
+    pub(crate) conv_winograd: Option<usize>,
 }
 
 /// The value of a future that is ready when first polled (wgpu's error-scope pops on native),
@@ -332,6 +351,7 @@ impl Context {
             map_failure: Arc::new(Mutex::new(None)),
             timeout: options.timeout.unwrap_or(DEFAULT_TIMEOUT),
             timestamps,
+            conv_winograd: options.conv_winograd,
         }))
     }
 

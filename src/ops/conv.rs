@@ -259,6 +259,18 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         )));
     }
     let bias = ctx.param_shaped("bias", &[Some(o)])?;
+    // --- Winograd test hook (ContextOptions::conv_winograd), until the tuner's forced variant
+    // replaces it. ---
+    if let Some(m) = ctx.gpu.conv_winograd {
+        if super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain) {
+            let act = ["none", "relu", "sigmoid", "softplus"]
+                .iter()
+                .position(|a| *a == activation)
+                .unwrap_or(0) as u32;
+            return super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold);
+        }
+    }
+    // --- end of the Winograd test hook ---
     let og = o / groups;
 
     // Channel tile: 8, or 4 when a group has at most 4 channels (or the kernel is so large that

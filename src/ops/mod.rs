@@ -29,6 +29,7 @@ pub mod ssim;
 pub mod tokens;
 pub mod upsample;
 pub mod wavelet;
+pub mod winograd;
 
 pub use attrs::Attrs;
 pub use kernel::{KernelDef, Uniform, UniformDecl, UniformStruct, WG_SIZE};
@@ -326,6 +327,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         linear::KERNELS,
         norm::KERNELS,
         attention::KERNELS,
+        winograd::KERNELS,
     ];
     families.iter().flat_map(|f| f.iter().copied()).collect()
 }

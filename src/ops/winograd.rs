@@ -1,0 +1,595 @@
+//! Winograd F(m x m, 3x3), m = 2 or 4 (`shaders/winograd.wgsl`): an implementation of `conv2d`
+//! for 3x3, stride-1, dilation-1, ungrouped convolutions with any padding and any of conv2d's
+//! activations. `ops::conv` builds it in place of the direct kernel where [`applies`] says it can.
+//!
+//! The filters are transformed once, here, at load (U = G g G^T in f64, stored f32) and laid
+//! out into 64 KiB uniform chunks as `ops::conv` does; the input and output transforms are fused
+//! into the kernel, so no transformed tensor is ever written. Per output and input channel, F2
+//! does 4 multiply-adds and F4 2.25 against the direct kernel's 9; F4's transforms have larger
+//! coefficients (up to 8 and 1/24) and so more rounding error (the error table in the README's
+//! notes on Winograd).
+
+use super::kernel::uniform_struct;
+use super::{nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
+use crate::device::Kernel;
+use crate::error::{Error, Result};
+use crate::graph::ParamTensor;
+use std::sync::Arc;
+
+const FAMILY: &str = "winograd";
+const WGSL: &str = concat!(
+    include_str!("../../shaders/activation.wgsl"),
+    include_str!("../../shaders/winograd.wgsl")
+);
+
+/// Invocations per workgroup (the shader's `WG_SIZE`).
+const WG: u32 = 64;
+/// vec4s in one uniform-buffer filter chunk (64 KiB, the shader's `ww` array).
+const CHUNK_VEC4: usize = 4096;
+
+uniform_struct! {
+    struct WinogradParams {
+        c: u32,
+        h: u32,
+        w: u32,
+        hout: u32,
+        wout: u32,
+        o: u32,
+        xtiles: u32,
+        ntiles: u32,
+        zsplit: u32,
+        pad_h: i32,
+        pad_w: i32,
+        beta: f32,
+        threshold: f32,
+        ct0: u32,
+        ci0: u32,
+        cic: u32,
+        flags: u32,
+        _pad: u32,
+    }
+}
+
+static CONV2D_WINOGRAD: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "conv2d_winograd_f32",
+    uniform: UniformDecl::of::<WinogradParams>(),
+    bindings: 5,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&CONV2D_WINOGRAD];
+
+/// Whether Winograd F(m x m, 3x3) can compute this conv2d: a 3x3 window, stride 1, dilation 1,
+/// one group, a plain (not gated) convolution. Any padding and activation.
+pub(crate) fn applies(
+    k: [usize; 2],
+    stride: [usize; 2],
+    dilation: [usize; 2],
+    groups: usize,
+    plain: bool,
+) -> bool {
+    plain && k == [3, 3] && stride == [1, 1] && dilation == [1, 1] && groups == 1
+}
+
+/// G (T x 3) of F(m, 3) for the interpolation points 0, ±1 (m = 2) and 0, ±1, ±2 (m = 4),
+/// both with the point at infinity (Lavin & Gray's matrices).
+fn g_matrix(m: usize) -> Vec<[f64; 3]> {
+    if m == 2 {
+        vec![
+            [1.0, 0.0, 0.0],
+            [0.5, 0.5, 0.5],
+            [0.5, -0.5, 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    } else {
+        vec![
+            [0.25, 0.0, 0.0],
+            [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+            [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+            [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+            [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+            [0.0, 0.0, 1.0],
+        ]
+    }
+}
+
+/// U = G g G^T of one 3x3 filter, row-major T x T, in f64.
+fn transform_filter(g: &[f32], gm: &[[f64; 3]]) -> Vec<f64> {
+    let t = gm.len();
+    // G g: T x 3.
+    let mut gg = vec![[0f64; 3]; t];
+    for (r, row) in gm.iter().enumerate() {
+        for c in 0..3 {
+            gg[r][c] = (0..3).map(|k| row[k] * g[k * 3 + c] as f64).sum();
+        }
+    }
+    let mut u = vec![0f64; t * t];
+    for r in 0..t {
+        for (c, gc) in gm.iter().enumerate() {
+            u[r * t + c] = (0..3).map(|k| gg[r][k] * gc[k]).sum();
+        }
+    }
+    u
+}
+
+/// One uniform buffer of transformed filters: channel tiles `ct0 .. ct0 + tiles`, input channels
+/// `ci0 .. ci0 + cic`.
+struct Chunk {
+    buffer: Arc<wgpu::Buffer>,
+    ct0: usize,
+    tiles: usize,
+    ci0: usize,
+    cic: usize,
+}
+
+struct Winograd {
+    kernel: Arc<Kernel>,
+    chunks: Vec<Chunk>,
+    bias: Arc<wgpu::Buffer>,
+    /// Output tile side.
+    m: usize,
+    /// Tiles per invocation along W.
+    tx: usize,
+    c: usize,
+    o: usize,
+    padding: [usize; 2],
+    beta: f32,
+    threshold: f32,
+}
+
+/// Builds the op for the filter `weight` `[O, C, 3, 3]` (and `bias` `[O]`); `act` is conv2d's
+/// activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`, `threshold`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn build(
+    ctx: &BuildCtx,
+    m: usize,
+    weight: &ParamTensor,
+    bias: Option<&ParamTensor>,
+    padding: [usize; 2],
+    act: u32,
+    beta: f32,
+    threshold: f32,
+) -> Result<Box<dyn Op>> {
+    if m != 2 && m != 4 {
+        return Err(ctx.err(format!("Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}")));
+    }
+    if weight.shape.len() != 4 || weight.shape[2..] != [3, 3] {
+        return Err(ctx.err(format!(
+            "Winograd F({m}x{m}, 3x3) needs a 3x3 weight [O, C, 3, 3], got {:?}",
+            weight.shape
+        )));
+    }
+    if act > 3 {
+        return Err(ctx.err(format!("Winograd: unknown activation code {act}")));
+    }
+    let [o, c] = [weight.shape[0], weight.shape[1]];
+    let t = m + 2;
+    let tt = t * t;
+    let ov = if o <= 4 { 1 } else { 2 };
+    let ot = 4 * ov;
+    // F2: two tiles per invocation reuse each filter vec4 twice; F4's 36-element tiles already
+    // fill the accumulators.
+    let tx = if m == 2 { 2 } else { 1 };
+    let tiles = o.div_ceil(ot);
+
+    let gm = g_matrix(m);
+    let per_ci = tt * ov;
+    let (tiles_per_chunk, cic) = if c * per_ci <= CHUNK_VEC4 {
+        (CHUNK_VEC4 / (c * per_ci), c)
+    } else {
+        (1, CHUNK_VEC4 / per_ci)
+    };
+    let tiles_per_chunk = tiles.div_ceil(tiles.div_ceil(tiles_per_chunk));
+    let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
+    if limit < (CHUNK_VEC4 * 16) as u64 {
+        return Err(Error::Limit {
+            what: format!("uniform buffer for the filters of '{}'", ctx.node.name),
+            needed: (CHUNK_VEC4 * 16) as u64,
+            limit,
+        });
+    }
+    let u: Vec<Vec<f64>> = (0..o * c)
+        .map(|k| transform_filter(&weight.data[k * 9..k * 9 + 9], &gm))
+        .collect();
+    let mut chunks = Vec::new();
+    for ct0 in (0..tiles).step_by(tiles_per_chunk) {
+        let nt = tiles_per_chunk.min(tiles - ct0);
+        for ci0 in (0..c).step_by(cic) {
+            let cn = cic.min(c - ci0);
+            let mut data = vec![0f32; CHUNK_VEC4 * 4];
+            for tl in 0..nt {
+                for j in 0..ot.min(o - (ct0 + tl) * ot) {
+                    let oc = (ct0 + tl) * ot + j;
+                    for cl in 0..cn {
+                        for (e, &v) in u[oc * c + ci0 + cl].iter().enumerate() {
+                            data[((tl * cn + cl) * tt + e) * ot + j] = v as f32;
+                        }
+                    }
+                }
+            }
+            let buffer = ctx.gpu.create_buffer(
+                &format!("{}/winograd_filter{}", ctx.node.name, chunks.len()),
+                (CHUNK_VEC4 * 16) as u64,
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            )?;
+            ctx.gpu
+                .queue
+                .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
+            chunks.push(Chunk {
+                buffer: Arc::new(buffer),
+                ct0,
+                tiles: nt,
+                ci0,
+                cic: cn,
+            });
+        }
+    }
+    let mut bt = vec![0f32; tiles * ot];
+    if let Some(b) = bias {
+        bt[..o].copy_from_slice(&b.data);
+    }
+    let kernel = ctx.kernel(
+        &CONV2D_WINOGRAD,
+        &[
+            ("M", m as f64),
+            ("OV", ov as f64),
+            ("TX", tx as f64),
+            ("ACT", act as f64),
+        ],
+    )?;
+    Ok(Box::new(Winograd {
+        kernel,
+        chunks,
+        bias: ctx.upload("bias", &bt)?,
+        m,
+        tx,
+        c,
+        o,
+        padding,
+        beta,
+        threshold,
+    }))
+}
+
+impl Op for Winograd {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let [n, c, h, w] = nchw(&inputs[0], "input")?;
+        if c != self.c {
+            return Err(format!(
+                "input has {c} channels, but weight [{}, {}, 3, 3] needs {}",
+                self.o, self.c, self.c
+            ));
+        }
+        let [ho, wo] = window_out_2d([h, w], [3, 3], [1, 1], self.padding, [1, 1])?;
+        Ok(vec![vec![n, self.o, ho, wo]])
+    }
+
+    /// The direct convolution's count (what the layer computes), not the transformed one.
+    fn flops(&self, _: &[Shape], outputs: &[Shape]) -> u64 {
+        2 * outputs[0].iter().product::<usize>() as u64 * (self.c * 9) as u64
+    }
+
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
+        let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
+        let [ho, wo] = [outputs[0][2], outputs[0][3]];
+        let xtiles = wo.div_ceil(self.m * self.tx);
+        let ntiles = ho.div_ceil(self.m) * xtiles;
+        let groups_px = ntiles.div_ceil(WG as usize).max(1);
+        let gx = groups_px.min(65535);
+        let zsplit = groups_px.div_ceil(gx);
+        self.chunks
+            .iter()
+            .map(|ch| {
+                let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.c) << 1);
+                let params = WinogradParams {
+                    c: c as u32,
+                    h: h as u32,
+                    w: w as u32,
+                    hout: ho as u32,
+                    wout: wo as u32,
+                    o: self.o as u32,
+                    xtiles: xtiles as u32,
+                    ntiles: ntiles as u32,
+                    zsplit: zsplit as u32,
+                    pad_h: self.padding[0] as i32,
+                    pad_w: self.padding[1] as i32,
+                    beta: self.beta,
+                    threshold: self.threshold,
+                    ct0: ch.ct0 as u32,
+                    ci0: ch.ci0 as u32,
+                    cic: ch.cic as u32,
+                    flags,
+                    _pad: 0,
+                };
+                Step::Dispatch {
+                    kernel: self.kernel.clone(),
+                    uniform: Uniform::of(&params),
+                    binds: vec![
+                        Bind::Input(0),
+                        Bind::Param(ch.buffer.clone()),
+                        Bind::Param(self.bias.clone()),
+                        Bind::Output(0),
+                    ],
+                    workgroups: [gx as u32, ch.tiles as u32, (n * zsplit) as u32],
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CONV2D_WINOGRAD;
+    use crate::device::{Context, ContextOptions};
+    use crate::exec::{Model, Session, Tensor};
+    use crate::graph::ParamTensor;
+    use crate::ops::Step;
+    use crate::testing::{self, rel_l2, Rng};
+    use serde_json::json;
+    use std::sync::{Arc, OnceLock};
+
+    /// A device whose 3x3 stride-1 conv2d nodes are built as F(m x m, 3x3).
+    fn winograd_gpu(m: usize) -> Arc<Context> {
+        static F2: OnceLock<Arc<Context>> = OnceLock::new();
+        static F4: OnceLock<Arc<Context>> = OnceLock::new();
+        let cell = if m == 2 { &F2 } else { &F4 };
+        cell.get_or_init(|| {
+            Context::with_options(&ContextOptions {
+                conv_winograd: Some(m),
+                ..ContextOptions::default()
+            })
+            .unwrap_or_else(|e| panic!("tests need a Vulkan device (lavapipe in CI): {e}"))
+        })
+        .clone()
+    }
+
+    #[derive(Clone, Copy)]
+    struct Case {
+        n: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        o: usize,
+        padding: [usize; 2],
+        bias: bool,
+        act: &'static str,
+        beta: f64,
+        threshold: f64,
+    }
+
+    fn case(n: usize, c: usize, h: usize, w: usize, o: usize, p: usize) -> Case {
+        Case {
+            n,
+            c,
+            h,
+            w,
+            o,
+            padding: [p, p],
+            bias: true,
+            act: "none",
+            beta: 1.0,
+            threshold: 20.0,
+        }
+    }
+
+    /// Plain f64 3x3 convolution (PyTorch semantics), then the activation.
+    fn reference(cs: &Case, x: &[f32], w: &[f32], b: Option<&[f32]>) -> Vec<f32> {
+        let (ho, wo) = (cs.h + 2 * cs.padding[0] - 2, cs.w + 2 * cs.padding[1] - 2);
+        let mut y = vec![0f32; cs.n * cs.o * ho * wo];
+        for n in 0..cs.n {
+            for oc in 0..cs.o {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut s = b.map_or(0.0, |b| b[oc] as f64);
+                        for ci in 0..cs.c {
+                            for ky in 0..3 {
+                                let iy = (oy + ky) as isize - cs.padding[0] as isize;
+                                if iy < 0 || iy >= cs.h as isize {
+                                    continue;
+                                }
+                                for kx in 0..3 {
+                                    let ix = (ox + kx) as isize - cs.padding[1] as isize;
+                                    if ix < 0 || ix >= cs.w as isize {
+                                        continue;
+                                    }
+                                    let xv = x[((n * cs.c + ci) * cs.h + iy as usize) * cs.w
+                                        + ix as usize] as f64;
+                                    s += xv * w[((oc * cs.c + ci) * 3 + ky) * 3 + kx] as f64;
+                                }
+                            }
+                        }
+                        let v = match cs.act {
+                            "relu" => s.max(0.0),
+                            "sigmoid" => 1.0 / (1.0 + (-s).exp()),
+                            "softplus" if s * cs.beta > cs.threshold => s,
+                            "softplus" => (s * cs.beta).exp().ln_1p() / cs.beta,
+                            _ => s,
+                        };
+                        y[((n * cs.o + oc) * ho + oy) * wo + ox] = v as f32;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    /// Runs `cs` as F(m x m, 3x3) on inputs in ±`x_range`, checks that the node really is the
+    /// Winograd kernel, and returns its relative L2 error against the f64 reference.
+    fn run_case(m: usize, cs: &Case, rng: &mut Rng, x_range: f32) -> f64 {
+        let bound = 1.0 / ((cs.c * 9) as f32).sqrt();
+        let w = ParamTensor {
+            shape: vec![cs.o, cs.c, 3, 3],
+            data: rng.vec(cs.o * cs.c * 9, -bound, bound),
+        };
+        let b = ParamTensor {
+            shape: vec![cs.o],
+            data: rng.vec(cs.o, -0.5, 0.5),
+        };
+        let mut params = vec![("weight", w.clone())];
+        if cs.bias {
+            params.push(("bias", b.clone()));
+        }
+        let mut attrs = json!({"padding": cs.padding, "activation": cs.act});
+        if cs.act == "softplus" {
+            attrs["softplus_beta"] = json!(cs.beta);
+            attrs["softplus_threshold"] = json!(cs.threshold);
+        }
+        let graph = testing::one_node_graph("conv2d", 1, 1, attrs, &params);
+        let model = Model::from_graph(&winograd_gpu(m), graph, "winograd test").unwrap();
+        let shape = vec![cs.n, cs.c, cs.h, cs.w];
+        let x = Tensor::new(shape.clone(), rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range))
+            .unwrap();
+        let out_shape = model.nodes[0].op.output_shapes(&[shape.clone()]).unwrap();
+        let steps = model.nodes[0].op.encode(&[shape], &out_shape);
+        assert!(
+            steps.iter().all(|s| matches!(s, Step::Dispatch { kernel, .. } if std::ptr::eq(kernel.def, &CONV2D_WINOGRAD))),
+            "the conv2d node was not built as Winograd"
+        );
+        let mut session = Session::for_inputs(&model, &[("in0", &x)]).unwrap();
+        let got = session.run(&[("in0", &x)]).unwrap().remove(0).1;
+        let want = reference(cs, &x.data, &w.data, cs.bias.then_some(&b.data[..]));
+        assert_eq!(got.shape, out_shape[0]);
+        rel_l2(&got.data, &want)
+    }
+
+    /// Declared tolerances (relative L2 against f64): F2's transforms are exact in binary
+    /// (0, ±1, ±1/2), F4's (up to 8 and 1/24) round more.
+    fn tolerance(m: usize) -> f64 {
+        if m == 2 {
+            2e-6
+        } else {
+            1e-5
+        }
+    }
+
+    fn check_all(test: &str, cases: &[Case], x_range: f32) {
+        for m in [2, 4] {
+            let mut rng = Rng::fresh(&format!("{test} F{m}"));
+            let mut worst = 0f64;
+            for cs in cases {
+                let e = run_case(m, cs, &mut rng, x_range);
+                assert!(
+                    e <= tolerance(m),
+                    "F{m} N{} C{} {}x{} O{} p{:?} bias {} {}: relative L2 error {e:.3e} > {:.0e}",
+                    cs.n,
+                    cs.c,
+                    cs.h,
+                    cs.w,
+                    cs.o,
+                    cs.padding,
+                    cs.bias,
+                    cs.act,
+                    tolerance(m)
+                );
+                worst = worst.max(e);
+            }
+            eprintln!("{test} F{m}: {} cases, worst relative L2 error {worst:.2e}", cases.len());
+        }
+    }
+
+    /// Odd H and W, W not a multiple of 4 or of m, batch 2, channel counts not multiples of 4
+    /// (one and several channel tiles, one output channel), padding 0, 1, 2 and mixed.
+    #[test]
+    fn conv2d_winograd_matches_reference() {
+        let mut cases = Vec::new();
+        for (n, c, h, w, o, p) in [
+            (1, 3, 9, 13, 5, 1),
+            (2, 3, 7, 10, 5, 1),
+            (2, 37, 11, 17, 29, 1),
+            (1, 5, 8, 8, 1, 0),
+            (1, 6, 5, 7, 9, 2),
+            (2, 1, 3, 3, 4, 0),
+            (1, 2, 1, 1, 3, 1),
+            (1, 32, 12, 21, 32, 1),
+        ] {
+            cases.push(case(n, c, h, w, o, p));
+        }
+        let mut cs = case(1, 5, 9, 11, 7, 0);
+        cs.padding = [2, 1];
+        cs.bias = false;
+        cases.push(cs);
+        check_all("conv2d_winograd_matches_reference", &cases, 1.0);
+    }
+
+    /// Every activation conv2d fuses, with outputs on both sides of softplus's threshold.
+    #[test]
+    fn conv2d_winograd_activations_match_reference() {
+        let mut cases = Vec::new();
+        for (act, beta, threshold) in [
+            ("relu", 1.0, 20.0),
+            ("sigmoid", 1.0, 20.0),
+            ("softplus", 1.0, 2.0),
+            ("softplus", 10.0, 20.0),
+        ] {
+            let mut cs = case(2, 5, 7, 13, 9, 1);
+            cs.act = act;
+            cs.beta = beta;
+            cs.threshold = threshold;
+            cases.push(cs);
+        }
+        check_all("conv2d_winograd_activations_match_reference", &cases, 6.0);
+    }
+
+    /// Filters too large for one uniform chunk: input channels split over chunks (later ones
+    /// add to the output), several channel tiles per chunk.
+    #[test]
+    fn conv2d_winograd_chunked_channels_match_reference() {
+        let mut cases = Vec::new();
+        for (c, o) in [(130, 12), (300, 8), (64, 64)] {
+            let mut cs = case(1, c, 9, 14, o, 1);
+            cs.act = "relu";
+            cases.push(cs);
+        }
+        check_all("conv2d_winograd_chunked_channels_match_reference", &cases, 1.0);
+    }
+
+    /// What `applies` refuses is built by the direct kernels.
+    #[test]
+    fn conv2d_winograd_applies_only_to_3x3_stride_1() {
+        use super::applies;
+        assert!(applies([3, 3], [1, 1], [1, 1], 1, true));
+        assert!(!applies([3, 3], [2, 2], [1, 1], 1, true));
+        assert!(!applies([3, 3], [1, 1], [2, 2], 1, true));
+        assert!(!applies([3, 3], [1, 1], [1, 1], 2, true));
+        assert!(!applies([5, 5], [1, 1], [1, 1], 1, true));
+        assert!(!applies([1, 1], [1, 1], [1, 1], 1, true));
+        assert!(!applies([3, 3], [1, 1], [1, 1], 1, false));
+        let w = ParamTensor {
+            shape: vec![4, 2, 3, 3],
+            data: vec![0.1; 72],
+        };
+        let graph = testing::one_node_graph(
+            "conv2d",
+            1,
+            1,
+            json!({"stride": [2, 2], "padding": [1, 1]}),
+            &[("weight", w)],
+        );
+        let model = Model::from_graph(&winograd_gpu(2), graph, "t").unwrap();
+        let shape = vec![1, 2, 8, 8];
+        let out = model.nodes[0].op.output_shapes(&[shape.clone()]).unwrap();
+        assert_eq!(out[0], vec![1, 4, 4, 4]);
+        for s in model.nodes[0].op.encode(&[shape], &out) {
+            if let Step::Dispatch { kernel, .. } = s {
+                assert!(!std::ptr::eq(kernel.def, &CONV2D_WINOGRAD));
+            }
+        }
+    }
+
+    /// F4's filter transform of a delta at the centre tap: U = G e G^T, rows of G's middle column.
+    #[test]
+    fn winograd_filter_transform_is_g_g_gt() {
+        let mut g = [0f32; 9];
+        g[4] = 1.0;
+        let gm = super::g_matrix(4);
+        let u = super::transform_filter(&g, &gm);
+        for r in 0..6 {
+            for c in 0..6 {
+                let want = gm[r][1] * gm[c][1];
+                assert!((u[r * 6 + c] - want).abs() < 1e-15, "U[{r}][{c}] = {}, want {want}", u[r * 6 + c]);
+            }
+        }
+    }
+}
