@@ -1,9 +1,9 @@
 // conv2d by Winograd's minimal filtering F(M x M, 3 x 3) (Lavin & Gray, 2016), M = 2 or 4: a
 // 3x3, stride-1, dilation-1, ungrouped convolution with any padding (ops::winograd).
 //
-// Each invocation computes TX horizontally adjacent output tiles of M x M pixels for OT = 4 * OV
-// output channels. For every input channel it loads the T x (M * TX + 2) input patch (T = M + 2)
-// once, transforms each tile's T x T part (V = B^T d B, adds only for M = 2), and multiplies V
+// Each invocation computes one output tile of M x M pixels for OT = 4 * OV output channels. For
+// every input channel it loads the T x T input patch (T = M + 2), transforms it
+// (V = B^T d B, adds only for M = 2), and multiplies V
 // elementwise with the pre-transformed filters U = G g G^T (built once at load, in f64), adding
 // into T x T accumulators per tile and channel; after the last input channel, Y = A^T m A gives
 // the M x M outputs. The input transform is fused, so nothing but the output is written: no
@@ -12,8 +12,9 @@
 // and F(4x4) 36 / 16 = 2.25, against 9 for the direct kernel.
 //
 // As in shaders/conv.wgsl (read its header): the filters live in 64 KiB uniform chunks, every
-// register index is a constant once the override constants are applied (all loops have
-// constant trip counts and unroll), and when a channel tile's input channels do not fit one
+// register index is a constant once the override constants are applied (the per-element work is
+// written out, guarded by the overrides, rather than looped: an accumulator indexed dynamically
+// anywhere would live in memory, and lavapipe does not unroll every loop), and when a channel tile's input channels do not fit one
 // chunk, later chunks add to the output of earlier ones (flags: bit 0 first chunk, bit 1 last
 // chunk: bias and activation). Each input channel adds one product per accumulator, so the
 // running sums are over the C input channels, not over C * 9 taps (cf. conv's precision note).
@@ -22,7 +23,7 @@
 // transformed-tile element e (row-major, T x T), the OT filter values are contiguous:
 //   ww[((tl * wp.cic + cl) * T * T + e) * OV + v] = channels 4v .. 4v+3 of the tile.
 //
-// Grid: x (and the part of z above N) = pixel tiles (M rows x M * TX columns), y = channel
+// Grid: x (and the part of z above N) = pixel tiles (M x M), y = channel
 // tile within the chunk, z = batch item * zsplit.
 
 struct WinogradParams {
@@ -32,7 +33,7 @@ struct WinogradParams {
     hout: u32,
     wout: u32,
     o: u32,       // output channels
-    xtiles: u32,  // pixel tiles per output row: ceil(wout / (M * TX))
+    xtiles: u32,  // pixel tiles per output row: ceil(wout / M)
     ntiles: u32,  // pixel tiles per image: ceil(hout / M) * xtiles
     zsplit: u32,  // z workgroups per batch item
     pad_h: i32,
@@ -50,19 +51,14 @@ struct WinogradParams {
 override M: u32 = 2u;
 // OT = 4 * OV output channels per invocation (OV <= 2).
 override OV: u32 = 2u;
-// Output tiles per invocation along W (TX <= 4; T * NC <= PATCH_MAX, TX * T * T * OV <= ACC_MAX).
-override TX: u32 = 1u;
 // Fused epilogue: 0 none, 1 relu, 2 sigmoid, 3 softplus (conv2d's codes).
 override ACT: u32 = 0u;
 // Invocations per workgroup, set by the Rust side (ops::winograd::WG).
 override WG_SIZE: u32;
 
-// Transformed tile side and the patch's columns.
+// Transformed tile side.
 override T: u32 = M + 2u;
-override NC: u32 = M * TX + 2u;
-const PATCH_MAX: u32 = 64u;
-const V_MAX: u32 = 72u;
-const ACC_MAX: u32 = 144u;
+const ACC_MAX: u32 = 72u;
 
 @group(0) @binding(0) var<uniform> wp: WinogradParams;
 @group(0) @binding(1) var<storage, read> wx: array<f32>;
@@ -81,26 +77,71 @@ fn activate(v: f32) -> f32 {
     }
 }
 
-alias Six = array<f32, 6>;
+
+// One patch row or transformed row of T (<= 6) values: columns 0-3 in a, 4-5 in b.
+struct Row {
+    a: vec4<f32>,
+    b: vec2<f32>,
+}
+
+alias Acc = array<vec4<f32>, ACC_MAX>;
 alias Six4 = array<vec4<f32>, 6>;
 
-// B^T a for the T values of one patch row or column.
-fn bt(a: Six) -> Six {
-    var r: Six;
-    if (M == 2u) {
-        r[0] = a[0] - a[2];
-        r[1] = a[1] + a[2];
-        r[2] = a[2] - a[1];
-        r[3] = a[1] - a[3];
-    } else {
-        r[0] = 4.0 * a[0] - 5.0 * a[2] + a[4];
-        r[1] = (a[3] + a[4]) - 4.0 * (a[1] + a[2]);
-        r[2] = 4.0 * (a[1] - a[2]) + (a[4] - a[3]);
-        r[3] = 2.0 * (a[3] - a[1]) + (a[4] - a[2]);
-        r[4] = 2.0 * (a[1] - a[3]) + (a[4] - a[2]);
-        r[5] = 4.0 * a[1] - 5.0 * a[3] + a[5];
+// Input value at (iy, ix) of the channel plane starting at `plane`; 0 outside.
+fn xload(plane: u32, iy: i32, ix: i32) -> f32 {
+    let ok = iy >= 0 && iy < i32(wp.h) && ix >= 0 && ix < i32(wp.w);
+    let k = select(0u, plane + u32(iy) * wp.w + u32(ix), ok);
+    return select(0.0, wx[k], ok);
+}
+
+fn load_row(plane: u32, iy: i32, ix0: i32) -> Row {
+    var r: Row;
+    r.a = vec4<f32>(xload(plane, iy, ix0), xload(plane, iy, ix0 + 1), xload(plane, iy, ix0 + 2),
+                    xload(plane, iy, ix0 + 3));
+    if (M == 4u) {
+        r.b = vec2<f32>(xload(plane, iy, ix0 + 4), xload(plane, iy, ix0 + 5));
     }
     return r;
+}
+
+fn row_add(x: Row, y: Row) -> Row { return Row(x.a + y.a, x.b + y.b); }
+fn row_sub(x: Row, y: Row) -> Row { return Row(x.a - y.a, x.b - y.b); }
+fn row_scale(s: f32, x: Row) -> Row { return Row(s * x.a, s * x.b); }
+
+// B^T along one row's values.
+fn bt_row(x: Row) -> Row {
+    var r: Row;
+    if (M == 2u) {
+        r.a = vec4<f32>(x.a.x - x.a.z, x.a.y + x.a.z, x.a.z - x.a.y, x.a.y - x.a.w);
+    } else {
+        let d0 = x.a.x; let d1 = x.a.y; let d2 = x.a.z; let d3 = x.a.w; let d4 = x.b.x; let d5 = x.b.y;
+        r.a = vec4<f32>(4.0 * d0 - 5.0 * d2 + d4,
+                        (d3 + d4) - 4.0 * (d1 + d2),
+                        4.0 * (d1 - d2) + (d4 - d3),
+                        2.0 * (d3 - d1) + (d4 - d2));
+        r.b = vec2<f32>(2.0 * (d1 - d3) + (d4 - d2), 4.0 * d1 - 5.0 * d3 + d5);
+    }
+    return r;
+}
+
+// Transformed element e (constant) times its OV filter vec4s, into the accumulators.
+fn mac(acc: ptr<function, Acc>, e: u32, x: f32, wci: u32) {
+    let i = e * OV;
+    (*acc)[i] = fma(vec4<f32>(x), ww[wci + i], (*acc)[i]);
+    if (OV > 1u) { (*acc)[i + 1u] = fma(vec4<f32>(x), ww[wci + i + 1u], (*acc)[i + 1u]); }
+}
+
+// Transformed row r (constant) of the patch, into the accumulators.
+fn mac_row(acc: ptr<function, Acc>, r: u32, v: Row, wci: u32) {
+    let b = r * T;
+    mac(acc, b, v.a.x, wci);
+    mac(acc, b + 1u, v.a.y, wci);
+    mac(acc, b + 2u, v.a.z, wci);
+    mac(acc, b + 3u, v.a.w, wci);
+    if (M == 4u) {
+        mac(acc, b + 4u, v.b.x, wci);
+        mac(acc, b + 5u, v.b.y, wci);
+    }
 }
 
 // A^T m for the T accumulators of one row or column (M results).
@@ -122,125 +163,127 @@ fn at(m: Six4) -> Six4 {
     return r;
 }
 
-// Input value at (iy, ix) of the channel plane starting at `plane`; 0 outside.
-fn xload(plane: u32, iy: i32, ix: i32) -> f32 {
-    let ok = iy >= 0 && iy < i32(wp.h) && ix >= 0 && ix < i32(wp.w);
-    let k = select(0u, plane + u32(iy) * wp.w + u32(ix), ok);
-    return select(0.0, wx[k], ok);
+// A^T along accumulator column c (constant) for channel vec4 k (constant).
+fn at_col(acc: ptr<function, Acc>, c: u32, k: u32) -> Six4 {
+    var m: Six4;
+    m[0] = (*acc)[c * OV + k];
+    m[1] = (*acc)[(T + c) * OV + k];
+    m[2] = (*acc)[(2u * T + c) * OV + k];
+    m[3] = (*acc)[(3u * T + c) * OV + k];
+    if (M == 4u) {
+        m[4] = (*acc)[(4u * T + c) * OV + k];
+        m[5] = (*acc)[(5u * T + c) * OV + k];
+    }
+    return at(m);
+}
+
+struct Where {
+    n: u32,
+    oy0: u32,
+    ox0: u32,
+    ct: u32,
+}
+
+// Output row i of the tile from the column-transformed accumulators, channels 4k .. 4k + 3:
+// bias (last chunk), plus the partial sum of earlier chunks (unless first), activation (last).
+fn store_row(p: Where, k: u32, i: u32, c0: Six4, c1: Six4, c2: Six4, c3: Six4, c4: Six4, c5: Six4) {
+    let oy = p.oy0 + i;
+    if (oy >= wp.hout) {
+        return;
+    }
+    var m: Six4;
+    m[0] = c0[i]; m[1] = c1[i]; m[2] = c2[i]; m[3] = c3[i]; m[4] = c4[i]; m[5] = c5[i];
+    let y = at(m);
+    let first = (wp.flags & 1u) != 0u;
+    let last = (wp.flags & 2u) != 0u;
+    let bias = select(vec4<f32>(0.0), wb[p.ct * OV + k], last);
+    let oc = p.ct * 4u * OV + 4u * k;
+    let plane_out = wp.hout * wp.wout;
+    for (var j = 0u; j < M; j++) {
+        let ox = p.ox0 + j;
+        if (ox < wp.wout) {
+            let val = y[j] + bias;
+            let base = ((p.n * wp.o + oc) * wp.hout + oy) * wp.wout + ox;
+            for (var q = 0u; q < 4u; q++) {
+                if (oc + q < wp.o) {
+                    let kq = base + q * plane_out;
+                    var s = val[q];
+                    if (!first) {
+                        s += wy[kq];
+                    }
+                    if (last) {
+                        s = activate(s);
+                    }
+                    wy[kq] = s;
+                }
+            }
+        }
+    }
+}
+
+// The M x M outputs of channel vec4 k (constant).
+fn store_k(p: Where, acc: ptr<function, Acc>, k: u32) {
+    let c0 = at_col(acc, 0u, k);
+    let c1 = at_col(acc, 1u, k);
+    let c2 = at_col(acc, 2u, k);
+    let c3 = at_col(acc, 3u, k);
+    var c4: Six4;
+    var c5: Six4;
+    if (M == 4u) {
+        c4 = at_col(acc, 4u, k);
+        c5 = at_col(acc, 5u, k);
+    }
+    store_row(p, k, 0u, c0, c1, c2, c3, c4, c5);
+    store_row(p, k, 1u, c0, c1, c2, c3, c4, c5);
+    if (M == 4u) {
+        store_row(p, k, 2u, c0, c1, c2, c3, c4, c5);
+        store_row(p, k, 3u, c0, c1, c2, c3, c4, c5);
+    }
 }
 
 @compute @workgroup_size(WG_SIZE)
 fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) lid: u32) {
-    let n = wid.z / wp.zsplit;
+    var p: Where;
+    p.n = wid.z / wp.zsplit;
     let pg = (wid.z % wp.zsplit) * nwg.x + wid.x;
     let tile = pg * WG_SIZE + lid;
     let ok = tile < wp.ntiles;
     let tc = min(tile, wp.ntiles - 1u);
-    let oy0 = (tc / wp.xtiles) * M;
-    let ox0 = (tc % wp.xtiles) * (M * TX);
-    let iy0 = i32(oy0) - wp.pad_h;
-    let ix0 = i32(ox0) - wp.pad_w;
-    let tt = T * T;
+    p.oy0 = (tc / wp.xtiles) * M;
+    p.ox0 = (tc % wp.xtiles) * M;
+    p.ct = wp.ct0 + wid.y;
+    let iy0 = i32(p.oy0) - wp.pad_h;
+    let ix0 = i32(p.ox0) - wp.pad_w;
 
-    var acc: array<vec4<f32>, ACC_MAX>;
+    var acc: Acc;
     for (var ci = 0u; ci < wp.cic; ci++) {
-        let plane = (n * wp.c + wp.ci0 + ci) * wp.h * wp.w;
-        // The patch, then B^T along its columns (in place).
-        var d: array<f32, PATCH_MAX>;
-        for (var r = 0u; r < T; r++) {
-            for (var c = 0u; c < NC; c++) {
-                d[r * NC + c] = xload(plane, iy0 + i32(r), ix0 + i32(c));
-            }
-        }
-        for (var c = 0u; c < NC; c++) {
-            var col: Six;
-            for (var r = 0u; r < T; r++) {
-                col[r] = d[r * NC + c];
-            }
-            let tcol = bt(col);
-            for (var r = 0u; r < T; r++) {
-                d[r * NC + c] = tcol[r];
-            }
-        }
-        // B^T along each tile's rows: v[tx * T * T + r * T + c].
-        var v: array<f32, V_MAX>;
-        for (var tx = 0u; tx < TX; tx++) {
-            for (var r = 0u; r < T; r++) {
-                var row: Six;
-                for (var c = 0u; c < T; c++) {
-                    row[c] = d[r * NC + tx * M + c];
-                }
-                let trow = bt(row);
-                for (var c = 0u; c < T; c++) {
-                    v[(tx * T + r) * T + c] = trow[c];
-                }
-            }
-        }
-        // Each filter vec4 once, against every tile.
-        let wci = (wid.y * wp.cic + ci) * tt * OV;
-        for (var e = 0u; e < tt; e++) {
-            for (var k = 0u; k < OV; k++) {
-                let u = ww[wci + e * OV + k];
-                for (var tx = 0u; tx < TX; tx++) {
-                    let a = (tx * tt + e) * OV + k;
-                    acc[a] = fma(vec4<f32>(v[tx * tt + e]), u, acc[a]);
-                }
-            }
+        let plane = (p.n * wp.c + wp.ci0 + ci) * wp.h * wp.w;
+        let d0 = load_row(plane, iy0, ix0);
+        let d1 = load_row(plane, iy0 + 1, ix0);
+        let d2 = load_row(plane, iy0 + 2, ix0);
+        let d3 = load_row(plane, iy0 + 3, ix0);
+        let wci = (wid.y * wp.cic + ci) * T * T * OV;
+        // B^T along the columns (combining rows), then along each row.
+        if (M == 2u) {
+            mac_row(&acc, 0u, bt_row(row_sub(d0, d2)), wci);
+            mac_row(&acc, 1u, bt_row(row_add(d1, d2)), wci);
+            mac_row(&acc, 2u, bt_row(row_sub(d2, d1)), wci);
+            mac_row(&acc, 3u, bt_row(row_sub(d1, d3)), wci);
+        } else {
+            let d4 = load_row(plane, iy0 + 4, ix0);
+            let d5 = load_row(plane, iy0 + 5, ix0);
+            mac_row(&acc, 0u, bt_row(row_add(row_sub(row_scale(4.0, d0), row_scale(5.0, d2)), d4)), wci);
+            mac_row(&acc, 1u, bt_row(row_sub(row_add(d3, d4), row_scale(4.0, row_add(d1, d2)))), wci);
+            mac_row(&acc, 2u, bt_row(row_add(row_scale(4.0, row_sub(d1, d2)), row_sub(d4, d3))), wci);
+            mac_row(&acc, 3u, bt_row(row_add(row_scale(2.0, row_sub(d3, d1)), row_sub(d4, d2))), wci);
+            mac_row(&acc, 4u, bt_row(row_add(row_scale(2.0, row_sub(d1, d3)), row_sub(d4, d2))), wci);
+            mac_row(&acc, 5u, bt_row(row_add(row_sub(row_scale(4.0, d1), row_scale(5.0, d3)), d5)), wci);
         }
     }
     if (!ok) {
         return;
     }
-
-    let first = (wp.flags & 1u) != 0u;
-    let last = (wp.flags & 2u) != 0u;
-    let ct = wp.ct0 + wid.y;
-    let plane_out = wp.hout * wp.wout;
-    for (var tx = 0u; tx < TX; tx++) {
-        for (var k = 0u; k < OV; k++) {
-            // A^T along the columns, then along the rows: y[i * M + j].
-            var cols: array<vec4<f32>, 24>;
-            for (var c = 0u; c < T; c++) {
-                var col: Six4;
-                for (var r = 0u; r < T; r++) {
-                    col[r] = acc[(tx * tt + r * T + c) * OV + k];
-                }
-                let tcol = at(col);
-                for (var i = 0u; i < M; i++) {
-                    cols[i * T + c] = tcol[i];
-                }
-            }
-            let bias = select(vec4<f32>(0.0), wb[ct * OV + k], last);
-            let oc = ct * 4u * OV + 4u * k;
-            for (var i = 0u; i < M; i++) {
-                var row: Six4;
-                for (var c = 0u; c < T; c++) {
-                    row[c] = cols[i * T + c];
-                }
-                let y = at(row);
-                let oy = oy0 + i;
-                for (var j = 0u; j < M; j++) {
-                    let ox = ox0 + tx * M + j;
-                    if (oy < wp.hout && ox < wp.wout) {
-                        let val = y[j] + bias;
-                        let base = ((n * wp.o + oc) * wp.hout + oy) * wp.wout + ox;
-                        for (var q = 0u; q < 4u; q++) {
-                            if (oc + q < wp.o) {
-                                let kq = base + q * plane_out;
-                                var s = val[q];
-                                if (!first) {
-                                    s += wy[kq];
-                                }
-                                if (last) {
-                                    s = activate(s);
-                                }
-                                wy[kq] = s;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
+    store_k(p, &acc, 0u);
+    if (OV > 1u) { store_k(p, &acc, 1u); }
 }

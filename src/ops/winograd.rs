@@ -10,7 +10,9 @@
 //! notes on Winograd).
 
 use super::kernel::uniform_struct;
-use super::{nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
+use super::{
+    nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+};
 use crate::device::Kernel;
 use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
@@ -130,8 +132,6 @@ struct Winograd {
     bias: Arc<wgpu::Buffer>,
     /// Output tile side.
     m: usize,
-    /// Tiles per invocation along W.
-    tx: usize,
     c: usize,
     o: usize,
     padding: [usize; 2],
@@ -169,9 +169,6 @@ pub(crate) fn build(
     let tt = t * t;
     let ov = if o <= 4 { 1 } else { 2 };
     let ot = 4 * ov;
-    // F2: two tiles per invocation reuse each filter vec4 twice; F4's 36-element tiles already
-    // fill the accumulators.
-    let tx = if m == 2 { 2 } else { 1 };
     let tiles = o.div_ceil(ot);
 
     let gm = g_matrix(m);
@@ -232,19 +229,13 @@ pub(crate) fn build(
     }
     let kernel = ctx.kernel(
         &CONV2D_WINOGRAD,
-        &[
-            ("M", m as f64),
-            ("OV", ov as f64),
-            ("TX", tx as f64),
-            ("ACT", act as f64),
-        ],
+        &[("M", m as f64), ("OV", ov as f64), ("ACT", act as f64)],
     )?;
     Ok(Box::new(Winograd {
         kernel,
         chunks,
         bias: ctx.upload("bias", &bt)?,
         m,
-        tx,
         c,
         o,
         padding,
@@ -274,7 +265,7 @@ impl Op for Winograd {
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
-        let xtiles = wo.div_ceil(self.m * self.tx);
+        let xtiles = wo.div_ceil(self.m);
         let ntiles = ho.div_ceil(self.m) * xtiles;
         let groups_px = ntiles.div_ceil(WG as usize).max(1);
         let gx = groups_px.min(65535);
@@ -395,7 +386,8 @@ mod tests {
                                         continue;
                                     }
                                     let xv = x[((n * cs.c + ci) * cs.h + iy as usize) * cs.w
-                                        + ix as usize] as f64;
+                                        + ix as usize]
+                                        as f64;
                                     s += xv * w[((oc * cs.c + ci) * 3 + ky) * 3 + kx] as f64;
                                 }
                             }
@@ -439,8 +431,11 @@ mod tests {
         let graph = testing::one_node_graph("conv2d", 1, 1, attrs, &params);
         let model = Model::from_graph(&winograd_gpu(m), graph, "winograd test").unwrap();
         let shape = vec![cs.n, cs.c, cs.h, cs.w];
-        let x = Tensor::new(shape.clone(), rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range))
-            .unwrap();
+        let x = Tensor::new(
+            shape.clone(),
+            rng.vec(cs.n * cs.c * cs.h * cs.w, -x_range, x_range),
+        )
+        .unwrap();
         let out_shape = model.nodes[0].op.output_shapes(&[shape.clone()]).unwrap();
         let steps = model.nodes[0].op.encode(&[shape], &out_shape);
         assert!(
@@ -485,7 +480,10 @@ mod tests {
                 );
                 worst = worst.max(e);
             }
-            eprintln!("{test} F{m}: {} cases, worst relative L2 error {worst:.2e}", cases.len());
+            eprintln!(
+                "{test} F{m}: {} cases, worst relative L2 error {worst:.2e}",
+                cases.len()
+            );
         }
     }
 
@@ -542,7 +540,11 @@ mod tests {
             cs.act = "relu";
             cases.push(cs);
         }
-        check_all("conv2d_winograd_chunked_channels_match_reference", &cases, 1.0);
+        check_all(
+            "conv2d_winograd_chunked_channels_match_reference",
+            &cases,
+            1.0,
+        );
     }
 
     /// What `applies` refuses is built by the direct kernels.
@@ -588,7 +590,11 @@ mod tests {
         for r in 0..6 {
             for c in 0..6 {
                 let want = gm[r][1] * gm[c][1];
-                assert!((u[r * 6 + c] - want).abs() < 1e-15, "U[{r}][{c}] = {}, want {want}", u[r * 6 + c]);
+                assert!(
+                    (u[r * 6 + c] - want).abs() < 1e-15,
+                    "U[{r}][{c}] = {}, want {want}",
+                    u[r * 6 + c]
+                );
             }
         }
     }
