@@ -18,7 +18,7 @@ fn every_shader_validates_with_naga() {
     for path in &files {
         let mut src = std::fs::read_to_string(path).expect("read shader");
         // these families are compiled with the shared activation functions in front (src/ops)
-        if ["conv.wgsl", "conv_transpose.wgsl", "elementwise.wgsl"]
+        if ["conv.wgsl", "conv_transpose.wgsl", "elementwise.wgsl", "winograd.wgsl"]
             .iter()
             .any(|f| path.ends_with(f))
         {
