@@ -1,9 +1,9 @@
 // conv2d by Winograd's minimal filtering F(M x M, 3 x 3) (Lavin & Gray, 2016), M = 2 or 4: a
 // 3x3, stride-1, dilation-1, ungrouped convolution with any padding (ops::winograd).
 //
-// Each invocation computes one output tile of M x M pixels for OT = 4 * OV output channels. For
-// every input channel it loads the T x T input patch (T = M + 2), transforms it
-// (V = B^T d B, adds only for M = 2), and multiplies V
+// Each invocation computes TX (<= 2) horizontally adjacent output tiles of M x M pixels for
+// OT = 4 * OV output channels. For every input channel it loads each tile's T x T input patch
+// (T = M + 2), transforms it (V = B^T d B, adds only for M = 2), and multiplies V
 // elementwise with the pre-transformed filters U = G g G^T (built once at load, in f64), adding
 // into T x T accumulators per tile and channel; after the last input channel, Y = A^T m A gives
 // the M x M outputs. The input transform is fused, so nothing but the output is written: no
@@ -23,7 +23,7 @@
 // transformed-tile element e (row-major, T x T), the OT filter values are contiguous:
 //   ww[((tl * wp.cic + cl) * T * T + e) * OV + v] = channels 4v .. 4v+3 of the tile.
 //
-// Grid: x (and the part of z above N) = pixel tiles (M x M), y = channel
+// Grid: x (and the part of z above N) = pixel tiles (M rows x M * TX columns), y = channel
 // tile within the chunk, z = batch item * zsplit.
 
 struct WinogradParams {
@@ -33,7 +33,7 @@ struct WinogradParams {
     hout: u32,
     wout: u32,
     o: u32,       // output channels
-    xtiles: u32,  // pixel tiles per output row: ceil(wout / M)
+    xtiles: u32,  // pixel tiles per output row: ceil(wout / (M * TX))
     ntiles: u32,  // pixel tiles per image: ceil(hout / M) * xtiles
     zsplit: u32,  // z workgroups per batch item
     pad_h: i32,
@@ -56,9 +56,12 @@ override ACT: u32 = 0u;
 // Invocations per workgroup, set by the Rust side (ops::winograd::WG).
 override WG_SIZE: u32;
 
-// Transformed tile side.
+// Output tiles per invocation along W (1 or 2): each filter read serves TX tiles.
+override TX: u32 = 1u;
+// Transformed tile side, and one tile's accumulators.
 override T: u32 = M + 2u;
-const ACC_MAX: u32 = 72u;
+override TA: u32 = T * T * OV;
+const ACC_MAX: u32 = 144u;
 
 @group(0) @binding(0) var<uniform> wp: WinogradParams;
 @group(0) @binding(1) var<storage, read> wx: array<f32>;
@@ -124,23 +127,50 @@ fn bt_row(x: Row) -> Row {
     return r;
 }
 
-// Transformed element e (constant) times its OV filter vec4s, into the accumulators.
-fn mac(acc: ptr<function, Acc>, e: u32, x: f32, wci: u32) {
+// Transformed element e (constant) of both tiles (x, y; y unused when TX = 1) times its OV filter vec4s, into the
+// accumulators.
+fn mac(acc: ptr<function, Acc>, e: u32, x: f32, y: f32, wci: u32) {
     let i = e * OV;
-    (*acc)[i] = fma(vec4<f32>(x), ww[wci + i], (*acc)[i]);
-    if (OV > 1u) { (*acc)[i + 1u] = fma(vec4<f32>(x), ww[wci + i + 1u], (*acc)[i + 1u]); }
+    let u0 = ww[wci + i];
+    (*acc)[i] = fma(vec4<f32>(x), u0, (*acc)[i]);
+    if (TX > 1u) { (*acc)[TA + i] = fma(vec4<f32>(y), u0, (*acc)[TA + i]); }
+    if (OV > 1u) {
+        let u1 = ww[wci + i + 1u];
+        (*acc)[i + 1u] = fma(vec4<f32>(x), u1, (*acc)[i + 1u]);
+        if (TX > 1u) { (*acc)[TA + i + 1u] = fma(vec4<f32>(y), u1, (*acc)[TA + i + 1u]); }
+    }
 }
 
-// Transformed row r (constant) of the patch, into the accumulators.
-fn mac_row(acc: ptr<function, Acc>, r: u32, v: Row, wci: u32) {
+// Transformed row r (constant) of both tiles' patches, into the accumulators.
+fn mac_row(acc: ptr<function, Acc>, r: u32, v: Row, w: Row, wci: u32) {
     let b = r * T;
-    mac(acc, b, v.a.x, wci);
-    mac(acc, b + 1u, v.a.y, wci);
-    mac(acc, b + 2u, v.a.z, wci);
-    mac(acc, b + 3u, v.a.w, wci);
+    mac(acc, b, v.a.x, w.a.x, wci);
+    mac(acc, b + 1u, v.a.y, w.a.y, wci);
+    mac(acc, b + 2u, v.a.z, w.a.z, wci);
+    mac(acc, b + 3u, v.a.w, w.a.w, wci);
     if (M == 4u) {
-        mac(acc, b + 4u, v.b.x, wci);
-        mac(acc, b + 5u, v.b.y, wci);
+        mac(acc, b + 4u, v.b.x, w.b.x, wci);
+        mac(acc, b + 5u, v.b.y, w.b.y, wci);
+    }
+}
+
+// B^T d B of the patch whose rows are d0 .. d5: transformed row r (constant).
+fn bt_patch(r: u32, d0: Row, d1: Row, d2: Row, d3: Row, d4: Row, d5: Row) -> Row {
+    if (M == 2u) {
+        switch r {
+            case 0u: { return bt_row(row_sub(d0, d2)); }
+            case 1u: { return bt_row(row_add(d1, d2)); }
+            case 2u: { return bt_row(row_sub(d2, d1)); }
+            default: { return bt_row(row_sub(d1, d3)); }
+        }
+    }
+    switch r {
+        case 0u: { return bt_row(row_add(row_sub(row_scale(4.0, d0), row_scale(5.0, d2)), d4)); }
+        case 1u: { return bt_row(row_sub(row_add(d3, d4), row_scale(4.0, row_add(d1, d2)))); }
+        case 2u: { return bt_row(row_add(row_scale(4.0, row_sub(d1, d2)), row_sub(d4, d3))); }
+        case 3u: { return bt_row(row_add(row_scale(2.0, row_sub(d3, d1)), row_sub(d4, d2))); }
+        case 4u: { return bt_row(row_add(row_scale(2.0, row_sub(d1, d3)), row_sub(d4, d2))); }
+        default: { return bt_row(row_add(row_sub(row_scale(4.0, d1), row_scale(5.0, d3)), d5)); }
     }
 }
 
@@ -164,15 +194,16 @@ fn at(m: Six4) -> Six4 {
 }
 
 // A^T along accumulator column c (constant) for channel vec4 k (constant).
-fn at_col(acc: ptr<function, Acc>, c: u32, k: u32) -> Six4 {
+fn at_col(acc: ptr<function, Acc>, t: u32, c: u32, k: u32) -> Six4 {
+    let b = t * TA + k;
     var m: Six4;
-    m[0] = (*acc)[c * OV + k];
-    m[1] = (*acc)[(T + c) * OV + k];
-    m[2] = (*acc)[(2u * T + c) * OV + k];
-    m[3] = (*acc)[(3u * T + c) * OV + k];
+    m[0] = (*acc)[b + c * OV];
+    m[1] = (*acc)[b + (T + c) * OV];
+    m[2] = (*acc)[b + (2u * T + c) * OV];
+    m[3] = (*acc)[b + (3u * T + c) * OV];
     if (M == 4u) {
-        m[4] = (*acc)[(4u * T + c) * OV + k];
-        m[5] = (*acc)[(5u * T + c) * OV + k];
+        m[4] = (*acc)[b + (4u * T + c) * OV];
+        m[5] = (*acc)[b + (5u * T + c) * OV];
     }
     return at(m);
 }
@@ -221,17 +252,19 @@ fn store_row(p: Where, k: u32, i: u32, c0: Six4, c1: Six4, c2: Six4, c3: Six4, c
     }
 }
 
-// The M x M outputs of channel vec4 k (constant).
-fn store_k(p: Where, acc: ptr<function, Acc>, k: u32) {
-    let c0 = at_col(acc, 0u, k);
-    let c1 = at_col(acc, 1u, k);
-    let c2 = at_col(acc, 2u, k);
-    let c3 = at_col(acc, 3u, k);
+// The M x M outputs of tile t and channel vec4 k (both constant).
+fn store_k(q: Where, acc: ptr<function, Acc>, t: u32, k: u32) {
+    var p = q;
+    p.ox0 += t * M;
+    let c0 = at_col(acc, t, 0u, k);
+    let c1 = at_col(acc, t, 1u, k);
+    let c2 = at_col(acc, t, 2u, k);
+    let c3 = at_col(acc, t, 3u, k);
     var c4: Six4;
     var c5: Six4;
     if (M == 4u) {
-        c4 = at_col(acc, 4u, k);
-        c5 = at_col(acc, 5u, k);
+        c4 = at_col(acc, t, 4u, k);
+        c5 = at_col(acc, t, 5u, k);
     }
     store_row(p, k, 0u, c0, c1, c2, c3, c4, c5);
     store_row(p, k, 1u, c0, c1, c2, c3, c4, c5);
@@ -251,7 +284,7 @@ fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
     let ok = tile < wp.ntiles;
     let tc = min(tile, wp.ntiles - 1u);
     p.oy0 = (tc / wp.xtiles) * M;
-    p.ox0 = (tc % wp.xtiles) * M;
+    p.ox0 = (tc % wp.xtiles) * M * TX;
     p.ct = wp.ct0 + wid.y;
     let iy0 = i32(p.oy0) - wp.pad_h;
     let ix0 = i32(p.ox0) - wp.pad_w;
@@ -259,31 +292,51 @@ fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
     var acc: Acc;
     for (var ci = 0u; ci < wp.cic; ci++) {
         let plane = (p.n * wp.c + wp.ci0 + ci) * wp.h * wp.w;
+        let wci = (wid.y * wp.cic + ci) * T * T * OV;
         let d0 = load_row(plane, iy0, ix0);
         let d1 = load_row(plane, iy0 + 1, ix0);
         let d2 = load_row(plane, iy0 + 2, ix0);
         let d3 = load_row(plane, iy0 + 3, ix0);
-        let wci = (wid.y * wp.cic + ci) * T * T * OV;
-        // B^T along the columns (combining rows), then along each row.
-        if (M == 2u) {
-            mac_row(&acc, 0u, bt_row(row_sub(d0, d2)), wci);
-            mac_row(&acc, 1u, bt_row(row_add(d1, d2)), wci);
-            mac_row(&acc, 2u, bt_row(row_sub(d2, d1)), wci);
-            mac_row(&acc, 3u, bt_row(row_sub(d1, d3)), wci);
-        } else {
-            let d4 = load_row(plane, iy0 + 4, ix0);
-            let d5 = load_row(plane, iy0 + 5, ix0);
-            mac_row(&acc, 0u, bt_row(row_add(row_sub(row_scale(4.0, d0), row_scale(5.0, d2)), d4)), wci);
-            mac_row(&acc, 1u, bt_row(row_sub(row_add(d3, d4), row_scale(4.0, row_add(d1, d2)))), wci);
-            mac_row(&acc, 2u, bt_row(row_add(row_scale(4.0, row_sub(d1, d2)), row_sub(d4, d3))), wci);
-            mac_row(&acc, 3u, bt_row(row_add(row_scale(2.0, row_sub(d3, d1)), row_sub(d4, d2))), wci);
-            mac_row(&acc, 4u, bt_row(row_add(row_scale(2.0, row_sub(d1, d3)), row_sub(d4, d2))), wci);
-            mac_row(&acc, 5u, bt_row(row_add(row_sub(row_scale(4.0, d1), row_scale(5.0, d3)), d5)), wci);
+        var d4: Row;
+        var d5: Row;
+        if (M == 4u) {
+            d4 = load_row(plane, iy0 + 4, ix0);
+            d5 = load_row(plane, iy0 + 5, ix0);
+        }
+        // The second tile's patch (TX = 2).
+        var e0: Row;
+        var e1: Row;
+        var e2: Row;
+        var e3: Row;
+        var e4: Row;
+        var e5: Row;
+        if (TX > 1u) {
+            let jx = ix0 + i32(M);
+            e0 = load_row(plane, iy0, jx);
+            e1 = load_row(plane, iy0 + 1, jx);
+            e2 = load_row(plane, iy0 + 2, jx);
+            e3 = load_row(plane, iy0 + 3, jx);
+            if (M == 4u) {
+                e4 = load_row(plane, iy0 + 4, jx);
+                e5 = load_row(plane, iy0 + 5, jx);
+            }
+        }
+        mac_row(&acc, 0u, bt_patch(0u, d0, d1, d2, d3, d4, d5), bt_patch(0u, e0, e1, e2, e3, e4, e5), wci);
+        mac_row(&acc, 1u, bt_patch(1u, d0, d1, d2, d3, d4, d5), bt_patch(1u, e0, e1, e2, e3, e4, e5), wci);
+        mac_row(&acc, 2u, bt_patch(2u, d0, d1, d2, d3, d4, d5), bt_patch(2u, e0, e1, e2, e3, e4, e5), wci);
+        mac_row(&acc, 3u, bt_patch(3u, d0, d1, d2, d3, d4, d5), bt_patch(3u, e0, e1, e2, e3, e4, e5), wci);
+        if (M == 4u) {
+            mac_row(&acc, 4u, bt_patch(4u, d0, d1, d2, d3, d4, d5), bt_patch(4u, e0, e1, e2, e3, e4, e5), wci);
+            mac_row(&acc, 5u, bt_patch(5u, d0, d1, d2, d3, d4, d5), bt_patch(5u, e0, e1, e2, e3, e4, e5), wci);
         }
     }
     if (!ok) {
         return;
     }
-    store_k(p, &acc, 0u);
-    if (OV > 1u) { store_k(p, &acc, 1u); }
+    store_k(p, &acc, 0u, 0u);
+    if (OV > 1u) { store_k(p, &acc, 0u, 1u); }
+    if (TX > 1u) {
+        store_k(p, &acc, 1u, 0u);
+        if (OV > 1u) { store_k(p, &acc, 1u, 1u); }
+    }
 }

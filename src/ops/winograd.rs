@@ -4,7 +4,8 @@
 //!
 //! The filters are transformed once, here, at load (U = G g G^T in f64, stored f32) and laid
 //! out into 64 KiB uniform chunks as `ops::conv` does; the input and output transforms are fused
-//! into the kernel, so no transformed tensor is ever written. Per output and input channel, F2
+//! into the kernel, so no transformed tensor is ever written. An invocation computes two
+//! horizontally adjacent m x m tiles for 8 output channels. Per output and input channel, F2
 //! does 4 multiply-adds and F4 2.25 against the direct kernel's 9; F4's transforms have larger
 //! coefficients (up to 8 and 1/24) and so more rounding error (the error table in the README's
 //! notes on Winograd).
@@ -132,6 +133,8 @@ struct Winograd {
     bias: Arc<wgpu::Buffer>,
     /// Output tile side.
     m: usize,
+    /// Output tiles per invocation along W.
+    tx: usize,
     c: usize,
     o: usize,
     padding: [usize; 2],
@@ -168,6 +171,9 @@ pub(crate) fn build(
     let t = m + 2;
     let tt = t * t;
     let ov = if o <= 4 { 1 } else { 2 };
+    // Two tiles per invocation share each filter read: on lavapipe, where a uniform read at a
+    // dynamic offset is a gather, F2 and F4 ran 1.5x faster than with one (BENCHMARKS.md).
+    let tx = 2;
     let ot = 4 * ov;
     let tiles = o.div_ceil(ot);
 
@@ -229,13 +235,19 @@ pub(crate) fn build(
     }
     let kernel = ctx.kernel(
         &CONV2D_WINOGRAD,
-        &[("M", m as f64), ("OV", ov as f64), ("ACT", act as f64)],
+        &[
+            ("M", m as f64),
+            ("OV", ov as f64),
+            ("TX", tx as f64),
+            ("ACT", act as f64),
+        ],
     )?;
     Ok(Box::new(Winograd {
         kernel,
         chunks,
         bias: ctx.upload("bias", &bt)?,
         m,
+        tx,
         c,
         o,
         padding,
@@ -265,7 +277,7 @@ impl Op for Winograd {
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
         let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
-        let xtiles = wo.div_ceil(self.m);
+        let xtiles = wo.div_ceil(self.m * self.tx);
         let ntiles = ho.div_ceil(self.m) * xtiles;
         let groups_px = ntiles.div_ceil(WG as usize).max(1);
         let gx = groups_px.min(65535);
