@@ -16,7 +16,7 @@ use crate::ops::{Op, Shape};
 use std::time::{Duration, Instant};
 
 /// Work of the slice a variant is timed on (multiply-adds x 2).
-const TIMED_FLOP: u64 = 300_000_000;
+const TIMED_FLOP: u64 = 100_000_000;
 /// Rows the slice keeps at least (a conv's register tile spans 2).
 const MIN_ROWS: usize = 8;
 /// About how long one timed submission of one variant runs.

@@ -54,7 +54,7 @@ const KW_MAX: usize = 7;
 const R2_ROWS: usize = 4;
 /// Tile shapes offered to the tuner per kernel kind (each is compiled and timed once per shape
 /// class and device).
-const MAX_TILE_VARIANTS: usize = 4;
+const MAX_TILE_VARIANTS: usize = 3;
 /// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
 const CHUNK_VEC4: usize = 4096;
 
@@ -171,6 +171,8 @@ struct Conv2d {
     tiles_scalar: Vec<TileShape>,
     /// The override constants other than PW, OV, PT and RT.
     constants: Vec<(&'static str, f64)>,
+    /// Winograd implementations the tuner may pick (`wino4`, `wino2`), by variant name.
+    winograd: Vec<(String, Box<dyn Op>)>,
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -442,6 +444,25 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     if alt_ov {
         layouts.push(layout(3 - ov)?);
     }
+    // Winograd F(4x4, 3x3) and F(2x2, 3x3) (ops::winograd) for 3x3 stride-1 convolutions: fewer
+    // multiply-adds, a little more rounding (every golden holds with either: BENCHMARKS.md,
+    // "Winograd"); offered to the tuner, which keeps them where they are faster.
+    let mut winograd = Vec::new();
+    if tuning
+        && registers
+        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain)
+    {
+        let act = ["none", "relu", "sigmoid", "softplus"]
+            .iter()
+            .position(|a| *a == activation)
+            .unwrap_or(0) as u32;
+        for m in [4, 2] {
+            winograd.push((
+                format!("wino{m}"),
+                super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold)?,
+            ));
+        }
+    }
     // Output channels of the node.
     let out_channels = match mode {
         Mode::Plain => o,
@@ -519,6 +540,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         tiles_x4,
         tiles_scalar,
         constants,
+        winograd,
     }))
 }
 
@@ -642,7 +664,11 @@ impl Op for Conv2d {
             0 if self.kernel_x4.is_some() => &self.tiles_x4,
             _ => &self.tiles_scalar,
         };
-        tiles.iter().map(|t| t.name()).collect()
+        let mut names: Vec<String> = tiles.iter().map(|t| t.name()).collect();
+        if !names.is_empty() {
+            names.extend(self.winograd.iter().map(|(n, _)| n.clone()));
+        }
+        names
     }
 
     fn tune_class(&self, inputs: &[Shape]) -> String {
@@ -674,6 +700,9 @@ impl Op for Conv2d {
         outputs: &[Shape],
         variant: &str,
     ) -> Result<Vec<Step>> {
+        if let Some((_, op)) = self.winograd.iter().find(|(n, _)| n == variant) {
+            return Ok(op.encode(inputs, outputs));
+        }
         let w = inputs[0][3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();
         let tiles = if x4 {
