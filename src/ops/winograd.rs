@@ -7,8 +7,8 @@
 //! into the kernel, so no transformed tensor is ever written. An invocation computes two
 //! horizontally adjacent m x m tiles for 8 output channels. Per output and input channel, F2
 //! does 4 multiply-adds and F4 2.25 against the direct kernel's 9; F4's transforms have larger
-//! coefficients (up to 8 and 1/24) and so more rounding error (the error table in the README's
-//! notes on Winograd).
+//! coefficients (up to 8 and 1/24) and so more rounding error (the error table per model and the
+//! timings: BENCHMARKS.md, "Winograd").
 
 use super::kernel::uniform_struct;
 use super::{
@@ -462,7 +462,7 @@ mod tests {
     }
 
     /// Declared tolerances (relative L2 against f64): F2's transforms are exact in binary
-    /// (0, ±1, ±1/2), F4's (up to 8 and 1/24) round more.
+    /// (0, ±1, ±1/2), F4's (up to 8 and 1/24) round more; measured at most 2.7e-7 and 1.6e-6.
     fn tolerance(m: usize) -> f64 {
         if m == 2 {
             2e-6
