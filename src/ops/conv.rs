@@ -103,13 +103,13 @@ static CONV2D_DIRECT: KernelDef = conv_kernel("conv2d_direct_f32");
 pub(crate) static KERNELS: &[&KernelDef] = &[&CONV2D_R2, &CONV2D_X4, &CONV2D, &CONV2D_DIRECT];
 
 /// One uniform buffer of weights: channel tiles `ct0 .. ct0 + tiles` (global over groups),
-/// input channels `ci0 .. ci0 + cic` of each tile's group.
-struct Chunk {
-    buffer: Arc<wgpu::Buffer>,
-    ct0: usize,
-    tiles: usize,
-    ci0: usize,
-    cic: usize,
+/// input channels `ci0 .. ci0 + cic` of each tile's group (also ops::winograd's filters).
+pub(crate) struct Chunk {
+    pub buffer: Arc<wgpu::Buffer>,
+    pub ct0: usize,
+    pub tiles: usize,
+    pub ci0: usize,
+    pub cic: usize,
 }
 
 /// A kernel and the output rows each of its invocations computes.
@@ -547,7 +547,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
 /// Re-lays the weights `[O, cg, kh, kw]` out into 64 KiB uniform chunks: whole channel tiles
 /// while they fit, else one tile and a range of its input channels. Within a chunk:
 /// `[tile][ci][ky][kx][OT]`, zero past the group's channels.
-fn upload_chunks(
+pub(crate) fn upload_chunks(
     ctx: &BuildCtx,
     w: &ParamTensor,
     groups: usize,

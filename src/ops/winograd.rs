@@ -10,12 +10,13 @@
 //! coefficients (up to 8 and 1/24) and so more rounding error (the error table per model and the
 //! timings: BENCHMARKS.md, "Winograd").
 
+use super::conv::{upload_chunks, Chunk};
 use super::kernel::uniform_struct;
 use super::{
     nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
 };
 use crate::device::Kernel;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::graph::ParamTensor;
 use std::sync::Arc;
 
@@ -27,8 +28,6 @@ const WGSL: &str = concat!(
 
 /// Invocations per workgroup (the shader's `WG_SIZE`).
 const WG: u32 = 64;
-/// vec4s in one uniform-buffer filter chunk (64 KiB, the shader's `ww` array).
-const CHUNK_VEC4: usize = 4096;
 
 uniform_struct! {
     struct WinogradParams {
@@ -119,14 +118,6 @@ fn transform_filter(g: &[f32], gm: &[[f64; 3]]) -> Vec<f64> {
 
 /// One uniform buffer of transformed filters: channel tiles `ct0 .. ct0 + tiles`, input channels
 /// `ci0 .. ci0 + cic`.
-struct Chunk {
-    buffer: Arc<wgpu::Buffer>,
-    ct0: usize,
-    tiles: usize,
-    ci0: usize,
-    cic: usize,
-}
-
 struct Winograd {
     kernel: Arc<Kernel>,
     chunks: Vec<Chunk>,
@@ -169,7 +160,6 @@ pub(crate) fn build(
     }
     let [o, c] = [weight.shape[0], weight.shape[1]];
     let t = m + 2;
-    let tt = t * t;
     let ov = if o <= 4 { 1 } else { 2 };
     // Two tiles per invocation share each filter read: on lavapipe, where a uniform read at a
     // dynamic offset is a gather, F2 and F4 ran 1.5x faster than with one (BENCHMARKS.md).
@@ -178,57 +168,16 @@ pub(crate) fn build(
     let tiles = o.div_ceil(ot);
 
     let gm = g_matrix(m);
-    let per_ci = tt * ov;
-    let (tiles_per_chunk, cic) = if c * per_ci <= CHUNK_VEC4 {
-        (CHUNK_VEC4 / (c * per_ci), c)
-    } else {
-        (1, CHUNK_VEC4 / per_ci)
+    // U = G g G^T per (output, input) channel pair, laid out as a [O, C, T, T] weight in
+    // conv's uniform chunks (the kernel reads them the way conv reads its taps).
+    let u = ParamTensor {
+        shape: vec![o, c, t, t],
+        data: (0..o * c)
+            .flat_map(|k| transform_filter(&weight.data[k * 9..k * 9 + 9], &gm))
+            .map(|v| v as f32)
+            .collect(),
     };
-    let tiles_per_chunk = tiles.div_ceil(tiles.div_ceil(tiles_per_chunk));
-    let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
-    if limit < (CHUNK_VEC4 * 16) as u64 {
-        return Err(Error::Limit {
-            what: format!("uniform buffer for the filters of '{}'", ctx.node.name),
-            needed: (CHUNK_VEC4 * 16) as u64,
-            limit,
-        });
-    }
-    let u: Vec<Vec<f64>> = (0..o * c)
-        .map(|k| transform_filter(&weight.data[k * 9..k * 9 + 9], &gm))
-        .collect();
-    let mut chunks = Vec::new();
-    for ct0 in (0..tiles).step_by(tiles_per_chunk) {
-        let nt = tiles_per_chunk.min(tiles - ct0);
-        for ci0 in (0..c).step_by(cic) {
-            let cn = cic.min(c - ci0);
-            let mut data = vec![0f32; CHUNK_VEC4 * 4];
-            for tl in 0..nt {
-                for j in 0..ot.min(o - (ct0 + tl) * ot) {
-                    let oc = (ct0 + tl) * ot + j;
-                    for cl in 0..cn {
-                        for (e, &v) in u[oc * c + ci0 + cl].iter().enumerate() {
-                            data[((tl * cn + cl) * tt + e) * ot + j] = v as f32;
-                        }
-                    }
-                }
-            }
-            let buffer = ctx.gpu.create_buffer(
-                &format!("{}/winograd_filter{}", ctx.node.name, chunks.len()),
-                (CHUNK_VEC4 * 16) as u64,
-                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            )?;
-            ctx.gpu
-                .queue
-                .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
-            chunks.push(Chunk {
-                buffer: Arc::new(buffer),
-                ct0,
-                tiles: nt,
-                ci0,
-                cic: cn,
-            });
-        }
-    }
+    let chunks = upload_chunks(ctx, &u, 1, tiles, ov)?;
     let mut bt = vec![0f32; tiles * ot];
     if let Some(b) = bias {
         bt[..o].copy_from_slice(&b.data);
