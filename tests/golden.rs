@@ -191,65 +191,88 @@ fn ncnn_conf_l1_nyu_matches_original() {
     });
 }
 
-/// Every kernel variant the tuner can pick for NCNN-conf at the KITTI golden size, forced in
-/// turn, stays within the golden bounds (the default variant is the test above).
-#[test]
-fn ncnn_conf_l1_kitti_matches_original_with_every_kernel_variant() {
-    with_timeout(1800, || {
-        let checkpoint = "ncnn_conf_l1_kitti.state_dict.safetensors";
-        let weights = format!("weights/official/{checkpoint}");
-        let input = golden("ncnn_conf_l1_kitti", "K1");
-        let Some(shared) = common::shared_or_skip(&[&weights, &input]) else {
-            return;
-        };
-        let g = common::tensors_with_prefix(&shared.join(&input), "");
-        let x = &g
-            .iter()
-            .find(|(k, _)| k == "sparse_depth")
-            .expect("sparse_depth")
-            .1;
-        // Forcing the default variant uploads the weight layouts every variant needs.
-        let lister = Context::with_options(&ContextOptions {
+/// Every kernel variant the tuner can pick for `checkpoint` at its golden size (listed on
+/// `list_frame`), forced in turn, keeps `frames` within the golden bounds (the default variant is
+/// the plain test). NCNN unguided has no `conv2d`, so nothing to force.
+fn check_every_variant(checkpoint: &str, prefix: &str, list_frame: &str, frames: &[&str]) {
+    let weights = format!("weights/official/{checkpoint}");
+    let input = golden(prefix, list_frame);
+    let Some(shared) = common::shared_or_skip(&[&weights, &input]) else {
+        return;
+    };
+    let g = common::tensors_with_prefix(&shared.join(&input), "");
+    let x = &g
+        .iter()
+        .find(|(k, _)| k == "sparse_depth")
+        .expect("sparse_depth")
+        .1;
+    let forcing = |v: &str| {
+        Context::with_options(&ContextOptions {
             tune: TuneOptions {
                 mode: TuneMode::Off,
                 cache: None,
-                force_variant: Some("o8p8r2".into()),
+                force_variant: Some(v.to_string()),
                 budget: None,
             },
             ..ContextOptions::default()
         })
-        .unwrap();
-        let model = Model::load(&lister, &common::converted_model(&shared, checkpoint)).unwrap();
-        let session = Session::for_inputs(&model, &[("sparse_depth", x)]).unwrap();
-        let mut names: Vec<String> = Vec::new();
-        for (_, offered) in session.variant_options() {
-            for v in offered.into_iter().skip(1) {
-                if !names.contains(&v) {
-                    names.push(v);
-                }
+        .unwrap()
+    };
+    // Forcing the default variant uploads the weight layouts every variant needs.
+    let lister = forcing("o8p8r2");
+    let model = Model::load(&lister, &common::converted_model(&shared, checkpoint)).unwrap();
+    let session = Session::for_inputs(&model, &[("sparse_depth", x)]).unwrap();
+    let mut names: Vec<String> = Vec::new();
+    for (_, offered) in session.variant_options() {
+        for v in offered.into_iter().skip(1) {
+            if !names.contains(&v) {
+                names.push(v);
             }
         }
-        assert!(names.len() >= 3, "too few variants offered: {names:?}");
-        for v in &names {
-            eprintln!("variant {v}:");
-            let ctx = Context::with_options(&ContextOptions {
-                tune: TuneOptions {
-                    mode: TuneMode::Off,
-                    cache: None,
-                    force_variant: Some(v.clone()),
-                    budget: None,
-                },
-                ..ContextOptions::default()
-            })
-            .unwrap();
-            check_model_on(
-                &ctx,
-                checkpoint,
-                "ncnn_conf_l1_kitti",
-                &["K1", "K3"],
-                Some(v),
-            );
-        }
+    }
+    assert!(
+        names.len() >= 3,
+        "{prefix}: too few variants offered: {names:?}"
+    );
+    for v in &names {
+        eprintln!("{prefix} variant {v}:");
+        check_model_on(&forcing(v), checkpoint, prefix, frames, Some(v));
+    }
+}
+
+#[test]
+fn ncnn_conf_l1_kitti_matches_original_with_every_kernel_variant() {
+    with_timeout(1800, || {
+        check_every_variant(
+            "ncnn_conf_l1_kitti.state_dict.safetensors",
+            "ncnn_conf_l1_kitti",
+            "K1",
+            &["K1", "K3"],
+        )
+    });
+}
+
+#[test]
+fn ncnn_conf_l2_kitti_matches_original_with_every_kernel_variant() {
+    with_timeout(1800, || {
+        check_every_variant(
+            "ncnn_conf_l2_kitti.state_dict.safetensors",
+            "ncnn_conf_l2_kitti",
+            "K3",
+            &["K3"],
+        )
+    });
+}
+
+#[test]
+fn ncnn_conf_l1_nyu_matches_original_with_every_kernel_variant() {
+    with_timeout(1800, || {
+        check_every_variant(
+            "ncnn_conf_l1_nyu.state_dict.safetensors",
+            "ncnn_conf_l1_nyu",
+            "N1",
+            &["N1"],
+        )
     });
 }
 
