@@ -1,7 +1,8 @@
 //! The tuner's session side: which variant each node of a new session runs
 //! ([`crate::device::tune`] has the options, the order of the rules and the cache).
 //!
-//! A variant is timed on a slice of the node's real shapes (batch 1, as many rows as give
+//! A variant is timed on a slice of the node's real shapes (batch 1, at least [`MIN_ROWS`] rows,
+//! as many as give
 //! about [`TIMED_FLOP`] of work), in the session's own buffers, which are allocated by then
 //! and large enough for the slice: the first run compiles and warms up, then enough runs to
 //! fill about [`TIMED_SPAN`] are recorded into one submission, and the variants are timed in
@@ -17,8 +18,9 @@ use std::time::{Duration, Instant};
 
 /// Work of the slice a variant is timed on (multiply-adds x 2).
 const TIMED_FLOP: u64 = 100_000_000;
-/// Rows the slice keeps at least (a conv's register tile spans 2).
-const MIN_ROWS: usize = 8;
+/// Rows the slice keeps at least: shorter slices mis-ranked the conv variants (BENCHMARKS.md,
+/// "The tuner's slice").
+const MIN_ROWS: usize = 32;
 /// About how long one timed submission of one variant runs.
 const TIMED_SPAN: Duration = Duration::from_millis(20);
 /// Timed rounds over all variants (the median counts).
