@@ -2,9 +2,8 @@
 //! ([`crate::device::tune`] has the options, the order of the rules and the cache).
 //!
 //! A variant is timed on a slice of the node's real shapes (batch 1, at least [`MIN_ROWS`] rows,
-//! as many as give
-//! about [`TIMED_FLOP`] of work), in the session's own buffers, which are allocated by then
-//! and large enough for the slice: the first run compiles and warms up, then enough runs to
+//! as many as give about [`TIMED_FLOP`] of work), in the session's own buffers, which are
+//! allocated by then and large enough for the slice: the first run compiles and warms up, then enough runs to
 //! fill about [`TIMED_SPAN`] are recorded into one submission, and the variants are timed in
 //! rounds (each round visits every variant once) so that load from elsewhere hits them alike;
 //! the median of the rounds counts.
