@@ -14,7 +14,8 @@
 //!
 //! The cache is a JSON file (default `$XDG_CACHE_HOME/depthc/tune.json`, else
 //! `~/.cache/depthc/tune.json`; [`TUNE_CACHE_VAR`] moves it) keyed by adapter name, driver,
-//! driver info and backend, then by the op's shape class, which includes a hash of the op
+//! driver info and backend (and, for a CPU adapter such as lavapipe, the host CPU model and
+//! `GALLIUM_OVERRIDE_CPU_CAPS`), then by the op's shape class, which includes a hash of the op
 //! family's WGSL so that an entry never outlives the kernels it timed. A missing, unreadable
 //! or corrupt cache is an empty one; a cache that cannot be written only costs the next
 //! process the timing again.
@@ -106,6 +107,24 @@ impl TuneOptions {
     }
 }
 
+/// The host CPU's model name and the instruction-set override Mesa honours
+/// (`GALLIUM_OVERRIDE_CPU_CAPS`), for the cache key of a CPU adapter.
+fn host_cpu() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    match std::env::var("GALLIUM_OVERRIDE_CPU_CAPS") {
+        Ok(caps) if !caps.is_empty() => format!("{model} (caps {caps})"),
+        _ => model,
+    }
+}
+
 /// The default cache file: `$XDG_CACHE_HOME/depthc/tune.json`, else `$HOME/.cache/...`.
 fn default_cache_path() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CACHE_HOME")
@@ -143,10 +162,15 @@ pub struct Tuner {
 impl Tuner {
     /// The tuner of the device `info` describes.
     pub(crate) fn for_adapter(options: &TuneOptions, info: &wgpu::AdapterInfo) -> Tuner {
-        let key = format!(
+        let mut key = format!(
             "{} | {} | {} | {:?}",
             info.name, info.driver, info.driver_info, info.backend
         );
+        // A CPU adapter (lavapipe) is as fast as the host CPU and the instruction set Mesa is
+        // allowed to use, which its name does not say.
+        if info.device_type == wgpu::DeviceType::Cpu {
+            key.push_str(&format!(" | cpu {}", host_cpu()));
+        }
         Tuner::new(options, key)
     }
 
