@@ -30,3 +30,27 @@ fn depth_u16_to_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     // A division, not a multiplication by 1/1000: the same rounding as the CPU readers.
     du_y[i] = f32(v) / du.divisor;
 }
+
+// A copy of n values between tensors at element offsets: what a session records instead of a
+// buffer copy when f16 storage puts the copy's offsets or length off the 4-byte grid
+// (copy_buffer_to_buffer needs whole words). Written for f32; its f16 variant copies f16.
+struct CopyValuesParams {
+    n: u32,
+    src_offset: u32,
+    dst_offset: u32,
+    _p0: u32,
+}
+
+@group(0) @binding(0) var<uniform> cv: CopyValuesParams;
+@group(0) @binding(1) var<storage, read> cv_src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> cv_dst: array<f32>;
+
+@compute @workgroup_size(WG_SIZE)
+fn copy_values(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= cv.n) {
+        return;
+    }
+    cv_dst[cv.dst_offset + i] = cv_src[cv.src_offset + i];
+}

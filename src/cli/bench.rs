@@ -6,6 +6,8 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
+    #[command(flatten)]
+    storage: super::StorageArg,
     /// Model file or built-in model name (not with --ceiling).
     #[arg(required_unless_present = "ceiling", conflicts_with = "ceiling")]
     model: Option<String>,
@@ -34,7 +36,7 @@ pub struct BenchArgs {
 
 pub fn main(args: BenchArgs) -> Result<()> {
     let (h0, w0) = parse_size(&args.size)?;
-    let ctx = Context::new()?;
+    let ctx = args.storage.context()?;
     println!("device: {}", ctx.describe());
     let Some(model_name) = args.model.as_deref() else {
         return ceiling(&ctx, &args);

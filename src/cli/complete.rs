@@ -8,13 +8,15 @@ use depthc::batch::{self, FrameReport, Options, ShardSource, Status, Summary};
 use depthc::inputs::Intrinsics;
 use depthc::io::crop::Crop;
 use depthc::metrics::FrameMetrics;
-use depthc::{Context, Error, Result};
+use depthc::{Error, Result};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
 pub struct CompleteArgs {
+    #[command(flatten)]
+    storage: super::StorageArg,
     /// Sparse depth inputs: files, folders (the files directly inside; sub-folders are not
     /// searched) or patterns with `*` / `?` in the file-name part (quote them: 'data/*.png').
     /// KITTI uint16 PNG (metres = value / 256), float EXR (metres) or .safetensors (tensor
@@ -345,7 +347,7 @@ pub fn main(args: CompleteArgs) -> Result<()> {
             .ok_or_else(|| Error::input("--input", format!("'{spec}' is not NAME=DIR")))?;
         companions.push((name.to_string(), PathBuf::from(dir)));
     }
-    let ctx = Context::new()?;
+    let ctx = args.storage.context()?;
     eprintln!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
     if batch::scans::is_range_image_model(&model) {

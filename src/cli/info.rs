@@ -1,8 +1,10 @@
 use super::{human_bytes, parse_size};
-use depthc::{Context, Result, Session};
+use depthc::{Result, Session};
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
+    #[command(flatten)]
+    storage: super::StorageArg,
     /// Model file (.safetensors with a depthc graph) or a built-in model name.
     model: String,
     /// Input size HxW for FLOPs and planned memory.
@@ -15,7 +17,7 @@ pub struct InfoArgs {
 
 pub fn main(args: InfoArgs) -> Result<()> {
     let (h, w) = parse_size(&args.size)?;
-    let ctx = Context::new()?;
+    let ctx = args.storage.context()?;
     let model = depthc::models::resolve(&ctx, &args.model)?;
     println!("model: {}", args.model);
     if let Some(p) = model.provenance().as_object() {
@@ -59,7 +61,8 @@ pub fn main(args: InfoArgs) -> Result<()> {
     );
     let session = Session::new(&model, &shapes)?;
     println!(
-        "planned activation memory: {} peak ({} bytes; {} without reuse), {} dispatches per run",
+        "planned activation memory ({} storage): {} peak ({} bytes; {} without reuse), {} dispatches per run",
+        ctx.storage().name(),
         human_bytes(session.plan.peak_bytes()),
         session.plan.peak_bytes(),
         human_bytes(session.plan.unshared_bytes),

@@ -12,6 +12,27 @@ pub mod synth;
 
 use depthc::{Error, Result};
 
+/// `--storage f32|f16`: how the context stores tensors (`DEPTHC_STORAGE` when absent;
+/// `depthc::device::storage`).
+#[derive(clap::Args)]
+pub struct StorageArg {
+    /// Tensor storage on the device: f32, or f16 (needs shader-f16; kernels compute in f32;
+    /// inputs beyond ±65504 are refused). Default: DEPTHC_STORAGE, else f32.
+    #[arg(long, value_name = "f32|f16")]
+    storage: Option<String>,
+}
+
+impl StorageArg {
+    /// The device context, opened as the environment says, with this storage if given.
+    pub fn context(&self) -> Result<std::sync::Arc<depthc::Context>> {
+        let mut options = depthc::ContextOptions::from_env()?;
+        if let Some(s) = &self.storage {
+            options.storage = depthc::device::Storage::parse(s)?;
+        }
+        depthc::Context::with_options(&options)
+    }
+}
+
 /// Parses `HxW` (e.g. `352x1216`).
 pub fn parse_size(s: &str) -> Result<(usize, usize)> {
     let bad = || Error::input("--size", format!("'{s}' is not HxW (e.g. 352x1216)"));

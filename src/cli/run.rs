@@ -6,12 +6,14 @@ use depthc::inputs;
 use depthc::io::crop::{crop_top_left, Crop};
 use depthc::io::resize::resize_bilinear_align_corners;
 use depthc::io::tensors;
-use depthc::{Context, Error, Result, Session, Tensor};
+use depthc::{Error, Result, Session, Tensor};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct RunArgs {
+    #[command(flatten)]
+    storage: super::StorageArg,
     /// Model file (.safetensors with a depthc graph) or a built-in model name.
     model: String,
     /// NAME=FILE, once per model input. sparse_depth: KITTI uint16 depth PNG (metres =
@@ -35,7 +37,7 @@ pub struct RunArgs {
 
 pub fn main(args: RunArgs) -> Result<()> {
     let crop = Crop::parse(args.crop.as_deref())?;
-    let ctx = Context::new()?;
+    let ctx = args.storage.context()?;
     eprintln!("device: {}", ctx.describe());
     let model = depthc::models::resolve(&ctx, &args.model)?;
     inputs::bind(model.inputs())?;

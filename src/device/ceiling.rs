@@ -171,7 +171,8 @@ fn kernel(
 ) -> Result<Arc<Kernel>> {
     let mut all = constants.to_vec();
     all.push((WG_SIZE, def.workgroup_size as f64));
-    ctx.pipelines.get(ctx, def, &all)
+    ctx.pipelines
+        .get_with_storage(ctx, def, &all, super::Storage::F32)
 }
 
 fn storage(ctx: &Context, label: &str, bytes: u64) -> Result<wgpu::Buffer> {

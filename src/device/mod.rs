@@ -16,9 +16,11 @@
 
 pub mod ceiling;
 mod pipelines;
+pub mod storage;
 pub mod tune;
 
 pub use pipelines::{Kernel, PipelineCache};
+pub use storage::Storage;
 pub use tune::{TuneMode, TuneOptions, Tuner};
 
 use crate::error::{Error, Result};
@@ -62,11 +64,14 @@ pub struct ContextOptions {
     /// How kernel variants are chosen ([`tune`]: `DEPTHC_TUNE`, `DEPTHC_TUNE_CACHE`,
     /// `DEPTHC_TUNE_VARIANT`).
     pub tune: TuneOptions,
+    /// How tensors are stored ([`storage`]; `DEPTHC_STORAGE=f32|f16`): f16 needs the adapter's
+    /// `shader-f16` and is refused without it.
+    pub storage: Storage,
 }
 
 impl ContextOptions {
-    /// `DEPTHC_ADAPTER`, `DEPTHC_MAX_BINDING_BYTES` (a byte count) and the tuner's variables
-    /// ([`TuneOptions::from_env`]) from the environment.
+    /// `DEPTHC_ADAPTER`, `DEPTHC_MAX_BINDING_BYTES` (a byte count), `DEPTHC_STORAGE` (`f32` or
+    /// `f16`) and the tuner's variables ([`TuneOptions::from_env`]) from the environment.
     pub fn from_env() -> Result<ContextOptions> {
         let adapter = std::env::var("DEPTHC_ADAPTER").ok();
         let max_binding_bytes = match std::env::var(MAX_BINDING_BYTES_VAR) {
@@ -81,6 +86,11 @@ impl ContextOptions {
             adapter,
             max_binding_bytes,
             tune: TuneOptions::from_env()?,
+            storage: match std::env::var(storage::STORAGE_VAR) {
+                Ok(v) => Storage::parse(&v)
+                    .map_err(|e| Error::Gpu(format!("{}={v}: {e}", storage::STORAGE_VAR)))?,
+                Err(_) => Storage::F32,
+            },
             ..ContextOptions::default()
         })
     }
@@ -137,6 +147,8 @@ pub struct Context {
     /// Whether the device was opened with timestamp queries between passes
     /// (`TIMESTAMP_QUERY` + `TIMESTAMP_QUERY_INSIDE_ENCODERS`).
     timestamps: bool,
+    /// How every tensor of this context is stored ([`storage`]).
+    storage: Storage,
 }
 
 /// The value of a future that is ready when first polled (wgpu's error-scope pops on native),
@@ -300,13 +312,23 @@ impl Context {
         let timestamp_features =
             wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let timestamps = !options.no_timestamps && adapter.features().contains(timestamp_features);
+        let mut required_features = wgpu::Features::empty();
+        if timestamps {
+            required_features |= timestamp_features;
+        }
+        if options.storage == Storage::F16 {
+            if !adapter.features().contains(wgpu::Features::SHADER_F16) {
+                return Err(Error::Gpu(format!(
+                    "f16 storage ({}=f16) needs the adapter's shader-f16 feature, which '{}' lacks; use f32",
+                    storage::STORAGE_VAR,
+                    adapter_info.name
+                )));
+            }
+            required_features |= wgpu::Features::SHADER_F16;
+        }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("depthc"),
-            required_features: if timestamps {
-                timestamp_features
-            } else {
-                wgpu::Features::empty()
-            },
+            required_features,
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::default(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -348,13 +370,19 @@ impl Context {
             map_failure: Arc::new(Mutex::new(None)),
             timeout: options.timeout.unwrap_or(DEFAULT_TIMEOUT),
             timestamps,
-            tuner: Tuner::for_adapter(&options.tune, &adapter_info),
+            storage: options.storage,
+            tuner: Tuner::for_adapter(&options.tune, &adapter_info, options.storage),
         }))
     }
 
     /// The kernel-variant tuner ([`tune`]).
     pub fn tuner(&self) -> &Tuner {
         &self.tuner
+    }
+
+    /// How tensors are stored on this context's device ([`storage`]).
+    pub fn storage(&self) -> Storage {
+        self.storage
     }
 
     /// Whether GPU timestamps can be written between passes (then [`crate::Session::profile`]

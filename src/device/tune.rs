@@ -161,7 +161,11 @@ pub struct Tuner {
 
 impl Tuner {
     /// The tuner of the device `info` describes.
-    pub(crate) fn for_adapter(options: &TuneOptions, info: &wgpu::AdapterInfo) -> Tuner {
+    pub(crate) fn for_adapter(
+        options: &TuneOptions,
+        info: &wgpu::AdapterInfo,
+        storage: super::Storage,
+    ) -> Tuner {
         let mut key = format!(
             "{} | {} | {} | {:?}",
             info.name, info.driver, info.driver_info, info.backend
@@ -170,6 +174,10 @@ impl Tuner {
         // allowed to use, which its name does not say.
         if info.device_type == wgpu::DeviceType::Cpu {
             key.push_str(&format!(" | cpu {}", host_cpu()));
+        }
+        // f16 storage changes every kernel's memory traffic; f32 keeps its old key.
+        if storage != super::Storage::F32 {
+            key.push_str(&format!(" | storage {}", storage.name()));
         }
         Tuner::new(options, key)
     }

@@ -377,15 +377,17 @@ impl Model {
     }
 
     /// Bytes each node must move at least, for the shapes `all`: its input and output tensors
-    /// read or written once (f32; parameters not counted) — the GB/s of `depthc bench --per-op`.
+    /// read or written once (in the context's storage, 4 or 2 bytes a value; parameters not
+    /// counted) — the GB/s of `depthc bench --per-op`.
     pub fn node_bytes(&self, all: &[Shape]) -> Vec<u64> {
+        let bytes = self.ctx.storage().bytes();
         self.nodes
             .iter()
             .map(|n| {
                 n.inputs
                     .iter()
                     .chain(&n.outputs)
-                    .map(|t| 4 * all[t.0].iter().product::<usize>() as u64)
+                    .map(|t| bytes * all[t.0].iter().product::<usize>() as u64)
                     .sum()
             })
             .collect()

@@ -1,5 +1,6 @@
 use super::tune;
 use super::{MemoryPlan, Model};
+use crate::device::storage::{self, Storage, F16_MAX};
 use crate::device::Kernel;
 use crate::error::{Error, Result, TooLarge};
 use crate::inputs::{InputKind, Intrinsics, SPARSE_DEPTH};
@@ -267,6 +268,31 @@ fn check_values(p: &PlannedTensor, input: &Input) -> Result<()> {
     }
 }
 
+/// With f16 storage: refuses an f32 input with a value beyond ±[`F16_MAX`] (it would be
+/// stored as infinity), naming the input, the count, the first such value and the limit. u16
+/// depth (at most 65535 / 256 or / 1000 metres) and intrinsics rows are not checked: they fit.
+fn check_f16_input(p: &PlannedTensor, input: &Input) -> Result<()> {
+    let Input::F32(v) = *input else {
+        return Ok(());
+    };
+    // NaN fails the comparison: it passes as NaN, as in f32 storage.
+    if v.iter().fold(true, |ok, &x| ok & !(x.abs() > F16_MAX)) {
+        return Ok(());
+    }
+    let over = v.iter().filter(|x| x.abs() > F16_MAX).count();
+    let first = v.iter().position(|x| x.abs() > F16_MAX).unwrap_or(0);
+    Err(Error::input(
+        &p.name,
+        format!(
+            "{over} of {} values are beyond the f16 range ±{F16_MAX} (first at index {first} {:?} of shape {:?}: {}); f16 storage cannot hold them: use f32 storage",
+            v.len(),
+            unravel(first, &p.shape),
+            p.shape,
+            v[first]
+        ),
+    ))
+}
+
 /// The position of flat index `i` in `shape`, outermost first.
 fn unravel(mut i: usize, shape: &[usize]) -> Vec<usize> {
     let mut at = vec![0; shape.len()];
@@ -438,6 +464,10 @@ pub struct Session {
     u16_pending: Vec<Option<U16Scale>>,
     /// The run [`Session::start`] submitted, until [`Session::finish_into`] waits for it.
     in_flight: Option<crate::device::Submitted>,
+    /// How tensors are stored (the context's [`Storage`]).
+    storage: Storage,
+    /// With f16 storage: f16 bits of the input being uploaded (reused, so runs do not allocate).
+    f16_scratch: Vec<u16>,
 }
 
 fn in_flight_error() -> Error {
@@ -478,6 +508,10 @@ pub(super) fn record_steps(
     let ctx = &model.ctx;
     let device = &ctx.device;
     let align = ctx.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+    let encoded = match ctx.storage() {
+        Storage::F32 => encoded,
+        Storage::F16 => f16_copies(model, encoded)?,
+    };
     for (node, step) in &encoded {
         if let Step::Dispatch {
             kernel,
@@ -552,6 +586,20 @@ pub(super) fn record_steps(
                     });
                 }
                 for (k, b) in binds.iter().enumerate() {
+                    let tensor = matches!(b, Bind::Input(_) | Bind::Output(_));
+                    let binding = k as u32 + 1;
+                    if tensor
+                        && (kernel.storage != ctx.storage()
+                            || kernel.word_bindings.contains(&binding))
+                    {
+                        return Err(Error::Gpu(format!(
+                            "node '{name}' ({}): kernel {} reads binding {binding} as 32-bit words (or in {} storage), so it cannot take {} tensors; use f32 storage",
+                            model.nodes[node].op_name,
+                            kernel.label,
+                            kernel.storage.name(),
+                            ctx.storage().name()
+                        )));
+                    }
                     let buffer: &wgpu::Buffer = match b {
                         Bind::Param(p) => p,
                         other => match buf_index(node, other) {
@@ -616,6 +664,56 @@ pub(super) fn record_steps(
         node_ranges,
         uniforms,
     })
+}
+
+/// `encoded` for f16 storage: every tensor copy's byte offsets and size (which ops give for f32)
+/// halved, or, where that puts one off the 4-byte grid buffer copies need, a value-copy
+/// dispatch ([`convert::copy_values_step`]) instead.
+fn f16_copies(model: &Model, encoded: Vec<(usize, Step)>) -> Result<Vec<(usize, Step)>> {
+    encoded
+        .into_iter()
+        .map(|(node, step)| {
+            let Step::Copy {
+                src,
+                src_offset,
+                dst,
+                dst_offset,
+                size,
+            } = step
+            else {
+                return Ok((node, step));
+            };
+            if (src_offset | dst_offset | size) % 4 != 0 {
+                return Err(Error::Gpu(format!(
+                    "node '{}': a copy of {size} bytes at offsets {src_offset}, {dst_offset} is not in whole f32 values",
+                    model.nodes[node].name
+                )));
+            }
+            let (so, d, n) = (src_offset / 2, dst_offset / 2, size / 2);
+            if (so | d | n) % 4 == 0 {
+                return Ok((
+                    node,
+                    Step::Copy {
+                        src,
+                        src_offset: so,
+                        dst,
+                        dst_offset: d,
+                        size: n,
+                    },
+                ));
+            }
+            let value = |b: u64| (b / 4) as usize;
+            let step = convert::copy_values_step(
+                &model.ctx,
+                src,
+                value(src_offset),
+                dst,
+                value(dst_offset),
+                value(size),
+            )?;
+            Ok((node, step))
+        })
+        .collect()
 }
 
 /// Records `steps[range]` into `encoder`, consecutive dispatches in one compute pass.
@@ -692,9 +790,10 @@ impl Session {
     ) -> Result<Session> {
         let ctx = model.ctx.clone();
         let shapes = model.infer_shapes(input_shapes)?;
+        let storage = ctx.storage();
         let tensor_bytes: Vec<u64> = shapes
             .iter()
-            .map(|s| (numel(s).max(1) * 4) as u64)
+            .map(|s| storage.buffer_bytes(numel(s)))
             .collect();
         let limit = ctx.binding_limit();
         if let Some(refusal) = too_large(model, input_shapes, &shapes, limit) {
@@ -795,6 +894,8 @@ impl Session {
             u16_uploads: (0..n_inputs).map(|_| None).collect(),
             u16_pending: vec![None; n_inputs],
             in_flight: None,
+            storage,
+            f16_scratch: Vec::new(),
         })
     }
 
@@ -934,9 +1035,18 @@ impl Session {
                 ));
             }
             check_values(planned, &input)?;
+            if self.storage == Storage::F16 {
+                check_f16_input(planned, &input)?;
+            }
             let id = m.input_ids[k];
             let buffer = &self.buffers[self.plan.buffer_of[id.0]];
             match input {
+                Input::F32(v) if self.storage == Storage::F16 => {
+                    storage::f16_bytes_into(v, &mut self.f16_scratch);
+                    m.ctx
+                        .queue
+                        .write_buffer(buffer, 0, bytemuck::cast_slice(&self.f16_scratch));
+                }
                 Input::F32(v) => m.ctx.queue.write_buffer(buffer, 0, bytemuck::cast_slice(v)),
                 Input::Intrinsics(ks) => {
                     if !matches!(planned.shape.as_slice(), [n, 4] if *n == ks.len()) {
@@ -951,9 +1061,20 @@ impl Session {
                     }
                     for (i, k) in ks.iter().enumerate() {
                         let row = [k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32];
-                        m.ctx
-                            .queue
-                            .write_buffer(buffer, i as u64 * 16, bytemuck::cast_slice(&row));
+                        if self.storage == Storage::F16 {
+                            storage::f16_bytes_into(&row, &mut self.f16_scratch);
+                            m.ctx.queue.write_buffer(
+                                buffer,
+                                i as u64 * 8,
+                                bytemuck::cast_slice(&self.f16_scratch),
+                            );
+                        } else {
+                            m.ctx.queue.write_buffer(
+                                buffer,
+                                i as u64 * 16,
+                                bytemuck::cast_slice(&row),
+                            );
+                        }
                     }
                 }
                 Input::KittiDepth(v) | Input::Millimetres(v) => {
@@ -1048,6 +1169,10 @@ impl Session {
                 continue;
             };
             match self.staging[k].get_mapped_range(..) {
+                Ok(view) if self.storage == Storage::F16 => {
+                    let bits: &[u16] = bytemuck::cast_slice(&view[..dst.len() * 2]);
+                    storage::f16_to_f32(bits, dst);
+                }
                 Ok(view) => {
                     dst.copy_from_slice(bytemuck::cast_slice(&view[..dst.len() * 4]));
                 }

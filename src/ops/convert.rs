@@ -4,10 +4,11 @@
 //! records it before the model's first node when an input is given as u16
 //! ([`Input::KittiDepth`](crate::exec::Input::KittiDepth),
 //! [`Input::Millimetres`](crate::exec::Input::Millimetres)), so the caller's pixels are uploaded
-//! as they are, two per u32 word, with no host-side f32 copy.
+//! as they are, two per u32 word, with no host-side f32 copy. Also the value copy a session
+//! records for a tensor copy that f16 storage puts off the 4-byte grid ([`copy_values_step`]).
 
 use super::kernel::uniform_struct;
-use super::{KernelDef, UniformDecl};
+use super::{Bind, KernelDef, Step, Uniform, UniformDecl};
 use crate::device::{Context, Kernel};
 use crate::error::Result;
 use std::sync::Arc;
@@ -35,7 +36,56 @@ static DEPTH_U16: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&DEPTH_U16];
+uniform_struct! {
+    struct CopyValuesParams {
+        n: u32,
+        src_offset: u32,
+        dst_offset: u32,
+        _p0: u32,
+    }
+}
+
+static COPY_VALUES: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "copy_values",
+    uniform: UniformDecl::of::<CopyValuesParams>(),
+    bindings: 3,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&DEPTH_U16, &COPY_VALUES];
+
+/// A dispatch copying `n` values from `src` at element `src_offset` to `dst` at `dst_offset`
+/// (a session's stand-in for a buffer copy that f16 storage puts off the 4-byte grid).
+pub(crate) fn copy_values_step(
+    ctx: &Context,
+    src: Bind,
+    src_offset: usize,
+    dst: Bind,
+    dst_offset: usize,
+    n: usize,
+) -> Result<Step> {
+    let kernel = ctx
+        .pipelines
+        .get(ctx, &COPY_VALUES, &[(super::WG_SIZE, WG as f64)])?;
+    let word = |v: usize, what: &str| {
+        u32::try_from(v).map_err(|_| {
+            crate::error::Error::Gpu(format!("copy of values: {what} {v} is over the u32 range"))
+        })
+    };
+    Ok(Step::Dispatch {
+        kernel,
+        uniform: Uniform::of(&CopyValuesParams {
+            n: word(n, "length")?,
+            src_offset: word(src_offset, "source offset")?,
+            dst_offset: word(dst_offset, "destination offset")?,
+            _p0: 0,
+        }),
+        binds: vec![src, dst],
+        workgroups: super::grid_1d(n, WG),
+    })
+}
 
 /// The u16 → f32 depth kernel on `ctx` (compiled once per context by its pipeline cache).
 pub(crate) fn depth_u16_kernel(ctx: &Context) -> Result<Arc<Kernel>> {

@@ -34,7 +34,7 @@ pub mod winograd;
 pub use attrs::Attrs;
 pub use kernel::{KernelDef, Uniform, UniformDecl, UniformStruct, WG_SIZE};
 
-use crate::device::{Context, Kernel};
+use crate::device::{Context, Kernel, Storage};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, NodeSpec, ParamTensor};
 use std::sync::Arc;
@@ -204,9 +204,15 @@ impl<'a> BuildCtx<'a> {
         Ok(Some(p))
     }
 
-    /// Uploads f32 data as a read-only storage buffer labelled `<node>/<what>`.
+    /// Uploads f32 data as a read-only storage buffer labelled `<node>/<what>`, in the
+    /// context's storage (f16 refused, naming it, for values that do not fit: [`upload_f32`]).
     pub fn upload(&self, what: &str, data: &[f32]) -> Result<Arc<wgpu::Buffer>> {
         upload_f32(self.gpu, &format!("{}/{}", self.node.name, what), data)
+    }
+
+    /// Uploads 32-bit words (integer tables) labelled `<node>/<what>`, unchanged by storage.
+    pub fn upload_words(&self, what: &str, data: &[u32]) -> Result<Arc<wgpu::Buffer>> {
+        upload_words(self.gpu, &format!("{}/{}", self.node.name, what), data)
     }
 
     /// The kernel `def` with these `override` constants, plus its `WG_SIZE`.
@@ -243,17 +249,45 @@ pub(crate) fn compile(
     gpu.pipelines.get(gpu, def, &all)
 }
 
+/// Uploads parameter values as a read-only storage buffer in the context's storage
+/// ([`crate::device::storage`]): f32 as given, or f16 after checking that they fit (a value over
+/// 65504, or non-zero values that would all flush to 0, is an error naming `label`).
 pub(crate) fn upload_f32(gpu: &Context, label: &str, data: &[f32]) -> Result<Arc<wgpu::Buffer>> {
-    let bytes = (data.len().max(1) * 4) as u64;
+    match gpu.storage() {
+        Storage::F32 => upload_bytes(gpu, label, bytemuck::cast_slice(data)),
+        Storage::F16 => {
+            crate::device::storage::check_f16_range(data).map_err(|m| {
+                let (node, role) = label.rsplit_once('/').unwrap_or(("", label));
+                Error::graph_tensor(
+                    (!node.is_empty()).then_some(node),
+                    role,
+                    format!("parameter does not fit f16 storage: {m}; use f32 storage"),
+                )
+            })?;
+            let mut bits = Vec::new();
+            crate::device::storage::f16_bytes_into(data, &mut bits);
+            upload_bytes(gpu, label, bytemuck::cast_slice(&bits))
+        }
+    }
+}
+
+/// Uploads 32-bit words (`u32` / `i32` tables a shader reads as words, not floats) as a
+/// read-only storage buffer: the same in every storage mode.
+pub(crate) fn upload_words(gpu: &Context, label: &str, data: &[u32]) -> Result<Arc<wgpu::Buffer>> {
+    upload_bytes(gpu, label, bytemuck::cast_slice(data))
+}
+
+fn upload_bytes(gpu: &Context, label: &str, bytes: &[u8]) -> Result<Arc<wgpu::Buffer>> {
+    let size = (bytes.len().max(4) as u64).div_ceil(4) * 4;
     // `create_buffer` refuses a storage buffer over the binding limit, naming it.
     let buf = gpu.create_buffer(
         label,
-        bytes,
+        size,
         // COPY_SRC: `constant` copies its parameter into a tensor.
         wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
     )?;
-    if !data.is_empty() {
-        gpu.queue.write_buffer(&buf, 0, bytemuck::cast_slice(data));
+    if !bytes.is_empty() {
+        gpu.queue.write_buffer(&buf, 0, bytes);
     }
     Ok(Arc::new(buf))
 }

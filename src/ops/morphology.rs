@@ -376,13 +376,13 @@ pub fn build_morphology(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         }
     } else {
         let offs = fp.offsets();
-        let flat: Vec<f32> = offs
+        let flat: Vec<u32> = offs
             .iter()
-            .flat_map(|&(dy, dx)| [f32::from_bits(dy as u32), f32::from_bits(dx as u32)])
+            .flat_map(|&(dy, dx)| [dy as u32, dx as u32])
             .collect();
         Plan::Direct {
             kernel: ctx.kernel(&MORPH_DIRECT, &consts)?,
-            offsets: ctx.upload("offsets", &flat)?,
+            offsets: ctx.upload_words("offsets", &flat)?,
             count: offs.len(),
             rh: fp.kh / 2,
             rw: fp.kw / 2,
