@@ -5,7 +5,7 @@
 
 mod common;
 
-use depthc::device::storage::{f16_storage_wgsl, Storage};
+use depthc::device::storage::{f16_storage_wgsl, Storage, F16_MAX};
 use depthc::device::{ContextOptions, TuneMode, TuneOptions};
 use depthc::testing::{rel_l2, with_timeout};
 use depthc::{Context, Error, Model, Session, Tensor};
@@ -37,26 +37,23 @@ fn f16_tolerance(reduction: f64) -> f64 {
     (3.0 + reduction.max(1.0).sqrt()) / 2048.0
 }
 
-/// Fixtures whose output is not a smooth function of f16-rounded inputs, with the reason: a
-/// rounded value crosses a threshold or changes a discrete choice, so a few outputs move by a
-/// whole step. Each is compared with a looser bound, stated here.
-const F16_LOOSE: &[(&str, f64, &str)] = &[];
-
+/// The source each kernel family is compiled from (`KernelDef::wgsl`: some have the shared
+/// activation functions in front), once per family: the f16 variant of each validates.
 #[test]
 fn every_shader_has_a_valid_f16_storage_variant() {
-    let dir = common::repo().join("shaders");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "wgsl"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 20, "found {} shaders", files.len());
+    let mut families: Vec<(&str, &str)> = Vec::new();
+    for def in depthc::ops::kernels() {
+        if !families.iter().any(|(f, _)| *f == def.family) {
+            families.push((def.family, def.wgsl));
+        }
+    }
+    // every shader file but the activation prelude is a family
+    let files = std::fs::read_dir(common::repo().join("shaders")).unwrap().count();
+    assert_eq!(families.len(), files - 1, "families {families:?}");
     let mut failures = Vec::new();
     let mut converted = 0;
-    for path in &files {
-        let src = std::fs::read_to_string(path).unwrap();
-        let name = path.file_name().unwrap().to_string_lossy().to_string();
+    for (family, src) in families {
+        let name = format!("{family}.wgsl");
         let shader = match f16_storage_wgsl(&src) {
             Ok(s) => s,
             Err(e) => {
@@ -116,8 +113,20 @@ fn check_fixture_f16(ctx: &Arc<Context>, path: &std::path::Path) -> (Vec<String>
         Ok(r) => r,
         Err(e) => return (vec![format!("{name}: {e}")], vec![]),
     };
-    let loose = F16_LOOSE.iter().find(|(n, ..)| *n == name).map(|(_, t, _)| *t);
-    let tol = loose.unwrap_or_else(|| f16_tolerance(reduction));
+    // An expected output beyond the f16 range cannot be stored: activations are not checked
+    // (storage module doc), so it must come out as infinity (or NaN from it), never as a wrong
+    // finite value.
+    let beyond = |t: &Tensor| t.data.iter().any(|v| v.abs() > F16_MAX);
+    if expected.iter().any(|(_, t)| beyond(t)) {
+        let overflowed = outputs
+            .iter()
+            .any(|(_, t)| t.data.iter().any(|v| !v.is_finite()));
+        return match overflowed {
+            true => (vec![], vec![format!("{name}: expected output beyond ±{F16_MAX}: overflowed, as documented")]),
+            false => (vec![format!("{name}: expected output beyond ±{F16_MAX} but the f16 output is all finite")], vec![]),
+        };
+    }
+    let tol = f16_tolerance(reduction);
     let (mut failures, mut report) = (Vec::new(), Vec::new());
     for (out_name, want) in &expected {
         let Some((_, got)) = outputs.iter().find(|(n, _)| n == out_name) else {
@@ -125,7 +134,10 @@ fn check_fixture_f16(ctx: &Arc<Context>, path: &std::path::Path) -> (Vec<String>
             continue;
         };
         let e = rel_l2(&got.data, &want.data);
-        report.push(format!("{name}/{out_name}: rel L2 {e:.2e} (K {reduction:.0}, tol {tol:.2e})"));
+        report.push(format!(
+            "{name}/{out_name}: rel L2 {e:.2e} (K {reduction:.0}, tol {tol:.2e}, {:.0}% of it)",
+            100.0 * e / tol
+        ));
         if e.is_nan() || e > tol || got.shape != want.shape {
             failures.push(format!("{name}/{out_name}: rel L2 {e:.3e} > {tol:.2e} (K {reduction:.0})"));
         }
@@ -155,9 +167,6 @@ fn every_fixture_matches_pytorch_reference_in_f16_storage() {
                 eprintln!("{line}");
             }
             failures.extend(f);
-        }
-        for (name, tol, why) in F16_LOOSE {
-            assert!(*tol > 0.0 && !why.is_empty(), "F16_LOOSE {name}: a bound and a reason");
         }
         assert!(
             failures.is_empty(),
