@@ -232,12 +232,17 @@ fn values_beyond_f16_range_are_refused() {
 }
 
 /// NCNN-conf KITTI L1 in f16 storage against its golden (the original PyTorch model on KITTI
-/// frame K1): depth within `F16_PRED_MAX_M` max and `F16_PRED_MEAN_M` mean, the output
-/// confidence within `F16_CONF_MAX` (f32 storage is held to 2 mm / 2e-5 m / 1e-4 in
-/// tests/golden.rs). Measured: see BENCHMARKS.md, "f16 storage".
-const F16_PRED_MAX_M: f64 = 0.5;
-const F16_PRED_MEAN_M: f64 = 0.02;
-const F16_CONF_MAX: f64 = 0.05;
+/// frame K1). Normalised convolution divides two convolutions of the propagated confidence,
+/// which falls below the smallest f16 value (2^-24) far from the LiDAR points: there f16 stores
+/// 0 and the depth falls to the layer's bias, metres off. So the bound is stated where the
+/// golden's output confidence is at least `F16_CONF_FLOOR`: depth within `F16_PRED_MAX_M` max
+/// and `F16_PRED_MEAN_M` mean; the confidence within `F16_CONF_MAX` everywhere; and the share
+/// of pixels below the floor is printed (f32 storage is held to 2 mm / 2e-5 m / 1e-4 everywhere
+/// in tests/golden.rs). Measured figures: BENCHMARKS.md, "f16 storage".
+const F16_CONF_FLOOR: f32 = 1e-4;
+const F16_PRED_MAX_M: f64 = 0.25;
+const F16_PRED_MEAN_M: f64 = 0.01;
+const F16_CONF_MAX: f64 = 0.02;
 
 #[test]
 fn ncnn_conf_l1_kitti_in_f16_storage_is_within_its_bound() {
@@ -255,21 +260,33 @@ fn ncnn_conf_l1_kitti_in_f16_storage_is_within_its_bound() {
         let mut session = Session::for_inputs(&model, &[("sparse_depth", &x)]).unwrap();
         let out = session.run(&[("sparse_depth", &x)]).unwrap();
         let out_of = |n: &str| out.iter().find(|(k, _)| k == n).unwrap().1.clone();
-        let mut failures = Vec::new();
-        for (ours, theirs, max_tol, mean_tol) in [
-            ("depth", "pred", F16_PRED_MAX_M, F16_PRED_MEAN_M),
-            ("confidence", "pred_conf", F16_CONF_MAX, F16_CONF_MAX),
-        ] {
-            let (got, want) = (out_of(ours), get(theirs));
-            assert!(got.data.iter().all(|v| v.is_finite()), "{ours}: non-finite");
-            let (mean, max) = common::abs_diff(&got.data, &want.data);
-            eprintln!("f16 {ours}: max |diff| {max:.3e}, mean {mean:.3e}");
-            if max > max_tol || mean > mean_tol {
-                failures.push(format!(
-                    "{ours}: max {max:.3e} (bound {max_tol}), mean {mean:.3e} (bound {mean_tol})"
-                ));
+        let (depth, pred, conf) = (out_of("depth"), get("pred"), get("pred_conf"));
+        assert!(depth.data.iter().all(|v| v.is_finite()), "non-finite depth");
+        let (mean_all, max_all) = common::abs_diff(&depth.data, &pred.data);
+        eprintln!("f16 depth, every pixel: max |diff| {max_all:.3e}, mean {mean_all:.3e}");
+        for floor in [1e-6f32, 1e-4, 1e-3, 1e-2] {
+            let (a, b): (Vec<f32>, Vec<f32>) = depth
+                .data
+                .iter()
+                .zip(&pred.data)
+                .zip(&conf.data)
+                .filter(|(_, c)| **c >= floor)
+                .map(|((a, b), _)| (*a, *b))
+                .unzip();
+            let (mean, max) = common::abs_diff(&a, &b);
+            eprintln!(
+                "f16 depth where confidence >= {floor:e} ({:.1}% of pixels): max |diff| {max:.3e}, mean {mean:.3e}",
+                100.0 * a.len() as f64 / conf.data.len() as f64
+            );
+            if floor == F16_CONF_FLOOR {
+                assert!(
+                    max <= F16_PRED_MAX_M && mean <= F16_PRED_MEAN_M,
+                    "depth where confidence >= {floor}: max {max:.3e} (bound {F16_PRED_MAX_M}), mean {mean:.3e} (bound {F16_PRED_MEAN_M})"
+                );
             }
         }
-        assert!(failures.is_empty(), "{}", failures.join("\n"));
+        let (mean, max) = common::abs_diff(&out_of("confidence").data, &conf.data);
+        eprintln!("f16 confidence: max |diff| {max:.3e}, mean {mean:.3e}");
+        assert!(max <= F16_CONF_MAX, "confidence: max {max:.3e} (bound {F16_CONF_MAX})");
     });
 }
