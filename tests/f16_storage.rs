@@ -290,3 +290,30 @@ fn ncnn_conf_l1_kitti_in_f16_storage_is_within_its_bound() {
         assert!(max <= F16_CONF_MAX, "confidence: max {max:.3e} (bound {F16_CONF_MAX})");
     });
 }
+
+/// `depthc info --storage f16` plans half the activation memory of f32 (every tensor's buffer
+/// holds 2-byte values, rounded up to 4 bytes), and says which storage it planned for.
+#[test]
+fn info_storage_flag_halves_planned_memory() {
+    with_timeout(300, || {
+        let peak = |storage: &str| -> u64 {
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_depthc"))
+                .args(["info", "ipbasic-multiscale", "--size", "64x96", "--storage", storage])
+                .output()
+                .expect("run depthc info");
+            let text = String::from_utf8_lossy(&out.stdout).to_string();
+            assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(&format!("planned activation memory ({storage} storage)")))
+                .unwrap_or_else(|| panic!("no planned memory line for {storage} in:\n{text}"));
+            line.split(" peak (")
+                .nth(1)
+                .and_then(|r| r.split(" bytes").next())
+                .and_then(|b| b.parse().ok())
+                .unwrap_or_else(|| panic!("no byte count in {line:?}"))
+        };
+        let (p32, p16) = (peak("f32"), peak("f16"));
+        assert_eq!(p16 * 2, p32, "f32 {p32} bytes, f16 {p16} bytes");
+    });
+}
