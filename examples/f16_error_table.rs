@@ -50,7 +50,9 @@ fn main() -> depthc::Result<()> {
     }
     let (c32, c16) = (context(Storage::F32)?, context(Storage::F16)?);
     println!("device: {}", c32.describe());
-    println!("| model | input | output | max abs err | mean abs err | f32 ms | f16 ms | f16 / f32 |");
+    println!(
+        "| model | input | output | max abs err | mean abs err | f32 ms | f16 ms | f16 / f32 |"
+    );
     println!("|---|---|---|---:|---:|---:|---:|---:|");
     for spec in &args {
         let (name, at) = spec.split_once('@').unwrap_or((spec, ""));

@@ -48,7 +48,9 @@ fn every_shader_has_a_valid_f16_storage_variant() {
         }
     }
     // every shader file but the activation prelude is a family
-    let files = std::fs::read_dir(common::repo().join("shaders")).unwrap().count();
+    let files = std::fs::read_dir(common::repo().join("shaders"))
+        .unwrap()
+        .count();
     assert_eq!(families.len(), files - 1, "families {families:?}");
     let mut failures = Vec::new();
     let mut converted = 0;
@@ -68,9 +70,15 @@ fn every_shader_has_a_valid_f16_storage_variant() {
             let f16_vec = format!("{}: array<vec", b.name);
             let is_f16 = shader.wgsl.contains(&f16_decl)
                 || (shader.wgsl.contains(&f16_vec)
-                    && shader.wgsl.lines().any(|l| l.contains(&f16_vec) && l.contains("f16>>")));
+                    && shader
+                        .wgsl
+                        .lines()
+                        .any(|l| l.contains(&f16_vec) && l.contains("f16>>")));
             if is_f16 != b.f16 {
-                failures.push(format!("{name}: binding {} '{}' f16 = {is_f16}, expected {}", b.binding, b.name, b.f16));
+                failures.push(format!(
+                    "{name}: binding {} '{}' f16 = {is_f16}, expected {}",
+                    b.binding, b.name, b.f16
+                ));
             }
         }
         let module = match naga::front::wgsl::parse_str(&shader.wgsl) {
@@ -102,8 +110,10 @@ fn check_fixture_f16(ctx: &Arc<Context>, path: &std::path::Path) -> (Vec<String>
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let result = (|| -> depthc::Result<(Vec<(String, Tensor)>, f64)> {
         let model = Model::load(ctx, path)?;
-        let shapes: Vec<(String, Vec<usize>)> =
-            inputs.iter().map(|(n, t)| (n.clone(), t.shape.clone())).collect();
+        let shapes: Vec<(String, Vec<usize>)> = inputs
+            .iter()
+            .map(|(n, t)| (n.clone(), t.shape.clone()))
+            .collect();
         let flops = model.flops(&shapes)? as f64;
         let out_values: usize = expected.iter().map(|(_, t)| t.data.len()).sum();
         let mut session = Session::for_inputs(&model, &named)?;
@@ -122,8 +132,18 @@ fn check_fixture_f16(ctx: &Arc<Context>, path: &std::path::Path) -> (Vec<String>
             .iter()
             .any(|(_, t)| t.data.iter().any(|v| !v.is_finite()));
         return match overflowed {
-            true => (vec![], vec![format!("{name}: expected output beyond ±{F16_MAX}: overflowed, as documented")]),
-            false => (vec![format!("{name}: expected output beyond ±{F16_MAX} but the f16 output is all finite")], vec![]),
+            true => (
+                vec![],
+                vec![format!(
+                    "{name}: expected output beyond ±{F16_MAX}: overflowed, as documented"
+                )],
+            ),
+            false => (
+                vec![format!(
+                    "{name}: expected output beyond ±{F16_MAX} but the f16 output is all finite"
+                )],
+                vec![],
+            ),
         };
     }
     let tol = f16_tolerance(reduction);
@@ -139,7 +159,9 @@ fn check_fixture_f16(ctx: &Arc<Context>, path: &std::path::Path) -> (Vec<String>
             100.0 * e / tol
         ));
         if e.is_nan() || e > tol || got.shape != want.shape {
-            failures.push(format!("{name}/{out_name}: rel L2 {e:.3e} > {tol:.2e} (K {reduction:.0})"));
+            failures.push(format!(
+                "{name}/{out_name}: rel L2 {e:.3e} > {tol:.2e} (K {reduction:.0})"
+            ));
         }
     }
     if expected.is_empty() {
@@ -214,7 +236,12 @@ fn values_beyond_f16_range_are_refused() {
         // at load.
         let bn = common::repo().join("tests/fixtures/batch_norm__alone.safetensors");
         let mut graph = depthc::io::model::read_graph(&bn).unwrap();
-        let node = graph.nodes.iter().find(|n| n.op == "batch_norm").unwrap().clone();
+        let node = graph
+            .nodes
+            .iter()
+            .find(|n| n.op == "batch_norm")
+            .unwrap()
+            .clone();
         let bias = node.params["bias"].clone();
         graph.params.get_mut(&bias).unwrap().data[0] = 1e6;
         let e = match Model::from_graph(&ctx, graph.clone(), "f16 test") {
@@ -255,7 +282,12 @@ fn ncnn_conf_l1_kitti_in_f16_storage_is_within_its_bound() {
         };
         let model = Model::load(&f16_gpu(), &common::converted_model(&shared, checkpoint)).unwrap();
         let g = common::tensors_with_prefix(&shared.join(golden), "");
-        let get = |n: &str| g.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone()).unwrap();
+        let get = |n: &str| {
+            g.iter()
+                .find(|(k, _)| k == n)
+                .map(|(_, t)| t.clone())
+                .unwrap()
+        };
         let x = get("sparse_depth");
         let mut session = Session::for_inputs(&model, &[("sparse_depth", &x)]).unwrap();
         let out = session.run(&[("sparse_depth", &x)]).unwrap();
@@ -287,7 +319,10 @@ fn ncnn_conf_l1_kitti_in_f16_storage_is_within_its_bound() {
         }
         let (mean, max) = common::abs_diff(&out_of("confidence").data, &conf.data);
         eprintln!("f16 confidence: max |diff| {max:.3e}, mean {mean:.3e}");
-        assert!(max <= F16_CONF_MAX, "confidence: max {max:.3e} (bound {F16_CONF_MAX})");
+        assert!(
+            max <= F16_CONF_MAX,
+            "confidence: max {max:.3e} (bound {F16_CONF_MAX})"
+        );
     });
 }
 
@@ -298,11 +333,22 @@ fn info_storage_flag_halves_planned_memory() {
     with_timeout(300, || {
         let peak = |storage: &str| -> u64 {
             let out = std::process::Command::new(env!("CARGO_BIN_EXE_depthc"))
-                .args(["info", "ipbasic-multiscale", "--size", "64x96", "--storage", storage])
+                .args([
+                    "info",
+                    "ipbasic-multiscale",
+                    "--size",
+                    "64x96",
+                    "--storage",
+                    storage,
+                ])
                 .output()
                 .expect("run depthc info");
             let text = String::from_utf8_lossy(&out.stdout).to_string();
-            assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{text}{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
             let line = text
                 .lines()
                 .find(|l| l.starts_with(&format!("planned activation memory ({storage} storage)")))
@@ -315,5 +361,37 @@ fn info_storage_flag_halves_planned_memory() {
         };
         let (p32, p16) = (peak("f32"), peak("f16"));
         assert_eq!(p16 * 2, p32, "f32 {p32} bytes, f16 {p16} bytes");
+    });
+}
+
+/// u16 depth converted on the GPU into an f16 tensor (the f16 variant of the conversion kernel)
+/// gives the same output as the same depths given as f32 metres and rounded on the host: both
+/// round the same f32 value to f16. Odd W: the last value of the f16 tensor shares a word.
+#[test]
+fn u16_depth_input_matches_f32_input_in_f16_storage() {
+    with_timeout(300, || {
+        let ctx = f16_gpu();
+        let model = depthc::models::resolve(&ctx, depthc::models::DEFAULT_MODEL).unwrap();
+        let (h, w) = (24, 37);
+        let kitti: Vec<u16> = (0..h * w)
+            .map(|i| if i % 7 == 0 { (i * 131 % 20000) as u16 } else { 0 })
+            .collect();
+        let metres: Vec<f32> = kitti.iter().map(|&v| v as f32 / 256.0).collect();
+        let mut session = Session::for_size(&model, 1, h, w).unwrap();
+        let (mut a, mut b) = (vec![0f32; h * w], vec![0f32; h * w]);
+        session
+            .run_into(
+                &[("sparse_depth", depthc::Input::KittiDepth(&kitti))],
+                &mut [("depth", &mut a)],
+            )
+            .unwrap();
+        session
+            .run_into(
+                &[("sparse_depth", depthc::Input::F32(&metres))],
+                &mut [("depth", &mut b)],
+            )
+            .unwrap();
+        assert!(a.iter().any(|v| *v > 1.0), "the model filled nothing");
+        assert_eq!(a, b);
     });
 }

@@ -71,10 +71,11 @@ fn f16_module_source(family: &str, wgsl: &str) -> Result<(String, HashMap<String
             .filter(|(h, g)| {
                 !fi[*h].is_empty()
                     && g.binding.as_ref().is_some_and(|rb| {
-                        shader
-                            .bindings
-                            .iter()
-                            .any(|b| !b.f16 && b.binding == rb.binding && g.name.as_deref() == Some(b.name.as_str()))
+                        shader.bindings.iter().any(|b| {
+                            !b.f16
+                                && b.binding == rb.binding
+                                && g.name.as_deref() == Some(b.name.as_str())
+                        })
                     })
             })
             .filter_map(|(_, g)| g.binding.as_ref().map(|b| b.binding))

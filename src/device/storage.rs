@@ -253,9 +253,9 @@ fn rewrite_accesses(
                 let rhs = rewrite_accesses(src[rhs_start..end].trim(), arrays)?;
                 match op {
                     None => out.push_str(&format!("{access} = {t16}({rhs})")),
-                    Some(op) => out.push_str(&format!(
-                        "{access} = {t16}({t32}({access}) {op} ({rhs}))"
-                    )),
+                    Some(op) => {
+                        out.push_str(&format!("{access} = {t16}({t32}({access}) {op} ({rhs}))"))
+                    }
                 }
                 i = end;
             }
@@ -264,7 +264,9 @@ fn rewrite_accesses(
                     // A component store (`x[i].y = v`) cannot be rewritten as a whole-element
                     // store; find it and refuse rather than miscompile.
                     let mut m = k;
-                    while m < b.len() && (is_ident(b[m]) || b[m] == b'.' || b[m].is_ascii_whitespace()) {
+                    while m < b.len()
+                        && (is_ident(b[m]) || b[m] == b'.' || b[m].is_ascii_whitespace())
+                    {
                         m += 1;
                     }
                     if b.get(m) == Some(&b'=') && b.get(m + 1) != Some(&b'=') {
@@ -371,20 +373,33 @@ fn main(@builtin(global_invocation_id) g: vec3<u32>) {
         assert!(s.wgsl.contains("a_in: array<f16>"), "{}", s.wgsl);
         assert!(s.wgsl.contains("a_in4: array<vec4<f16>>"));
         assert!(s.wgsl.contains("words: array<u32>"));
-        assert!(s.wgsl.contains("let v = vec4<f32>(a_in4[i / 4u]);"), "{}", s.wgsl);
         assert!(
-            s.wgsl.contains("a_out[i] = f16(f32(a_in[i]) * v.x + f32(words[i]));"),
+            s.wgsl.contains("let v = vec4<f32>(a_in4[i / 4u]);"),
             "{}",
             s.wgsl
         );
         assert!(
-            s.wgsl.contains("a_out[i] = f16(f32(a_out[i]) + (f32(a_in[i + 1u])));"),
+            s.wgsl
+                .contains("a_out[i] = f16(f32(a_in[i]) * v.x + f32(words[i]));"),
             "{}",
             s.wgsl
         );
-        assert!(s.wgsl.contains("if (f32(a_in[i]) == 0.0) { a_out[i] = f16(1.0); }"));
+        assert!(
+            s.wgsl
+                .contains("a_out[i] = f16(f32(a_out[i]) + (f32(a_in[i + 1u])));"),
+            "{}",
+            s.wgsl
+        );
+        assert!(s
+            .wgsl
+            .contains("if (f32(a_in[i]) == 0.0) { a_out[i] = f16(1.0); }"));
         assert!(s.wgsl.contains("arrayLength(&a_out)"));
-        let f16: Vec<u32> = s.bindings.iter().filter(|b| b.f16).map(|b| b.binding).collect();
+        let f16: Vec<u32> = s
+            .bindings
+            .iter()
+            .filter(|b| b.f16)
+            .map(|b| b.binding)
+            .collect();
         assert_eq!(f16, [1, 2, 4]);
         assert!(!s.wgsl.contains("// out"), "comments are stripped");
         // and it is WGSL naga accepts
@@ -405,10 +420,15 @@ fn main(@builtin(global_invocation_id) g: vec3<u32>) {
             "@group(0) @binding(2) var<storage, read> a_in4",
             "@group(0) @binding(2) var<storage, read_write> a_in4",
         );
-        let e = f16_storage_wgsl(&src.replace("let v = a_in4[i / 4u];", "a_in4[i].y = 1.0; let v = a_in4[0];"))
-            .unwrap_err();
+        let e = f16_storage_wgsl(&src.replace(
+            "let v = a_in4[i / 4u];",
+            "a_in4[i].y = 1.0; let v = a_in4[0];",
+        ))
+        .unwrap_err();
         assert!(e.contains("component store into 'a_in4'"), "{e}");
-        assert!(f16_storage_wgsl("/* x */").unwrap_err().contains("block comments"));
+        assert!(f16_storage_wgsl("/* x */")
+            .unwrap_err()
+            .contains("block comments"));
     }
 
     #[test]
@@ -430,11 +450,20 @@ fn main(@builtin(global_invocation_id) g: vec3<u32>) {
     fn range_check_names_the_value() {
         assert!(check_f16_range(&[1.0, -65504.0, 0.0]).is_ok());
         let e = check_f16_range(&[1.0, 70000.0]).unwrap_err();
-        assert!(e.contains("70000") && e.contains("index 1") && e.contains("65504"), "{e}");
+        assert!(
+            e.contains("70000") && e.contains("index 1") && e.contains("65504"),
+            "{e}"
+        );
         let e = check_f16_range(&[1e-9, 0.0, -2e-9]).unwrap_err();
         assert!(e.contains("2 non-zero values"), "{e}");
-        assert!(check_f16_range(&[1e-9, 1e-3]).is_ok(), "only wholesale flushes refuse");
+        assert!(
+            check_f16_range(&[1e-9, 1e-3]).is_ok(),
+            "only wholesale flushes refuse"
+        );
         assert_eq!(Storage::parse("F16").unwrap(), Storage::F16);
-        assert!(Storage::parse("bf16").unwrap_err().to_string().contains("f32 or f16"));
+        assert!(Storage::parse("bf16")
+            .unwrap_err()
+            .to_string()
+            .contains("f32 or f16"));
     }
 }
