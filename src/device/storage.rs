@@ -19,7 +19,7 @@
 //!   the parameter;
 //! - at run, an f32 input with a value of magnitude above 65504 is refused with [`Error::Input`]
 //!   naming the input and the limit. Depth is in metres (KITTI's 80 m and u16 inputs, at most
-//!   65.535 m or 256 m, fit), but is rounded to 2^-11 of its value: ±2 cm at 80 m;
+//!   65.535 m or 256 m, fit), but is rounded to 2^-11 of its value: at most 3.1 cm at 64–128 m;
 //! - activations between nodes are not checked (that would cost a pass over every tensor): a
 //!   value beyond ±65504 is stored as ±infinity, and the error table in BENCHMARKS.md is the
 //!   measure of what f16 storage does to each model.
