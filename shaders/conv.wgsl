@@ -38,6 +38,17 @@
 // All input channels are in one chunk (nothing to carry between dispatches). UP > 1 (the scalar
 // kernels only) reads the input as if nearest-upsampled by UP: cp.h, cp.w are the upsampled
 // size, the buffer holds the (cp.h / UP) x (cp.w / UP) original.
+//
+// Fused input (graph::passes::fuse_conv_input; ops::conv "Fused input"): the node's input is a
+// virtual concat of two sources along channels, one of them possibly upsampled (nearest or
+// bilinear, as ops::upsample computes it) and zero-padded. The host dispatches each source's
+// share of a chunk's input channels apart (cp.cl0 .. cp.cl1 of the chunk's cp.cic, the rest of
+// the chunk's weights skipped), binding that source as cx, with cp.c its channel count and
+// cp.ci0 the chunk's first channel relative to the source (u32 arithmetic wraps back to it).
+// A plain source runs any kernel; the transformed one a scalar kernel with FUSE = 1 (nearest)
+// or 2 (bilinear): it reads row iy, column ix of the virtual input as the upsampled source at
+// (iy - cp.pad_t, ix - cp.pad_l), zero outside its cp.up_h x cp.up_w; the buffer holds
+// cp.src_h x cp.src_w.
 
 struct ConvParams {
     c: u32,       // input channels (all groups)
@@ -60,6 +71,18 @@ struct ConvParams {
     ci0: u32,     // first input channel of this chunk, within the group
     cic: u32,     // input channels in this chunk
     flags: u32,   // bit 0: first chunk (overwrite), bit 1: last chunk (bias + activation)
+    cl0: u32,     // channels cl0 .. cl1 of the chunk's cic are summed by this dispatch
+    cl1: u32,
+    src_h: u32,   // FUSE: the source's stored size,
+    src_w: u32,
+    up_h: u32,    // its upsampled size,
+    up_w: u32,
+    pad_t: i32,   // and where that lies in the virtual input
+    pad_l: i32,
+    ratio_h: f32, // FUSE = 2: ops::upsample's source-index ratios
+    ratio_w: f32,
+    align: u32,   // FUSE = 2: align_corners
+    _p0: u32,
 }
 
 override KH: u32 = 3u;
@@ -81,6 +104,8 @@ override ACT: u32 = 0u;
 override GATE: u32 = 0u;
 // Nearest-upsampling factor of the input (scalar kernels).
 override UP: u32 = 1u;
+// Fused input transform of the bound source (scalar kernels): 0 none, 1 nearest, 2 bilinear.
+override FUSE: u32 = 0u;
 // Invocations per workgroup, set by the Rust side (ops::conv::WG).
 override WG_SIZE: u32;
 
@@ -209,34 +234,102 @@ fn row_base(cin: u32, iy: i32) -> i32 {
     return (i32(cin * (cp.h / UP)) + iy / i32(UP)) * i32(cp.w / UP);
 }
 
-// Input column `col` (of the upsampled input) of the row at `rowbase`; 0 outside.
-fn xload(rowbase: i32, col: i32, rv: bool) -> f32 {
-    let ok = rv && col >= 0 && col < i32(cp.w);
-    return select(0.0, cx[select(0, rowbase + col / i32(UP), ok)], ok);
+// One input row of the scalar kernels: where it starts (b0; bilinear: the two source rows b0,
+// b1 and the weight lh of b1) and whether it is inside the input.
+struct Row {
+    b0: i32,
+    b1: i32,
+    lh: f32,
+    ok: bool,
+}
+
+struct Taps {
+    i0: u32,
+    i1: u32,
+    l1: f32, // weight of i1; i0 gets 1 - l1
+}
+
+// ops::upsample's bilinear_taps (shaders/upsample.wgsl), the same f32 arithmetic: PyTorch
+// area_pixel_compute_source_index + guard_index_and_lambda.
+fn conv_bilinear_taps(dst: u32, ratio: f32, size: u32, align_corners: u32) -> Taps {
+    var src: f32;
+    if (align_corners != 0u) {
+        src = ratio * f32(dst);
+    } else {
+        src = max(ratio * (f32(dst) + 0.5) - 0.5, 0.0);
+    }
+    let i0 = min(u32(floor(src)), size - 1u);
+    let l1 = clamp(src - f32(i0), 0.0, 1.0);
+    let i1 = select(i0, i0 + 1u, i0 < size - 1u);
+    return Taps(i0, i1, l1);
+}
+
+// Row `iy` (of the upsampled or virtual input) of channel plane `cin` of the bound source.
+fn row_at(cin: u32, iy: i32) -> Row {
+    var r: Row;
+    r.ok = iy >= 0 && iy < i32(cp.h);
+    if (FUSE == 0u) {
+        r.b0 = row_base(cin, iy);
+        return r;
+    }
+    let sy = iy - cp.pad_t;
+    r.ok = r.ok && sy >= 0 && sy < i32(cp.up_h);
+    let y = u32(max(sy, 0));
+    if (FUSE == 1u) {
+        r.b0 = i32((cin * cp.src_h + (y * cp.src_h) / cp.up_h) * cp.src_w);
+    } else {
+        let t = conv_bilinear_taps(y, cp.ratio_h, cp.src_h, cp.align);
+        r.b0 = i32((cin * cp.src_h + t.i0) * cp.src_w);
+        r.b1 = i32((cin * cp.src_h + t.i1) * cp.src_w);
+        r.lh = t.l1;
+    }
+    return r;
+}
+
+// Input column `col` (of the upsampled or virtual input) of row `r`; 0 outside.
+fn xload(r: Row, col: i32) -> f32 {
+    if (FUSE == 0u) {
+        let ok = r.ok && col >= 0 && col < i32(cp.w);
+        return select(0.0, cx[select(0, r.b0 + col / i32(UP), ok)], ok);
+    }
+    let sx = col - cp.pad_l;
+    let ok = r.ok && col >= 0 && col < i32(cp.w) && sx >= 0 && sx < i32(cp.up_w);
+    let x = u32(max(sx, 0));
+    if (FUSE == 1u) {
+        return select(0.0, cx[select(0, r.b0 + i32((x * cp.src_w) / cp.up_w), ok)], ok);
+    }
+    let t = conv_bilinear_taps(x, cp.ratio_w, cp.src_w, cp.align);
+    let j0 = i32(t.i0);
+    let j1 = i32(t.i1);
+    let lw0 = 1.0 - t.l1;
+    // As upsample_bilinear_f32: along W within each row, then along H.
+    let top = cx[select(0, r.b0 + j0, ok)] * lw0 + cx[select(0, r.b0 + j1, ok)] * t.l1;
+    let bot = cx[select(0, r.b1 + j0, ok)] * lw0 + cx[select(0, r.b1 + j1, ok)] * t.l1;
+    return select(0.0, top * (1.0 - r.lh) + bot * r.lh, ok);
 }
 
 // Four consecutive span elements 4k .. 4k + 3 starting at column s0, scalar loads, the ones
 // past `n` left 0.
-fn xload_4(rowbase: i32, s0: i32, k: u32, n: u32, rv: bool) -> vec4<f32> {
+fn xload_4(r: Row, s0: i32, k: u32, n: u32) -> vec4<f32> {
     let c = s0 + 4 * i32(k);
     var q = vec4<f32>(0.0);
-    q.x = xload(rowbase, c, rv);
-    if (n > 4u * k + 1u) { q.y = xload(rowbase, c + 1, rv); }
-    if (n > 4u * k + 2u) { q.z = xload(rowbase, c + 2, rv); }
-    if (n > 4u * k + 3u) { q.w = xload(rowbase, c + 3, rv); }
+    q.x = xload(r, c);
+    if (n > 4u * k + 1u) { q.y = xload(r, c + 1); }
+    if (n > 4u * k + 2u) { q.z = xload(r, c + 2); }
+    if (n > 4u * k + 3u) { q.w = xload(r, c + 3); }
     return q;
 }
 
 // The span of one row with scalar loads (any W): element j = column s0 + j.
-fn load_span(xs: ptr<function, Span>, rowbase: i32, s0: i32, rv: bool) {
-    (*xs)[0] = xload_4(rowbase, s0, 0u, SPAN, rv);
-    if (SPAN > 4u) { (*xs)[1] = xload_4(rowbase, s0, 1u, SPAN, rv); }
-    if (SPAN > 8u) { (*xs)[2] = xload_4(rowbase, s0, 2u, SPAN, rv); }
-    if (SPAN > 12u) { (*xs)[3] = xload_4(rowbase, s0, 3u, SPAN, rv); }
-    if (SPAN > 16u) { (*xs)[4] = xload_4(rowbase, s0, 4u, SPAN, rv); }
-    if (SPAN > 20u) { (*xs)[5] = xload_4(rowbase, s0, 5u, SPAN, rv); }
-    if (SPAN > 24u) { (*xs)[6] = xload_4(rowbase, s0, 6u, SPAN, rv); }
-    if (SPAN > 28u) { (*xs)[7] = xload_4(rowbase, s0, 7u, SPAN, rv); }
+fn load_span(xs: ptr<function, Span>, r: Row, s0: i32) {
+    (*xs)[0] = xload_4(r, s0, 0u, SPAN);
+    if (SPAN > 4u) { (*xs)[1] = xload_4(r, s0, 1u, SPAN); }
+    if (SPAN > 8u) { (*xs)[2] = xload_4(r, s0, 2u, SPAN); }
+    if (SPAN > 12u) { (*xs)[3] = xload_4(r, s0, 3u, SPAN); }
+    if (SPAN > 16u) { (*xs)[4] = xload_4(r, s0, 4u, SPAN); }
+    if (SPAN > 20u) { (*xs)[5] = xload_4(r, s0, 5u, SPAN); }
+    if (SPAN > 24u) { (*xs)[6] = xload_4(r, s0, 6u, SPAN); }
+    if (SPAN > 28u) { (*xs)[7] = xload_4(r, s0, 7u, SPAN); }
 }
 
 // Aligned vec4 of columns c .. c + 3 (c a multiple of 4); with W a multiple of 4 it lies wholly
@@ -377,7 +470,7 @@ fn conv2d_r2_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
     let h = i32(cp.h);
     let w = i32(cp.w);
-    for (var ci = 0u; ci < cp.cic; ci++) {
+    for (var ci = cp.cl0; ci < cp.cl1; ci++) {
         let plane = i32((cin0 + ci) * cp.h);
         let wci = (t.tl * cp.cic + ci) * KH * KW * OV;
         var xs: Span;
@@ -401,7 +494,7 @@ fn conv2d_x4_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     let a = i32(t.ox0 * SW) - i32(PW) - i32(XM);
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
-    for (var ci = 0u; ci < cp.cic; ci++) {
+    for (var ci = cp.cl0; ci < cp.cl1; ci++) {
         let plane = i32((cin0 + ci) * cp.h);
         for (var ky = 0u; ky < KH; ky++) {
             let iy = iy0 + i32(ky * DH);
@@ -424,11 +517,11 @@ fn conv2d_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let s0 = i32(t.ox0 * SW) - cp.pad_w;
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
-    for (var ci = 0u; ci < cp.cic; ci++) {
+    for (var ci = cp.cl0; ci < cp.cl1; ci++) {
         for (var ky = 0u; ky < KH; ky++) {
             let iy = iy0 + i32(ky * DH);
             var xs: Span;
-            load_span(&xs, row_base(cin0 + ci, iy), s0, iy >= 0 && iy < i32(cp.h));
+            load_span(&xs, row_at(cin0 + ci, iy), s0);
             row_taps(&part, &xs, 0u, 0u, ((t.tl * cp.cic + ci) * KH + ky) * KW * OV);
         }
         merge(&acc, &part);
@@ -447,23 +540,22 @@ fn conv2d_direct_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     let s0 = i32(t.ox0 * SW) - cp.pad_w;
     let iy0 = i32(t.oy * SH) - cp.pad_h;
     let cin0 = t.n * cp.c + t.g * cp.cg + cp.ci0;
-    for (var ci = 0u; ci < cp.cic; ci++) {
+    for (var ci = cp.cl0; ci < cp.cl1; ci++) {
         for (var ky = 0u; ky < KH; ky++) {
             let iy = iy0 + i32(ky * DH);
-            let rv = iy >= 0 && iy < i32(cp.h);
-            let rowbase = row_base(cin0 + ci, iy);
+            let row = row_at(cin0 + ci, iy);
             let wrow = ((t.tl * cp.cic + ci) * KH + ky) * KW * OV;
             for (var kx = 0u; kx < KW; kx++) {
                 let c = s0 + i32(kx * DW);
                 var xs: Span;
-                xs[0].x = xload(rowbase, c, rv);
-                if (PT > 1u) { xs[0].y = xload(rowbase, c + i32(SW), rv); }
-                if (PT > 2u) { xs[0].z = xload(rowbase, c + 2 * i32(SW), rv); }
-                if (PT > 3u) { xs[0].w = xload(rowbase, c + 3 * i32(SW), rv); }
-                if (PT > 4u) { xs[1].x = xload(rowbase, c + 4 * i32(SW), rv); }
-                if (PT > 5u) { xs[1].y = xload(rowbase, c + 5 * i32(SW), rv); }
-                if (PT > 6u) { xs[1].z = xload(rowbase, c + 6 * i32(SW), rv); }
-                if (PT > 7u) { xs[1].w = xload(rowbase, c + 7 * i32(SW), rv); }
+                xs[0].x = xload(row, c);
+                if (PT > 1u) { xs[0].y = xload(row, c + i32(SW)); }
+                if (PT > 2u) { xs[0].z = xload(row, c + 2 * i32(SW)); }
+                if (PT > 3u) { xs[0].w = xload(row, c + 3 * i32(SW)); }
+                if (PT > 4u) { xs[1].x = xload(row, c + 4 * i32(SW)); }
+                if (PT > 5u) { xs[1].y = xload(row, c + 5 * i32(SW)); }
+                if (PT > 6u) { xs[1].z = xload(row, c + 6 * i32(SW)); }
+                if (PT > 7u) { xs[1].w = xload(row, c + 7 * i32(SW)); }
                 tap_all(&part, &xs, 0u, 0u, 1u, wrow + kx * OV);
             }
         }

@@ -44,7 +44,9 @@ struct WinogradParams {
     ci0: u32,     // first input channel of this chunk
     cic: u32,     // input channels in this chunk
     flags: u32,   // bit 0: first chunk (overwrite), bit 1: last chunk (bias + activation)
-    _pad: u32,
+    cl0: u32,     // channels cl0 .. cl1 of the chunk's cic are summed by this dispatch
+    cl1: u32,
+    _p0: u32,
 }
 
 // Output tile side: 2 or 4.
@@ -290,7 +292,7 @@ fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
     let ix0 = i32(p.ox0) - wp.pad_w;
 
     var acc: Acc;
-    for (var ci = 0u; ci < wp.cic; ci++) {
+    for (var ci = wp.cl0; ci < wp.cl1; ci++) {
         let plane = (p.n * wp.c + wp.ci0 + ci) * wp.h * wp.w;
         let wci = (wid.y * wp.cic + ci) * T * T * OV;
         let d0 = load_row(plane, iy0, ix0);

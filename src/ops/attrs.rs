@@ -33,6 +33,11 @@ impl<'a> Attrs<'a> {
         )
     }
 
+    /// The attribute's JSON value as written (marked as read), for structured attributes.
+    pub fn raw(&self, key: &'static str) -> Option<&'a Value> {
+        self.get(key)
+    }
+
     pub fn has(&self, key: &'static str) -> bool {
         self.get(key).is_some()
     }

@@ -24,17 +24,31 @@
 //! the NCNN-conf UNet amplified past its golden bounds); on that network's layers the error is
 //! then below that of PyTorch's f32 CPU convolution.
 //!
+//! Fused input (`graph::passes::fuse_conv_input`, attribute `fused_input`): the input is a
+//! virtual concat of the node's inputs 0 and 1, one of them possibly upsampled (nearest or
+//! bilinear) and zero-padded on the fly, so a decoder's concatenated, upsampled and padded
+//! tensors are never written. The upsample and pad are built as ops from their own attributes
+//! and say what they compute (`Op::input_transform`); the kernels repeat `upsample.wgsl`'s
+//! arithmetic. Each source's input channels are summed by their own dispatches (a weight chunk
+//! straddling the boundary is dispatched once per side, `cl0 .. cl1`): a plain source with the
+//! kernel the node or tuner picks (vec4 kernels, any tile, or Winograd), the transformed one with
+//! the scalar kernel (`FUSE` 1 nearest, 2 bilinear) at the same channel tile and columns. The
+//! result differs from the unfused graph only in the order the two sources' sums are added.
+//!
 //! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
 //! 64->64 at 88x304 ~ 35 GFLOP/s (`conv2d_r2_f32`), against ~19 for the RT = 1 kernels.
 
 use super::kernel::uniform_struct;
 use super::{
-    compile, nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    compile, nchw, window_out_2d, Bind, BuildCtx, InputTransform, KernelDef, Op, Shape, Step,
+    Uniform, UniformDecl,
 };
 use crate::device::tune::{source_hash, TuneMode};
 use crate::device::{Context, Kernel};
 use crate::error::{Error, Result};
-use crate::graph::ParamTensor;
+use crate::graph::{NodeSpec, ParamTensor};
+use serde_json::Value;
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 const FAMILY: &str = "conv";
@@ -80,6 +94,18 @@ uniform_struct! {
         ci0: u32,
         cic: u32,
         flags: u32,
+        cl0: u32,
+        cl1: u32,
+        src_h: u32,
+        src_w: u32,
+        up_h: u32,
+        up_w: u32,
+        pad_t: i32,
+        pad_l: i32,
+        ratio_h: f32,
+        ratio_w: f32,
+        align: u32,
+        _p0: u32,
     }
 }
 
@@ -172,7 +198,151 @@ struct Conv2d {
     /// The override constants other than PW, OV, PT and RT.
     constants: Vec<(&'static str, f64)>,
     /// Winograd implementations the tuner may pick (`wino4`, `wino2`), by variant name.
-    winograd: Vec<(String, Box<dyn Op>)>,
+    winograd: Vec<(String, super::winograd::Winograd)>,
+    /// The input is a virtual concat of the node's inputs (`fused_input`), if set.
+    fused: Option<Fused>,
+}
+
+/// A fused input (`graph::passes::fuse_conv_input`): the conv's input is the concat along
+/// channels of inputs 0 and 1, one of them (`transformed`) possibly read through an upsampling
+/// and a zero padding; inputs from 2 on are only reference sizes for those.
+struct Fused {
+    transformed: Option<Transformed>,
+}
+
+struct Transformed {
+    /// Which of inputs 0, 1.
+    source: usize,
+    /// The upsample op and the input giving its `like` size, if any.
+    upsample: (Box<dyn Op>, Option<usize>),
+    /// The pad op and its `like` input, if any.
+    pad: Option<(Box<dyn Op>, Option<usize>)>,
+    /// The shader's FUSE constant: 1 nearest, 2 bilinear.
+    mode: u32,
+    /// The scalar kernel reading it, default tile.
+    kernel: Arc<Kernel>,
+}
+
+/// Where the transformed source lies in the virtual input (ConvParams' FUSE fields).
+#[derive(Clone, Copy, Debug, Default)]
+struct SourceGeometry {
+    src: [usize; 2],
+    up: [usize; 2],
+    pad: [usize; 2],
+    ratio: [f32; 2],
+    align: bool,
+}
+
+/// One source's share of the (virtual) input channels.
+#[derive(Clone, Copy, Debug)]
+struct Segment {
+    /// The node input holding it.
+    input: usize,
+    start: usize,
+    len: usize,
+    /// Read through the transform.
+    transformed: bool,
+}
+
+/// The conv's input as the kernels see it: its shape, the segments, the transform's geometry.
+struct InputView {
+    shape: Shape,
+    segments: Vec<Segment>,
+    geometry: SourceGeometry,
+}
+
+/// The sub-op `op` of a fused input, built from its attributes as its own node would be.
+fn build_sub_op(ctx: &BuildCtx, op: &str, attrs: &Value, inputs: usize) -> Result<Box<dyn Op>> {
+    let attrs = match attrs {
+        Value::Object(m) => m.clone(),
+        Value::Null => Default::default(),
+        _ => return Err(ctx.err(format!("fused_input: '{op}' attrs must be an object"))),
+    };
+    let node = NodeSpec {
+        name: format!("{}/{op}", ctx.node.name),
+        op: op.to_string(),
+        inputs: (0..inputs).map(|i| format!("in{i}")).collect(),
+        outputs: vec!["out".into()],
+        attrs,
+        params: BTreeMap::new(),
+    };
+    super::build(&BuildCtx {
+        node: &node,
+        graph: ctx.graph,
+        gpu: ctx.gpu,
+    })
+}
+
+/// `fused_input` → the transformed source, if any (its kernel compiled by the caller).
+#[allow(clippy::type_complexity)]
+fn parse_fused(
+    ctx: &BuildCtx,
+    v: &Value,
+) -> Result<Option<(usize, (Box<dyn Op>, Option<usize>), Option<(Box<dyn Op>, Option<usize>)>, u32)>> {
+    let obj = v
+        .as_object()
+        .ok_or_else(|| ctx.err("attribute 'fused_input' must be an object"))?;
+    let n_in = ctx.node.inputs.len();
+    for k in obj.keys() {
+        if !["transformed", "upsample", "pad"].contains(&k.as_str()) {
+            return Err(ctx.err(format!("fused_input: unknown key '{k}'")));
+        }
+    }
+    let like = |o: &Value| -> Result<Option<usize>> {
+        match o.get("like") {
+            None | Some(Value::Null) => Ok(None),
+            Some(i) => match i.as_u64() {
+                Some(i) if (i as usize) < n_in => Ok(Some(i as usize)),
+                _ => Err(ctx.err(format!(
+                    "fused_input: 'like' {i} is not an input index (the node has {n_in})"
+                ))),
+            },
+        }
+    };
+    let Some(t) = obj.get("transformed") else {
+        if obj.contains_key("upsample") || obj.contains_key("pad") {
+            return Err(ctx.err("fused_input: 'upsample' and 'pad' need 'transformed'"));
+        }
+        return Ok(None);
+    };
+    let source = match t.as_u64() {
+        Some(k @ (0 | 1)) => k as usize,
+        _ => return Err(ctx.err(format!("fused_input: 'transformed' must be 0 or 1, got {t}"))),
+    };
+    let up = obj
+        .get("upsample")
+        .ok_or_else(|| ctx.err("fused_input: 'transformed' needs 'upsample'"))?;
+    let op = up.get("op").and_then(Value::as_str).unwrap_or("");
+    let mode = match op {
+        "upsample_nearest" => 1,
+        "upsample_bilinear" => 2,
+        _ => {
+            return Err(ctx.err(format!(
+                "fused_input: upsample op must be upsample_nearest or upsample_bilinear, got '{op}'"
+            )))
+        }
+    };
+    let up_like = like(up)?;
+    let up_op = build_sub_op(
+        ctx,
+        op,
+        up.get("attrs").unwrap_or(&Value::Null),
+        1 + usize::from(up_like.is_some()),
+    )?;
+    let pad = match obj.get("pad") {
+        None | Some(Value::Null) => None,
+        Some(p) => {
+            let l = like(p)?;
+            let pad_op = build_sub_op(
+                ctx,
+                "pad",
+                p.get("attrs").unwrap_or(&Value::Null),
+                1 + usize::from(l.is_some()),
+            )?;
+            Some((pad_op, l))
+        }
+    };
+    Ok(Some((source, (up_op, up_like), pad, mode)))
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -213,10 +383,18 @@ pub fn build_gated_deconv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 }
 
 fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
-    ctx.expect_arity(1..=1, 1)?;
-    ctx.expect_params(&["weight"], &["bias"])?;
     let op = ctx.node.op.as_str();
     let attrs = ctx.attrs();
+    let fused_attr = match mode {
+        Mode::Plain => attrs.raw("fused_input"),
+        Mode::Gated { .. } => None,
+    };
+    if fused_attr.is_some() {
+        ctx.expect_arity(2..=4, 1)?;
+    } else {
+        ctx.expect_arity(1..=1, 1)?;
+    }
+    ctx.expect_params(&["weight"], &["bias"])?;
     let stride = attrs.pair("stride", 1, 1)?;
     let padding = attrs.pair("padding", 0, 0)?;
     let dilation = attrs.pair("dilation", 1, 1)?;
@@ -255,6 +433,15 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     if groups == 0 {
         return Err(ctx.err("attribute 'groups' must be at least 1"));
     }
+    let fused_parts = match fused_attr {
+        Some(v) if groups != 1 => {
+            return Err(ctx.err(format!(
+                "fused_input needs groups = 1, got {groups} (and {v})"
+            )))
+        }
+        Some(v) => Some(parse_fused(ctx, v)?),
+        None => None,
+    };
     if activation == "softplus" && beta == 0.0 {
         return Err(ctx.err("softplus_beta must not be 0"));
     }
@@ -457,6 +644,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             .position(|a| *a == activation)
             .unwrap_or(0) as u32;
         for m in [4, 2] {
+            // Winograd reads plain inputs only; a transformed source's channels run the direct
+            // fused kernel in the same variant (see `encode_segments`).
             winograd.push((
                 format!("wino{m}"),
                 super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold)?,
@@ -504,6 +693,23 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         kernel: ctx.kernel(def, &tile_constants(0, TileShape { ov, pt, rt: 1 }))?,
         rt: 1,
     };
+    let fused = match fused_parts {
+        None => None,
+        Some(None) => Some(Fused { transformed: None }),
+        Some(Some((source, upsample, pad, fmode))) => {
+            let mut c = tile_constants(0, TileShape { ov, pt, rt: 1 });
+            c.push(("FUSE", fmode as f64));
+            Some(Fused {
+                transformed: Some(Transformed {
+                    source,
+                    upsample,
+                    pad,
+                    mode: fmode,
+                    kernel: ctx.kernel(def, &c)?,
+                }),
+            })
+        }
+    };
     let kernel_x4 = match (x4, r2) {
         (true, true) => Some(Tiling {
             kernel: ctx.kernel(
@@ -541,6 +747,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         tiles_scalar,
         constants,
         winograd,
+        fused,
     }))
 }
 
@@ -616,11 +823,128 @@ impl Conv2d {
         let [ho, wo] = window_out_2d([h, w], self.k, self.stride, self.padding, self.dilation)?;
         Ok([ho, wo])
     }
+
+    /// The input as the kernels see it (the node's input 0, or the fused virtual concat), its
+    /// segments and the transformed source's geometry; checks the fused sources' shapes.
+    fn input_view(&self, inputs: &[Shape]) -> std::result::Result<InputView, String> {
+        let Some(fused) = &self.fused else {
+            let c = inputs[0].get(1).copied().unwrap_or(0);
+            return Ok(InputView {
+                shape: inputs[0].clone(),
+                segments: vec![Segment {
+                    input: 0,
+                    start: 0,
+                    len: c,
+                    transformed: false,
+                }],
+                geometry: SourceGeometry::default(),
+            });
+        };
+        let mut shapes = [inputs[0].clone(), inputs[1].clone()];
+        let mut geometry = SourceGeometry::default();
+        if let Some(t) = &fused.transformed {
+            let [_, _, sh, sw] = nchw(&inputs[t.source], "fused source")?;
+            let mut up_in = vec![inputs[t.source].clone()];
+            up_in.extend(t.upsample.1.map(|i| inputs[i].clone()));
+            let up_shape = t
+                .upsample
+                .0
+                .output_shapes(&up_in)
+                .map_err(|e| format!("fused upsample: {e}"))?
+                .remove(0);
+            let (ratio, align) = match t.upsample.0.input_transform(&up_in) {
+                Some(InputTransform::Bilinear {
+                    ratio,
+                    align_corners,
+                }) => (ratio, align_corners),
+                _ => ([0.0; 2], false),
+            };
+            let mut out = up_shape.clone();
+            let mut pad = [0, 0];
+            if let Some((p, like)) = &t.pad {
+                let mut pad_in = vec![up_shape.clone()];
+                pad_in.extend(like.map(|i| inputs[i].clone()));
+                out = p
+                    .output_shapes(&pad_in)
+                    .map_err(|e| format!("fused pad: {e}"))?
+                    .remove(0);
+                match p.input_transform(&pad_in) {
+                    Some(InputTransform::ZeroPad { top, left }) => pad = [top, left],
+                    _ => return Err("the fused pad is not a zero padding".into()),
+                }
+            }
+            geometry = SourceGeometry {
+                src: [sh, sw],
+                up: [up_shape[2], up_shape[3]],
+                pad,
+                ratio,
+                align,
+            };
+            shapes[t.source] = out;
+        }
+        let [n, c0, h, w] = nchw(&shapes[0], "fused input 0")?;
+        let [n1, c1, h1, w1] = nchw(&shapes[1], "fused input 1")?;
+        if (n, h, w) != (n1, h1, w1) {
+            return Err(format!(
+                "fused concat: its inputs are {:?} and {:?}: N, H and W must agree",
+                shapes[0], shapes[1]
+            ));
+        }
+        let tr = fused.transformed.as_ref().map(|t| t.source);
+        Ok(InputView {
+            shape: vec![n, c0 + c1, h, w],
+            segments: vec![
+                Segment {
+                    input: 0,
+                    start: 0,
+                    len: c0,
+                    transformed: tr == Some(0),
+                },
+                Segment {
+                    input: 1,
+                    start: c0,
+                    len: c1,
+                    transformed: tr == Some(1),
+                },
+            ],
+            geometry,
+        })
+    }
+
+    /// The virtual input's shape (checked by `output_shapes` before any other use).
+    fn virtual_shape(&self, inputs: &[Shape]) -> Shape {
+        self.input_view(inputs)
+            .map(|v| v.shape)
+            .unwrap_or_else(|_| inputs[0].clone())
+    }
+
+    /// The transformed source's kernel for tile `t` (its default tile: the one built at load).
+    fn fused_kernel(&self, gpu: Option<&Context>, t: TileShape) -> Result<Option<Arc<Kernel>>> {
+        let Some(tr) = self.fused.as_ref().and_then(|f| f.transformed.as_ref()) else {
+            return Ok(None);
+        };
+        let gpu = match gpu {
+            Some(g) if (t.ov, t.pt) != (self.layouts[0].ov, self.pt) => g,
+            _ => return Ok(Some(tr.kernel.clone())),
+        };
+        // Tile variants exist for the register kernels only.
+        let def = &CONV2D;
+        let mut constants = self.constants.clone();
+        constants.extend([
+            ("PW", 0.0),
+            ("OV", t.ov as f64),
+            ("PT", t.pt as f64),
+            ("RT", 1.0),
+            ("FUSE", tr.mode as f64),
+        ]);
+        Ok(Some(compile(gpu, def, &constants)?))
+    }
 }
 
 impl Op for Conv2d {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
-        let [n, c, h, w] = nchw(&inputs[0], "input")?;
+        let view = self.input_view(inputs)?;
+        let [n, c, h, w] = nchw(&view.shape, "input")?;
         if c != self.cg * self.groups {
             return Err(format!(
                 "input has {c} channels, but weight [{}, {}, {}, {}] with groups = {} needs {}",
@@ -644,13 +968,19 @@ impl Op for Conv2d {
     }
 
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let w = inputs[0][3] * self.up;
+        let w = self.virtual_shape(inputs)[3] * self.up;
         let tiling = match &self.kernel_x4 {
             Some(k) if w % 4 == 0 => k,
             _ => &self.kernel,
         };
+        let fused = self
+            .fused
+            .as_ref()
+            .and_then(|f| f.transformed.as_ref())
+            .map(|t| t.kernel.clone());
         self.encode_with(
             &tiling.kernel,
+            fused.as_ref(),
             tiling.rt,
             self.pt,
             &self.layouts[0],
@@ -660,7 +990,7 @@ impl Op for Conv2d {
     }
 
     fn variants(&self, inputs: &[Shape]) -> Vec<String> {
-        let tiles = match inputs[0][3] * self.up % 4 {
+        let tiles = match self.virtual_shape(inputs)[3] * self.up % 4 {
             0 if self.kernel_x4.is_some() => &self.tiles_x4,
             _ => &self.tiles_scalar,
         };
@@ -673,10 +1003,29 @@ impl Op for Conv2d {
 
     fn tune_class(&self, inputs: &[Shape]) -> String {
         // What the best tile depends on: the window, the channels, the row width (rounded up to
-        // a power of two; W % 4 picks the kernel kind) and the kernels' source.
-        let w = inputs[0][3] * self.up;
+        // a power of two; W % 4 picks the kernel kind), a fused input's make-up and the
+        // kernels' source.
+        let view = self.input_view(inputs).ok();
+        let w = view.as_ref().map_or(inputs[0][3], |v| v.shape[3]) * self.up;
+        let fused = match (&self.fused, &view) {
+            (None, _) | (_, None) => String::new(),
+            (Some(f), Some(v)) => {
+                let seg: Vec<String> = v
+                    .segments
+                    .iter()
+                    .map(|s| {
+                        let m = match (&f.transformed, s.transformed) {
+                            (Some(t), true) => ["", "n", "b"][t.mode as usize],
+                            _ => "",
+                        };
+                        format!("{m}{}", s.len)
+                    })
+                    .collect();
+                format!(" cat{}", seg.join("+"))
+            }
+        };
         format!(
-            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{} conv@{:08x}",
+            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{}{} conv@{:08x}",
             self.cg * self.groups,
             self.out_channels,
             self.groups,
@@ -689,6 +1038,7 @@ impl Op for Conv2d {
             self.up,
             w.next_power_of_two(),
             if w % 4 == 0 { "/4" } else { "" },
+            fused,
             source_hash(WGSL)
         )
     }
@@ -701,9 +1051,43 @@ impl Op for Conv2d {
         variant: &str,
     ) -> Result<Vec<Step>> {
         if let Some((_, op)) = self.winograd.iter().find(|(n, _)| n == variant) {
-            return Ok(op.encode(inputs, outputs));
+            if self.fused.is_none() {
+                return Ok(op.encode(inputs, outputs));
+            }
+            // Winograd for the plain sources, the default direct kernel for a transformed one.
+            let view = self.input_view(inputs).map_err(Error::Gpu)?;
+            let fused = self.fused_kernel(None, TileShape {
+                ov: self.layouts[0].ov,
+                pt: self.pt,
+                rt: 1,
+            })?;
+            let mut steps = Vec::new();
+            for seg in &view.segments {
+                if seg.transformed {
+                    if let Some(k) = &fused {
+                        steps.extend(self.segment_steps(
+                            k,
+                            1,
+                            self.pt,
+                            &self.layouts[0],
+                            &view,
+                            seg,
+                            outputs,
+                        ));
+                    }
+                } else {
+                    steps.extend(op.encode_range(
+                        &view.shape,
+                        outputs,
+                        seg.input,
+                        seg.start,
+                        seg.len,
+                    ));
+                }
+            }
+            return Ok(steps);
         }
-        let w = inputs[0][3] * self.up;
+        let w = self.virtual_shape(inputs)[3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();
         let tiles = if x4 {
             &self.tiles_x4
@@ -736,23 +1120,58 @@ impl Op for Conv2d {
             ("RT", t.rt as f64),
         ]);
         let kernel = compile(gpu, def, &constants)?;
-        Ok(self.encode_with(&kernel, t.rt, t.pt, layout, inputs, outputs))
+        let fused = self.fused_kernel(Some(gpu), t)?;
+        Ok(self.encode_with(&kernel, fused.as_ref(), t.rt, t.pt, layout, inputs, outputs))
     }
 }
 
 impl Conv2d {
-    /// The dispatches of `kernel` (a tile of `rt` rows x `pt` columns) over `layout`'s chunks.
+    /// The dispatches of `kernel` (a tile of `rt` rows x `pt` columns) over `layout`'s chunks;
+    /// a fused input's transformed source with `fused` (same tile, one row), segment by segment.
+    #[allow(clippy::too_many_arguments)]
     fn encode_with(
         &self,
         kernel: &Arc<Kernel>,
+        fused: Option<&Arc<Kernel>>,
         rt: usize,
         pt: usize,
         layout: &Layout,
         inputs: &[Shape],
         outputs: &[Shape],
     ) -> Vec<Step> {
-        let [n, c] = [inputs[0][0], inputs[0][1]];
-        let [h, w] = [inputs[0][2] * self.up, inputs[0][3] * self.up];
+        // Shapes were checked by output_shapes.
+        let Ok(view) = self.input_view(inputs) else {
+            return Vec::new();
+        };
+        let mut steps = Vec::new();
+        for seg in &view.segments {
+            match (seg.transformed, fused) {
+                (true, Some(k)) => {
+                    steps.extend(self.segment_steps(k, 1, pt, layout, &view, seg, outputs))
+                }
+                _ => steps.extend(self.segment_steps(kernel, rt, pt, layout, &view, seg, outputs)),
+            }
+        }
+        steps
+    }
+
+    /// The dispatches summing segment `seg`'s input channels: every chunk of `layout` holding
+    /// some of them, restricted to those (`cl0 .. cl1`). Segments run in channel order, so the
+    /// chunk that overwrites (channel 0) comes first and the one that finishes (the last
+    /// channel) last for every output tile.
+    #[allow(clippy::too_many_arguments)]
+    fn segment_steps(
+        &self,
+        kernel: &Arc<Kernel>,
+        rt: usize,
+        pt: usize,
+        layout: &Layout,
+        view: &InputView,
+        seg: &Segment,
+        outputs: &[Shape],
+    ) -> Vec<Step> {
+        let [n, c] = [view.shape[0], view.shape[1]];
+        let [h, w] = [view.shape[2] * self.up, view.shape[3] * self.up];
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
         let og = self.out_channels / self.groups;
         let tpg = layout.tpg;
@@ -761,13 +1180,22 @@ impl Conv2d {
         let groups_px = ntiles.div_ceil(WG as usize).max(1);
         let gx = groups_px.min(65535);
         let zsplit = groups_px.div_ceil(gx);
+        let g = view.geometry;
+        // Unfused: the one segment is all channels of input 0, and this is the plain dispatch.
+        let (end, unfused) = (seg.start + seg.len, self.fused.is_none());
         layout
             .chunks
             .iter()
+            .filter(|ch| unfused || (ch.ci0 < end && ch.ci0 + ch.cic > seg.start))
             .map(|ch| {
-                let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.cg) << 1);
+                let (lo, hi) = if unfused {
+                    (ch.ci0, ch.ci0 + ch.cic)
+                } else {
+                    (seg.start.max(ch.ci0), end.min(ch.ci0 + ch.cic))
+                };
+                let flags = u32::from(lo == 0) | (u32::from(hi >= self.cg) << 1);
                 let params = ConvParams {
-                    c: c as u32,
+                    c: if unfused { c } else { seg.len } as u32,
                     h: h as u32,
                     w: w as u32,
                     hout: ho as u32,
@@ -784,15 +1212,29 @@ impl Conv2d {
                     beta: self.beta,
                     threshold: self.threshold,
                     ct0: ch.ct0 as u32,
-                    ci0: ch.ci0 as u32,
+                    // Relative to the bound tensor's first channel; wraps below 0 (cl0 undoes
+                    // it).
+                    ci0: (ch.ci0 as u32).wrapping_sub(seg.start as u32),
                     cic: ch.cic as u32,
                     flags,
+                    cl0: (lo - ch.ci0) as u32,
+                    cl1: (hi - ch.ci0) as u32,
+                    src_h: g.src[0] as u32,
+                    src_w: g.src[1] as u32,
+                    up_h: g.up[0] as u32,
+                    up_w: g.up[1] as u32,
+                    pad_t: g.pad[0] as i32,
+                    pad_l: g.pad[1] as i32,
+                    ratio_h: g.ratio[0],
+                    ratio_w: g.ratio[1],
+                    align: u32::from(g.align),
+                    _p0: 0,
                 };
                 Step::Dispatch {
                     kernel: kernel.clone(),
                     uniform: Uniform::of(&params),
                     binds: vec![
-                        Bind::Input(0),
+                        Bind::Input(seg.input),
                         Bind::Param(ch.buffer.clone()),
                         Bind::Param(layout.bias.clone()),
                         Bind::Output(0),
@@ -1089,6 +1531,202 @@ mod tests {
                 .filter(|n| !ran.contains(*n))
                 .collect::<Vec<_>>()
         );
+    }
+
+    /// A fused decoder input (`graph::passes::fuse_conv_input`) against the same graph with the
+    /// fusion blocked (the concat also a graph output, so every node runs as its own).
+    struct FusedCase {
+        n: usize,
+        /// Channels of the plain source and of the transformed one.
+        c: [usize; 2],
+        /// The conv's (virtual) input size, and the transformed source's stored size.
+        hw: [usize; 2],
+        src: [usize; 2],
+        /// upsample op and attributes; whether it takes the skip as `like`.
+        up: (&'static str, serde_json::Value, bool),
+        /// Pad the upsampled map to the skip's size (`like`), if set.
+        pad: bool,
+        /// The transformed source comes first in the concat.
+        first: bool,
+        o: usize,
+        k: usize,
+    }
+
+    fn fused_graph(fc: &FusedCase, block: bool) -> Graph {
+        let sym = |n: &str| ValueInfo {
+            name: n.into(),
+            dtype: "f32".into(),
+            shape: (0..4).map(|i| Dim::Sym(format!("{n}{i}"))).collect(),
+        };
+        let node = |name: &str, op: &str, inputs: Vec<&str>, attrs: serde_json::Value| NodeSpec {
+            name: name.into(),
+            op: op.into(),
+            inputs: inputs.into_iter().map(String::from).collect(),
+            outputs: vec![name.into()],
+            attrs: attrs.as_object().cloned().unwrap_or_default(),
+            params: Default::default(),
+        };
+        let (up_op, up_attrs, up_like) = &fc.up;
+        let mut up_in = vec!["x"];
+        if *up_like {
+            up_in.push("skip");
+        }
+        let mut nodes = vec![node("up", up_op, up_in, up_attrs.clone())];
+        let mut t = "up";
+        if fc.pad {
+            nodes.push(node("pad", "pad", vec!["up", "skip"], json!({})));
+            t = "pad";
+        }
+        let cat_in = if fc.first { vec![t, "skip"] } else { vec!["skip", t] };
+        nodes.push(node("cat", "concat", cat_in, json!({})));
+        let mut conv = node(
+            "conv",
+            "conv2d",
+            vec!["cat"],
+            json!({"padding": [fc.k / 2, fc.k / 2], "activation": "relu"}),
+        );
+        conv.params = [
+            ("weight".to_string(), "w".to_string()),
+            ("bias".to_string(), "b".to_string()),
+        ]
+        .into();
+        nodes.push(conv);
+        let mut outputs = vec![sym("conv")];
+        if block {
+            outputs.push(sym("cat"));
+        }
+        let mut rng = Rng::new(7);
+        let ct = fc.c[0] + fc.c[1];
+        let taps = ct * fc.k * fc.k;
+        let bound = 1.0 / (taps as f32).sqrt();
+        let mut g = Graph {
+            provenance: serde_json::Value::Null,
+            inputs: vec![sym("skip"), sym("x")],
+            outputs,
+            nodes,
+            params: [
+                (
+                    "w".to_string(),
+                    ParamTensor {
+                        shape: vec![fc.o, ct, fc.k, fc.k],
+                        data: rng.vec(fc.o * taps, -bound, bound),
+                    },
+                ),
+                (
+                    "b".to_string(),
+                    ParamTensor {
+                        shape: vec![fc.o],
+                        data: rng.vec(fc.o, -0.5, 0.5),
+                    },
+                ),
+            ]
+            .into(),
+        };
+        g.validate_and_sort().unwrap();
+        g
+    }
+
+    fn fused_cases() -> Vec<FusedCase> {
+        let bl = |ac: bool| ("upsample_bilinear", json!({"align_corners": ac, "scale": [2, 2]}), false);
+        let like_bl = |ac: bool| ("upsample_bilinear", json!({"align_corners": ac}), true);
+        let nn_like = ("upsample_nearest", json!({}), true);
+        let nn_scale = ("upsample_nearest", json!({"scale": [2, 2]}), false);
+        let fc = |n, c, hw, src, up, pad, first, o, k| FusedCase {
+            n,
+            c,
+            hw,
+            src,
+            up,
+            pad,
+            first,
+            o,
+            k,
+        };
+        vec![
+            // NCNN-conf's UNet step, W a multiple of 4 (the vec4 kernels read the skip).
+            fc(1, [8, 8], [12, 16], [6, 8], bl(true), true, false, 8, 3),
+            // Real pads (odd sizes: the extra row and column at the bottom/right), batch 2,
+            // channels not multiples of 4, odd W.
+            fc(2, [5, 3], [13, 19], [5, 8], bl(true), true, false, 7, 3),
+            fc(2, [3, 6], [11, 23], [4, 10], bl(false), true, true, 9, 3),
+            // Bilinear to the skip's size (no pad), both corner rules.
+            fc(1, [4, 5], [9, 14], [4, 5], like_bl(true), false, false, 6, 3),
+            fc(2, [7, 2], [10, 17], [3, 6], like_bl(false), false, true, 5, 1),
+            // NCNN's decoders: nearest to the skip's size, either order.
+            fc(2, [2, 2], [11, 29], [5, 14], nn_like.clone(), false, false, 2, 3),
+            fc(1, [2, 2], [12, 32], [6, 16], nn_like, false, true, 2, 3),
+            fc(2, [6, 5], [14, 23], [6, 10], nn_scale, true, false, 12, 5),
+        ]
+    }
+
+    /// The fused conv equals the unfused graph within float rounding (the channel sum split
+    /// between the sources is the only change of order), for every kernel variant the tuner
+    /// may pick; and the pass fired: one node, no concat, upsample or pad left.
+    #[test]
+    fn conv2d_fused_input_matches_unfused_graph() {
+        use crate::device::{Context, ContextOptions, TuneMode, TuneOptions};
+        let mut rng = Rng::fresh("conv2d_fused_input_matches_unfused_graph");
+        let variants = [
+            None,
+            Some("o8p8r2"),
+            Some("o8p4r1"),
+            Some("o4p8r2"),
+            Some("o4p8r1"),
+            Some("wino4"),
+            Some("wino2"),
+        ];
+        let mut ran = std::collections::BTreeSet::new();
+        for v in variants {
+            let ctx = match v {
+                None => testing::gpu(),
+                Some(name) => Context::with_options(&ContextOptions {
+                    tune: TuneOptions {
+                        mode: TuneMode::Off,
+                        cache: None,
+                        force_variant: Some(name.to_string()),
+                        budget: None,
+                    },
+                    ..ContextOptions::default()
+                })
+                .unwrap(),
+            };
+            for fc in fused_cases() {
+                let [h, w] = fc.hw;
+                let skip = Tensor::new(
+                    vec![fc.n, fc.c[0], h, w],
+                    rng.vec(fc.n * fc.c[0] * h * w, -1.0, 1.0),
+                )
+                .unwrap();
+                let x = Tensor::new(
+                    vec![fc.n, fc.c[1], fc.src[0], fc.src[1]],
+                    rng.vec(fc.n * fc.c[1] * fc.src[0] * fc.src[1], -1.0, 1.0),
+                )
+                .unwrap();
+                let label = format!(
+                    "{v:?} N{} C{:?} {:?} from {:?} {} {} pad {} first {} k{}",
+                    fc.n, fc.c, fc.hw, fc.src, fc.up.0, fc.up.1, fc.pad, fc.first, fc.k
+                );
+                let model = Model::from_graph(&ctx, fused_graph(&fc, false), "fused").unwrap();
+                let ops: Vec<&str> = model.nodes.iter().map(|n| n.op_name.as_str()).collect();
+                assert_eq!(ops, ["conv2d"], "{label}: the pass did not fire");
+                let inputs = [skip, x];
+                let (fused, ran_variants) =
+                    testing::run_graph_on(&ctx, fused_graph(&fc, false), &inputs)
+                        .unwrap_or_else(|e| panic!("{label}: {e}"));
+                let (plain, _) = testing::run_graph_on(&ctx, fused_graph(&fc, true), &inputs)
+                    .unwrap_or_else(|e| panic!("{label} (unfused): {e}"));
+                // Winograd: the transformed source's channels run the direct kernel when fused,
+                // Winograd (more rounding) when not.
+                let tol = if v.is_some_and(|v| v.starts_with("wino")) { 2e-5 } else { 1e-6 };
+                assert_close(&label, &fused[0], &plain[0], tol);
+                if let Some(name) = v {
+                    if ran_variants.iter().any(|(_, r)| r == name) {
+                        ran.insert(name);
+                    }
+                }
+            }
+        }
+        assert_eq!(ran.len(), variants.len() - 1, "variants that never ran: {ran:?}");
     }
 
     /// Kernel sizes 1 to 7 and channel counts 1 to 33 both ways, batch 2, with and without bias.

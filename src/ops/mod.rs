@@ -112,6 +112,23 @@ pub trait Op: Send + Sync {
     ) -> Result<Vec<Step>> {
         Ok(self.encode(inputs, outputs))
     }
+    /// What this op does to its input 0, at these shapes, if a convolution can apply it on the
+    /// fly while reading (`graph::passes::fuse_conv_input` moves such nodes into `conv2d`):
+    /// an upsampling, or a zero padding. Default: none.
+    fn input_transform(&self, _inputs: &[Shape]) -> Option<InputTransform> {
+        None
+    }
+}
+
+/// An op a convolution applies to one of its inputs while reading it ([`Op::input_transform`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum InputTransform {
+    /// `upsample_nearest`: source index floor(dst·in/out), exact.
+    Nearest,
+    /// `upsample_bilinear`: the source-index ratios (H, W) the upsample kernel uses.
+    Bilinear { ratio: [f32; 2], align_corners: bool },
+    /// `pad` with zeros (constant mode, value 0, no cropping) by these top and left amounts.
+    ZeroPad { top: usize, left: usize },
 }
 
 /// What a builder gets: the node, its parameters, and the device.

@@ -9,7 +9,8 @@
 
 use super::kernel::uniform_struct;
 use super::{
-    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    grid_1d, nchw, numel, Bind, BuildCtx, InputTransform, KernelDef, Op, Shape, Step, Uniform,
+    UniformDecl,
 };
 use crate::device::Kernel;
 use crate::error::Result;
@@ -166,6 +167,16 @@ impl Op for Pad {
     /// Padding by nothing (a UNet's skip already the upsampled size) is the input itself.
     fn passes_through(&self, inputs: &[Shape]) -> Option<usize> {
         (self.amounts(inputs).ok()? == [0; 4]).then_some(0)
+    }
+
+    fn input_transform(&self, inputs: &[Shape]) -> Option<InputTransform> {
+        let [t, b, l, r] = self.amounts(inputs).ok()?;
+        (self.mode == Mode::Constant && self.value == 0.0 && t.min(b).min(l).min(r) >= 0).then_some(
+            InputTransform::ZeroPad {
+                top: t as usize,
+                left: l as usize,
+            },
+        )
     }
 
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {

@@ -12,7 +12,8 @@
 
 use super::kernel::uniform_struct;
 use super::{
-    grid_1d, nchw, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    grid_1d, nchw, numel, Bind, BuildCtx, InputTransform, KernelDef, Op, Shape, Step, Uniform,
+    UniformDecl,
 };
 use crate::device::Kernel;
 use crate::error::Result;
@@ -203,6 +204,10 @@ pub fn build_upsample_nearest(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
 }
 
 impl Op for Nearest {
+    fn input_transform(&self, _inputs: &[Shape]) -> Option<InputTransform> {
+        Some(InputTransform::Nearest)
+    }
+
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let [n, c, h, w] = nchw(&inputs[0], "input x")?;
         let (oh, ow) = match self.rule {
@@ -358,6 +363,15 @@ impl Bilinear {
 }
 
 impl Op for Bilinear {
+    fn input_transform(&self, inputs: &[Shape]) -> Option<InputTransform> {
+        let out = self.output_shapes(inputs).ok()?.pop()?;
+        let (h, w) = (inputs[0][2], inputs[0][3]);
+        Some(InputTransform::Bilinear {
+            ratio: [self.ratio(0, h, out[2]), self.ratio(1, w, out[3])],
+            align_corners: self.align_corners,
+        })
+    }
+
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
         let [n, c, h, w] = nchw(&inputs[0], "input x")?;
         let (oh, ow) = match self.size {

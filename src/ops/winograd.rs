@@ -48,7 +48,9 @@ uniform_struct! {
         ci0: u32,
         cic: u32,
         flags: u32,
-        _pad: u32,
+        cl0: u32,
+        cl1: u32,
+        _p0: u32,
     }
 }
 
@@ -118,7 +120,7 @@ fn transform_filter(g: &[f32], gm: &[[f64; 3]]) -> Vec<f64> {
 
 /// One uniform buffer of transformed filters: channel tiles `ct0 .. ct0 + tiles`, input channels
 /// `ci0 .. ci0 + cic`.
-struct Winograd {
+pub(crate) struct Winograd {
     kernel: Arc<Kernel>,
     chunks: Vec<Chunk>,
     bias: Arc<wgpu::Buffer>,
@@ -145,7 +147,7 @@ pub(crate) fn build(
     act: u32,
     beta: f32,
     threshold: f32,
-) -> Result<Box<dyn Op>> {
+) -> Result<Winograd> {
     if m != 2 && m != 4 {
         return Err(ctx.err(format!("Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}")));
     }
@@ -191,7 +193,7 @@ pub(crate) fn build(
             ("ACT", act as f64),
         ],
     )?;
-    Ok(Box::new(Winograd {
+    Ok(Winograd {
         kernel,
         chunks,
         bias: ctx.upload("bias", &bt)?,
@@ -202,7 +204,7 @@ pub(crate) fn build(
         padding,
         beta,
         threshold,
-    }))
+    })
 }
 
 impl Op for Winograd {
@@ -224,19 +226,39 @@ impl Op for Winograd {
     }
 
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        let [n, c, h, w] = [inputs[0][0], inputs[0][1], inputs[0][2], inputs[0][3]];
+        self.encode_range(&inputs[0], outputs, 0, 0, inputs[0][1])
+    }
+}
+
+impl Winograd {
+    /// The dispatches summing input channels `start .. start + len` (of the conv's `input`
+    /// `[N, C, H, W]`), read from the node's input `bind`, which holds just those channels
+    /// (ops::conv's fused input; the whole input: 0, 0, C). Chunks are split where they straddle
+    /// `start` or `start + len` (see `shaders/conv.wgsl`, "Fused input").
+    pub(crate) fn encode_range(
+        &self,
+        input: &Shape,
+        outputs: &[Shape],
+        bind: usize,
+        start: usize,
+        len: usize,
+    ) -> Vec<Step> {
+        let [n, h, w] = [input[0], input[2], input[3]];
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
         let xtiles = wo.div_ceil(self.m * self.tx);
         let ntiles = ho.div_ceil(self.m) * xtiles;
         let groups_px = ntiles.div_ceil(WG as usize).max(1);
         let gx = groups_px.min(65535);
         let zsplit = groups_px.div_ceil(gx);
+        let end = start + len;
         self.chunks
             .iter()
+            .filter(|ch| ch.ci0 < end && ch.ci0 + ch.cic > start)
             .map(|ch| {
-                let flags = u32::from(ch.ci0 == 0) | (u32::from(ch.ci0 + ch.cic >= self.c) << 1);
+                let (lo, hi) = (start.max(ch.ci0), end.min(ch.ci0 + ch.cic));
+                let flags = u32::from(lo == 0) | (u32::from(hi >= self.c) << 1);
                 let params = WinogradParams {
-                    c: c as u32,
+                    c: len as u32,
                     h: h as u32,
                     w: w as u32,
                     hout: ho as u32,
@@ -250,16 +272,19 @@ impl Op for Winograd {
                     beta: self.beta,
                     threshold: self.threshold,
                     ct0: ch.ct0 as u32,
-                    ci0: ch.ci0 as u32,
+                    // Relative to the bound tensor's first channel; wraps below 0 (cl0 undoes it).
+                    ci0: (ch.ci0 as u32).wrapping_sub(start as u32),
                     cic: ch.cic as u32,
                     flags,
-                    _pad: 0,
+                    cl0: (lo - ch.ci0) as u32,
+                    cl1: (hi - ch.ci0) as u32,
+                    _p0: 0,
                 };
                 Step::Dispatch {
                     kernel: self.kernel.clone(),
                     uniform: Uniform::of(&params),
                     binds: vec![
-                        Bind::Input(0),
+                        Bind::Input(bind),
                         Bind::Param(ch.buffer.clone()),
                         Bind::Param(self.bias.clone()),
                         Bind::Output(0),
