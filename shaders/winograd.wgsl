@@ -46,7 +46,18 @@ struct WinogradParams {
     flags: u32,   // bit 0: first chunk (overwrite), bit 1: last chunk (bias + activation)
     cl0: u32,     // channels cl0 .. cl1 of the chunk's cic are summed by this dispatch
     cl1: u32,
+    src_h: u32,   // FUSE: the bound source's stored size, its upsampled size, where that lies
+    src_w: u32,   // in the virtual input, and (bilinear) the source-index ratios and
+    up_h: u32,    // align_corners: as shaders/conv.wgsl's ConvParams
+    up_w: u32,
+    pad_t: i32,
+    pad_l: i32,
+    ratio_h: f32,
+    ratio_w: f32,
+    align: u32,
     _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 // Output tile side: 2 or 4.
@@ -57,6 +68,9 @@ override OV: u32 = 2u;
 override ACT: u32 = 0u;
 // Invocations per workgroup, set by the Rust side (ops::winograd::WG).
 override WG_SIZE: u32;
+// Fused input transform of the bound source (ops::conv, "Fused input"; shaders/conv.wgsl):
+// 0 none, 1 nearest, 2 bilinear.
+override FUSE: u32 = 0u;
 
 // Output tiles per invocation along W (1 or 2): each filter read serves TX tiles.
 override TX: u32 = 1u;
@@ -99,8 +113,79 @@ fn xload(plane: u32, iy: i32, ix: i32) -> f32 {
     return select(0.0, wx[k], ok);
 }
 
-fn load_row(plane: u32, iy: i32, ix0: i32) -> Row {
+struct Taps {
+    i0: u32,
+    i1: u32,
+    l1: f32,
+}
+
+// ops::upsample's bilinear_taps (shaders/upsample.wgsl), the same f32 arithmetic.
+fn wino_bilinear_taps(dst: u32, ratio: f32, size: u32, align_corners: u32) -> Taps {
+    var src: f32;
+    if (align_corners != 0u) {
+        src = ratio * f32(dst);
+    } else {
+        src = max(ratio * (f32(dst) + 0.5) - 0.5, 0.0);
+    }
+    let i0 = min(u32(floor(src)), size - 1u);
+    let l1 = clamp(src - f32(i0), 0.0, 1.0);
+    let i1 = select(i0, i0 + 1u, i0 < size - 1u);
+    return Taps(i0, i1, l1);
+}
+
+// A fused source's row: its start(s) in the source and the weight of the second (bilinear).
+struct SrcRow {
+    b0: u32,
+    b1: u32,
+    lh: f32,
+    ok: bool,
+}
+
+fn src_row(cin: u32, iy: i32) -> SrcRow {
+    var r: SrcRow;
+    let sy = iy - wp.pad_t;
+    r.ok = iy >= 0 && iy < i32(wp.h) && sy >= 0 && sy < i32(wp.up_h);
+    let y = u32(max(sy, 0));
+    if (FUSE == 1u) {
+        r.b0 = (cin * wp.src_h + (y * wp.src_h) / wp.up_h) * wp.src_w;
+    } else {
+        let t = wino_bilinear_taps(y, wp.ratio_h, wp.src_h, wp.align);
+        r.b0 = (cin * wp.src_h + t.i0) * wp.src_w;
+        r.b1 = (cin * wp.src_h + t.i1) * wp.src_w;
+        r.lh = t.l1;
+    }
+    return r;
+}
+
+// Column ix of the virtual input in row r of a fused source; 0 outside.
+fn src_load(r: SrcRow, ix: i32) -> f32 {
+    let sx = ix - wp.pad_l;
+    let ok = r.ok && ix >= 0 && ix < i32(wp.w) && sx >= 0 && sx < i32(wp.up_w);
+    let x = u32(max(sx, 0));
+    if (FUSE == 1u) {
+        return select(0.0, wx[select(0u, r.b0 + (x * wp.src_w) / wp.up_w, ok)], ok);
+    }
+    let t = wino_bilinear_taps(x, wp.ratio_w, wp.src_w, wp.align);
+    let lw0 = 1.0 - t.l1;
+    // As upsample_bilinear_f32: along W within each row, then along H.
+    let top = wx[select(0u, r.b0 + t.i0, ok)] * lw0 + wx[select(0u, r.b0 + t.i1, ok)] * t.l1;
+    let bot = wx[select(0u, r.b1 + t.i0, ok)] * lw0 + wx[select(0u, r.b1 + t.i1, ok)] * t.l1;
+    return select(0.0, top * (1.0 - r.lh) + bot * r.lh, ok);
+}
+
+// Row iy, columns ix0 .. ix0 + T - 1 of input channel `cin` (of the bound tensor).
+fn load_row(cin: u32, iy: i32, ix0: i32) -> Row {
     var r: Row;
+    if (FUSE != 0u) {
+        let s = src_row(cin, iy);
+        r.a = vec4<f32>(src_load(s, ix0), src_load(s, ix0 + 1), src_load(s, ix0 + 2),
+                        src_load(s, ix0 + 3));
+        if (M == 4u) {
+            r.b = vec2<f32>(src_load(s, ix0 + 4), src_load(s, ix0 + 5));
+        }
+        return r;
+    }
+    let plane = cin * wp.h * wp.w;
     r.a = vec4<f32>(xload(plane, iy, ix0), xload(plane, iy, ix0 + 1), xload(plane, iy, ix0 + 2),
                     xload(plane, iy, ix0 + 3));
     if (M == 4u) {
@@ -293,17 +378,17 @@ fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
 
     var acc: Acc;
     for (var ci = wp.cl0; ci < wp.cl1; ci++) {
-        let plane = (p.n * wp.c + wp.ci0 + ci) * wp.h * wp.w;
+        let cin = p.n * wp.c + wp.ci0 + ci;
         let wci = (wid.y * wp.cic + ci) * T * T * OV;
-        let d0 = load_row(plane, iy0, ix0);
-        let d1 = load_row(plane, iy0 + 1, ix0);
-        let d2 = load_row(plane, iy0 + 2, ix0);
-        let d3 = load_row(plane, iy0 + 3, ix0);
+        let d0 = load_row(cin, iy0, ix0);
+        let d1 = load_row(cin, iy0 + 1, ix0);
+        let d2 = load_row(cin, iy0 + 2, ix0);
+        let d3 = load_row(cin, iy0 + 3, ix0);
         var d4: Row;
         var d5: Row;
         if (M == 4u) {
-            d4 = load_row(plane, iy0 + 4, ix0);
-            d5 = load_row(plane, iy0 + 5, ix0);
+            d4 = load_row(cin, iy0 + 4, ix0);
+            d5 = load_row(cin, iy0 + 5, ix0);
         }
         // The second tile's patch (TX = 2).
         var e0: Row;
@@ -314,13 +399,13 @@ fn conv2d_winograd_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workg
         var e5: Row;
         if (TX > 1u) {
             let jx = ix0 + i32(M);
-            e0 = load_row(plane, iy0, jx);
-            e1 = load_row(plane, iy0 + 1, jx);
-            e2 = load_row(plane, iy0 + 2, jx);
-            e3 = load_row(plane, iy0 + 3, jx);
+            e0 = load_row(cin, iy0, jx);
+            e1 = load_row(cin, iy0 + 1, jx);
+            e2 = load_row(cin, iy0 + 2, jx);
+            e3 = load_row(cin, iy0 + 3, jx);
             if (M == 4u) {
-                e4 = load_row(plane, iy0 + 4, jx);
-                e5 = load_row(plane, iy0 + 5, jx);
+                e4 = load_row(cin, iy0 + 4, jx);
+                e5 = load_row(cin, iy0 + 5, jx);
             }
         }
         mac_row(&acc, 0u, bt_patch(0u, d0, d1, d2, d3, d4, d5), bt_patch(0u, e0, e1, e2, e3, e4, e5), wci);

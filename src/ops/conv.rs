@@ -31,8 +31,9 @@
 //! and say what they compute (`Op::input_transform`); the kernels repeat `upsample.wgsl`'s
 //! arithmetic. Each source's input channels are summed by their own dispatches (a weight chunk
 //! straddling the boundary is dispatched once per side, `cl0 .. cl1`): a plain source with the
-//! kernel the node or tuner picks (vec4 kernels, any tile, or Winograd), the transformed one with
-//! the scalar kernel (`FUSE` 1 nearest, 2 bilinear) at the same channel tile and columns. The
+//! kernel the node or tuner picks (vec4 kernels or any tile), the transformed one with the scalar
+//! kernel (`FUSE` 1 nearest, 2 bilinear) at the same channel tile and columns; the Winograd
+//! variants run Winograd on both, the transformed source read with the same `FUSE` loads. The
 //! result differs from the unfused graph only in the order the two sources' sums are added.
 //!
 //! Measured on lavapipe (2 cores), 3x3, padding 1, relu: 32->32 at 176x608 ~ 33 GFLOP/s and
@@ -225,12 +226,12 @@ struct Transformed {
 
 /// Where the transformed source lies in the virtual input (ConvParams' FUSE fields).
 #[derive(Clone, Copy, Debug, Default)]
-struct SourceGeometry {
-    src: [usize; 2],
-    up: [usize; 2],
-    pad: [usize; 2],
-    ratio: [f32; 2],
-    align: bool,
+pub(crate) struct SourceGeometry {
+    pub src: [usize; 2],
+    pub up: [usize; 2],
+    pub pad: [usize; 2],
+    pub ratio: [f32; 2],
+    pub align: bool,
 }
 
 /// One source's share of the (virtual) input channels.
@@ -644,8 +645,6 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             .position(|a| *a == activation)
             .unwrap_or(0) as u32;
         for m in [4, 2] {
-            // Winograd reads plain inputs only; a transformed source's channels run the direct
-            // fused kernel in the same variant (see `encode_segments`).
             winograd.push((
                 format!("wino{m}"),
                 super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold)?,
@@ -1054,36 +1053,26 @@ impl Op for Conv2d {
             if self.fused.is_none() {
                 return Ok(op.encode(inputs, outputs));
             }
-            // Winograd for the plain sources, the default direct kernel for a transformed one.
+            // Winograd for every source, a transformed one read through its transform.
             let view = self.input_view(inputs).map_err(Error::Gpu)?;
-            let fused = self.fused_kernel(None, TileShape {
-                ov: self.layouts[0].ov,
-                pt: self.pt,
-                rt: 1,
-            })?;
+            let fused = match self.fused.as_ref().and_then(|f| f.transformed.as_ref()) {
+                Some(t) => Some(op.fused_kernel(gpu, t.mode)?),
+                None => None,
+            };
             let mut steps = Vec::new();
             for seg in &view.segments {
-                if seg.transformed {
-                    if let Some(k) = &fused {
-                        steps.extend(self.segment_steps(
-                            k,
-                            1,
-                            self.pt,
-                            &self.layouts[0],
-                            &view,
-                            seg,
-                            outputs,
-                        ));
-                    }
-                } else {
-                    steps.extend(op.encode_range(
-                        &view.shape,
-                        outputs,
-                        seg.input,
-                        seg.start,
-                        seg.len,
-                    ));
-                }
+                let f = match (&fused, seg.transformed) {
+                    (Some(k), true) => Some((k, &view.geometry)),
+                    _ => None,
+                };
+                steps.extend(op.encode_range(
+                    &view.shape,
+                    outputs,
+                    seg.input,
+                    seg.start,
+                    seg.len,
+                    f,
+                ));
             }
             return Ok(steps);
         }
@@ -1249,7 +1238,7 @@ impl Conv2d {
 #[cfg(test)]
 mod tests {
     use crate::exec::{Model, Tensor};
-    use crate::graph::{Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
+    use crate::graph::{passes, Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
     use crate::testing::{self, assert_close, rel_l2, run_op, Rng};
     use serde_json::json;
 
@@ -1533,6 +1522,13 @@ mod tests {
         );
     }
 
+    #[derive(Clone, Copy, PartialEq, Debug)]
+    enum Absorb {
+        None,
+        Concat,
+        Transforms,
+    }
+
     /// A fused decoder input (`graph::passes::fuse_conv_input`) against the same graph with the
     /// fusion blocked (the concat also a graph output, so every node runs as its own).
     struct FusedCase {
@@ -1552,7 +1548,9 @@ mod tests {
         k: usize,
     }
 
-    fn fused_graph(fc: &FusedCase, block: bool) -> Graph {
+    /// The case's graph: `Absorb::None` with the fusion blocked, `Concat` as loaded (the pass
+    /// absorbs the concat), `Transforms` with the upsample and pad absorbed too.
+    fn fused_graph(fc: &FusedCase, fuse: Absorb) -> Graph {
         let sym = |n: &str| ValueInfo {
             name: n.into(),
             dtype: "f32".into(),
@@ -1592,7 +1590,7 @@ mod tests {
         .into();
         nodes.push(conv);
         let mut outputs = vec![sym("conv")];
-        if block {
+        if fuse == Absorb::None {
             outputs.push(sym("cat"));
         }
         let mut rng = Rng::new(7);
@@ -1623,6 +1621,10 @@ mod tests {
             .into(),
         };
         g.validate_and_sort().unwrap();
+        if fuse == Absorb::Transforms {
+            // Model::from_graph absorbs the concat only.
+            passes::fuse_conv_input(&mut g, passes::Absorb::Transforms).unwrap();
+        }
         g
     }
 
@@ -1706,22 +1708,29 @@ mod tests {
                     "{v:?} N{} C{:?} {:?} from {:?} {} {} pad {} first {} k{}",
                     fc.n, fc.c, fc.hw, fc.src, fc.up.0, fc.up.1, fc.pad, fc.first, fc.k
                 );
-                let model = Model::from_graph(&ctx, fused_graph(&fc, false), "fused").unwrap();
-                let ops: Vec<&str> = model.nodes.iter().map(|n| n.op_name.as_str()).collect();
-                assert_eq!(ops, ["conv2d"], "{label}: the pass did not fire");
                 let inputs = [skip, x];
-                let (fused, ran_variants) =
-                    testing::run_graph_on(&ctx, fused_graph(&fc, false), &inputs)
-                        .unwrap_or_else(|e| panic!("{label}: {e}"));
-                let (plain, _) = testing::run_graph_on(&ctx, fused_graph(&fc, true), &inputs)
-                    .unwrap_or_else(|e| panic!("{label} (unfused): {e}"));
-                // Winograd: the transformed source's channels run the direct kernel when fused,
-                // Winograd (more rounding) when not.
-                let tol = if v.is_some_and(|v| v.starts_with("wino")) { 2e-5 } else { 1e-6 };
-                assert_close(&label, &fused[0], &plain[0], tol);
-                if let Some(name) = v {
-                    if ran_variants.iter().any(|(_, r)| r == name) {
-                        ran.insert(name);
+                let (plain, _) =
+                    testing::run_graph_on(&ctx, fused_graph(&fc, Absorb::None), &inputs)
+                        .unwrap_or_else(|e| panic!("{label} (unfused): {e}"));
+                for fuse in [Absorb::Concat, Absorb::Transforms] {
+                    let label = format!("{label} {fuse:?}");
+                    let model = Model::from_graph(&ctx, fused_graph(&fc, fuse), "fused").unwrap();
+                    let ops: Vec<&str> =
+                        model.nodes.iter().map(|n| n.op_name.as_str()).collect();
+                    let want: &[&str] = match (fuse, fc.pad) {
+                        (Absorb::Concat, true) => &[fc.up.0, "pad", "conv2d"],
+                        (Absorb::Concat, false) => &[fc.up.0, "conv2d"],
+                        _ => &["conv2d"],
+                    };
+                    assert_eq!(ops, want, "{label}: the pass did not fire as it should");
+                    let (fused, ran_variants) =
+                        testing::run_graph_on(&ctx, fused_graph(&fc, fuse), &inputs)
+                            .unwrap_or_else(|e| panic!("{label}: {e}"));
+                    assert_close(&label, &fused[0], &plain[0], 1e-6);
+                    if let Some(name) = v {
+                        if ran_variants.iter().any(|(_, r)| r == name) {
+                            ran.insert(name);
+                        }
                     }
                 }
             }

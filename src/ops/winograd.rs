@@ -10,12 +10,13 @@
 //! coefficients (up to 8 and 1/24) and so more rounding error (the error table per model and the
 //! timings: BENCHMARKS.md, "Winograd").
 
-use super::conv::{upload_chunks, Chunk};
+use super::conv::{upload_chunks, Chunk, SourceGeometry};
 use super::kernel::uniform_struct;
 use super::{
-    nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    compile, nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform,
+    UniformDecl,
 };
-use crate::device::Kernel;
+use crate::device::{Context, Kernel};
 use crate::error::Result;
 use crate::graph::ParamTensor;
 use std::sync::Arc;
@@ -50,7 +51,18 @@ uniform_struct! {
         flags: u32,
         cl0: u32,
         cl1: u32,
+        src_h: u32,
+        src_w: u32,
+        up_h: u32,
+        up_w: u32,
+        pad_t: i32,
+        pad_l: i32,
+        ratio_h: f32,
+        ratio_w: f32,
+        align: u32,
         _p0: u32,
+        _p1: u32,
+        _p2: u32,
     }
 }
 
@@ -122,6 +134,8 @@ fn transform_filter(g: &[f32], gm: &[[f64; 3]]) -> Vec<f64> {
 /// `ci0 .. ci0 + cic`.
 pub(crate) struct Winograd {
     kernel: Arc<Kernel>,
+    /// The kernel's override constants (a fused source's kernel adds FUSE).
+    constants: Vec<(&'static str, f64)>,
     chunks: Vec<Chunk>,
     bias: Arc<wgpu::Buffer>,
     /// Output tile side.
@@ -184,17 +198,16 @@ pub(crate) fn build(
     if let Some(b) = bias {
         bt[..o].copy_from_slice(&b.data);
     }
-    let kernel = ctx.kernel(
-        &CONV2D_WINOGRAD,
-        &[
-            ("M", m as f64),
-            ("OV", ov as f64),
-            ("TX", tx as f64),
-            ("ACT", act as f64),
-        ],
-    )?;
+    let constants = vec![
+        ("M", m as f64),
+        ("OV", ov as f64),
+        ("TX", tx as f64),
+        ("ACT", act as f64),
+    ];
+    let kernel = ctx.kernel(&CONV2D_WINOGRAD, &constants)?;
     Ok(Winograd {
         kernel,
+        constants,
         chunks,
         bias: ctx.upload("bias", &bt)?,
         m,
@@ -226,15 +239,24 @@ impl Op for Winograd {
     }
 
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
-        self.encode_range(&inputs[0], outputs, 0, 0, inputs[0][1])
+        self.encode_range(&inputs[0], outputs, 0, 0, inputs[0][1], None)
     }
 }
 
 impl Winograd {
+    /// The kernel reading a fused input's transformed source (`FUSE` = `mode`: 1 nearest, 2
+    /// bilinear), compiled on first use.
+    pub(crate) fn fused_kernel(&self, gpu: &Context, mode: u32) -> Result<Arc<Kernel>> {
+        let mut c = self.constants.clone();
+        c.push(("FUSE", mode as f64));
+        compile(gpu, &CONV2D_WINOGRAD, &c)
+    }
+
     /// The dispatches summing input channels `start .. start + len` (of the conv's `input`
     /// `[N, C, H, W]`), read from the node's input `bind`, which holds just those channels
     /// (ops::conv's fused input; the whole input: 0, 0, C). Chunks are split where they straddle
-    /// `start` or `start + len` (see `shaders/conv.wgsl`, "Fused input").
+    /// `start` or `start + len` (see `shaders/conv.wgsl`, "Fused input"). `fused`: the bound
+    /// tensor is a transformed source, read with that kernel ([`Winograd::fused_kernel`]).
     pub(crate) fn encode_range(
         &self,
         input: &Shape,
@@ -242,7 +264,10 @@ impl Winograd {
         bind: usize,
         start: usize,
         len: usize,
+        fused: Option<(&Arc<Kernel>, &SourceGeometry)>,
     ) -> Vec<Step> {
+        let kernel = fused.map_or(&self.kernel, |f| f.0);
+        let g = fused.map_or(SourceGeometry::default(), |f| *f.1);
         let [n, h, w] = [input[0], input[2], input[3]];
         let [ho, wo] = [outputs[0][2], outputs[0][3]];
         let xtiles = wo.div_ceil(self.m * self.tx);
@@ -278,10 +303,21 @@ impl Winograd {
                     flags,
                     cl0: (lo - ch.ci0) as u32,
                     cl1: (hi - ch.ci0) as u32,
+                    src_h: g.src[0] as u32,
+                    src_w: g.src[1] as u32,
+                    up_h: g.up[0] as u32,
+                    up_w: g.up[1] as u32,
+                    pad_t: g.pad[0] as i32,
+                    pad_l: g.pad[1] as i32,
+                    ratio_h: g.ratio[0],
+                    ratio_w: g.ratio[1],
+                    align: u32::from(g.align),
                     _p0: 0,
+                    _p1: 0,
+                    _p2: 0,
                 };
                 Step::Dispatch {
-                    kernel: self.kernel.clone(),
+                    kernel: kernel.clone(),
                     uniform: Uniform::of(&params),
                     binds: vec![
                         Bind::Input(bind),

@@ -11,6 +11,15 @@
 //! concat is `{}`. The conv builds the upsample and pad ops from these and asks them
 //! (`Op::input_transform`) what to compute, so the arithmetic stays theirs.
 //!
+//! What is absorbed is a choice ([`Absorb`]): [`run_all`](super::run_all) absorbs the concat only
+//! (`Absorb::Concat`). Measured on lavapipe (BENCHMARKS.md, "Fused decoder inputs"), reading an
+//! upsampled source through the transform inside the conv costs far more than it saves: every
+//! input element is interpolated again for each output channel tile and each window row that
+//! reads it (four gathered loads each, where lavapipe loads a storage buffer lane by lane), and
+//! the source runs the scalar kernel instead of the vec4 ones; NCNN-conf's full-resolution
+//! decoder conv took 3.4x as long. `Absorb::Transforms` (the kernels, tested) is for devices
+//! where loads are cheap.
+//!
 //! Fires only where nothing else can see the removed tensors: the concat and every node of the
 //! chain have one reader and are no graph output; the concat joins exactly two tensors along
 //! channels; the pad is constant-zero without cropping; the conv is a plain ungrouped `conv2d`
@@ -72,8 +81,17 @@ fn chain(graph: &Graph, tensor: &str) -> (Option<usize>, Option<usize>) {
     }
 }
 
-/// One rewrite: (conv, concat, nodes to remove, new conv inputs, fused_input attribute).
-fn find(graph: &Graph) -> Option<(usize, Vec<usize>, Vec<String>, Value)> {
+/// What [`fuse_conv_input`] moves into the conv.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Absorb {
+    /// The concat only: the conv reads the two tensors it joined.
+    Concat,
+    /// The concat and one source's upsample and zero pad.
+    Transforms,
+}
+
+/// One rewrite: (conv, nodes to remove, new conv inputs, fused_input attribute).
+fn find(graph: &Graph, absorb: Absorb) -> Option<(usize, Vec<usize>, Vec<String>, Value)> {
     graph.nodes.iter().enumerate().find_map(|(ci, conv)| {
         if conv.op != "conv2d"
             || conv.inputs.len() != 1
@@ -90,7 +108,14 @@ fn find(graph: &Graph) -> Option<(usize, Vec<usize>, Vec<String>, Value)> {
         {
             return None;
         }
-        let chains: Vec<_> = cat_node.inputs.iter().map(|t| chain(graph, t)).collect();
+        let chains: Vec<_> = cat_node
+            .inputs
+            .iter()
+            .map(|t| match absorb {
+                Absorb::Concat => (None, None),
+                Absorb::Transforms => chain(graph, t),
+            })
+            .collect();
         let transformed: Vec<usize> = (0..2).filter(|&k| chains[k].1.is_some()).collect();
         let mut inputs = cat_node.inputs.clone();
         let mut remove = vec![cat];
@@ -140,8 +165,8 @@ fn find(graph: &Graph) -> Option<(usize, Vec<usize>, Vec<String>, Value)> {
     })
 }
 
-pub fn fuse_conv_input(graph: &mut Graph) -> Result<()> {
-    while let Some((ci, mut remove, inputs, fused)) = find(graph) {
+pub fn fuse_conv_input(graph: &mut Graph, absorb: Absorb) -> Result<()> {
+    while let Some((ci, mut remove, inputs, fused)) = find(graph, absorb) {
         let conv = &mut graph.nodes[ci];
         conv.inputs = inputs;
         conv.attrs.insert("fused_input".into(), fused);
@@ -157,7 +182,7 @@ pub fn fuse_conv_input(graph: &mut Graph) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::fuse_conv_input;
+    use super::{fuse_conv_input, Absorb};
     use crate::graph::{Dim, Graph, NodeSpec, ValueInfo};
     use serde_json::{json, Value};
 
@@ -205,7 +230,7 @@ mod tests {
     #[test]
     fn fuse_conv_input_fires_on_a_decoder_step() {
         let mut g = decoder(&["conv"]);
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g), ["conv2d"]);
         let conv = &g.nodes[0];
         assert_eq!(conv.inputs, ["skip", "x"]);
@@ -225,14 +250,14 @@ mod tests {
     fn fuse_conv_input_keeps_what_others_read() {
         // The concat is a graph output: nothing fuses.
         let mut g = decoder(&["conv", "cat"]);
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g), ["upsample_bilinear", "pad", "concat", "conv2d"]);
         // The concat read by another node: nothing fuses.
         let mut g = decoder(&["conv"]);
         g.nodes.push(node("other", "relu", &["cat"], json!({})));
         g.outputs.push(info("other"));
         g.validate_and_sort().unwrap();
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(
             ops(&g),
             ["upsample_bilinear", "pad", "concat", "conv2d", "relu"]
@@ -240,7 +265,7 @@ mod tests {
         // The upsampled tensor is a graph output: the concat still goes (a virtual concat of
         // the skip and the pad's output), the upsample and pad stay.
         let mut g = decoder(&["conv", "up"]);
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g), ["upsample_bilinear", "pad", "conv2d"]);
         assert_eq!(g.nodes[2].inputs, ["skip", "pad"]);
         assert_eq!(g.nodes[2].attrs["fused_input"], json!({}));
@@ -252,22 +277,22 @@ mod tests {
         for attrs in [json!({"value": 1.0}), json!({"mode": "reflect"})] {
             let mut g = decoder(&["conv"]);
             g.nodes[1].attrs = attrs.as_object().cloned().unwrap();
-            fuse_conv_input(&mut g).unwrap();
+            fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
             assert_eq!(ops(&g), ["upsample_bilinear", "pad", "conv2d"], "{attrs}");
             assert_eq!(g.nodes[2].inputs, ["skip", "pad"]);
         }
         // Grouped convs, gated convs and three-way concats are left alone.
         let mut g = decoder(&["conv"]);
         g.nodes[3].attrs.insert("groups".into(), json!(2));
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g).len(), 4);
         let mut g = decoder(&["conv"]);
         g.nodes[3].op = "gated_conv2d".into();
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g).len(), 4);
         let mut g = decoder(&["conv"]);
         g.nodes[2].inputs.push("skip".into());
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g).len(), 4);
         // Two upsampled sources: the conv reads at most one through a transform.
         let mut g = Graph {
@@ -283,8 +308,18 @@ mod tests {
             params: Default::default(),
         };
         g.validate_and_sort().unwrap();
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g).len(), 4);
+    }
+
+    #[test]
+    fn fuse_conv_input_absorbs_the_concat_only_by_default() {
+        let mut g = decoder(&["conv"]);
+        fuse_conv_input(&mut g, Absorb::Concat).unwrap();
+        assert_eq!(ops(&g), ["upsample_bilinear", "pad", "conv2d"]);
+        assert_eq!(g.nodes[2].inputs, ["skip", "pad"]);
+        assert_eq!(g.nodes[2].attrs["fused_input"], json!({}));
+        assert_eq!(g.readers("cat"), 0);
     }
 
     #[test]
@@ -302,7 +337,7 @@ mod tests {
             params: Default::default(),
         };
         g.validate_and_sort().unwrap();
-        fuse_conv_input(&mut g).unwrap();
+        fuse_conv_input(&mut g, Absorb::Transforms).unwrap();
         assert_eq!(ops(&g), ["conv2d"]);
         assert_eq!(g.nodes[0].inputs, ["x", "skip"]);
         let f = &g.nodes[0].attrs["fused_input"];

@@ -9,13 +9,13 @@ use crate::error::Result;
 
 pub use fold_batch_norm::fold_batch_norm;
 pub use fuse_activation::fuse_activation;
-pub use fuse_conv_input::fuse_conv_input;
+pub use fuse_conv_input::{fuse_conv_input, Absorb};
 
 /// The passes every model goes through after validation, in order.
 pub fn run_all(graph: &mut Graph) -> Result<()> {
     fold_batch_norm(graph)?;
     fuse_activation(graph)?;
-    fuse_conv_input(graph)?;
+    fuse_conv_input(graph, Absorb::Concat)?;
     Ok(())
 }
 
