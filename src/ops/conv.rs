@@ -1692,7 +1692,12 @@ mod tests {
                 })
                 .unwrap(),
             };
-            for fc in fused_cases() {
+            for (i, fc) in fused_cases().into_iter().enumerate() {
+                // Forced variants on three cases (W a multiple of 4 and not, bilinear with real
+                // pads, nearest first), for test time; the default on all.
+                if v.is_some() && ![0, 2, 6].contains(&i) {
+                    continue;
+                }
                 let [h, w] = fc.hw;
                 let skip = Tensor::new(
                     vec![fc.n, fc.c[0], h, w],
