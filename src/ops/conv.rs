@@ -173,6 +173,8 @@ struct Conv2d {
     constants: Vec<(&'static str, f64)>,
     /// Winograd implementations the tuner may pick (`wino4`, `wino2`), by variant name.
     winograd: Vec<(String, Box<dyn Op>)>,
+    /// 1x1 GEMM implementations the tuner may pick (`gemm_*`, ops::conv_gemm).
+    gemm: Vec<super::conv_gemm::Conv1x1Gemm>,
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -463,6 +465,14 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             ));
         }
     }
+    // 1x1 convolutions as a matrix product (ops::conv_gemm), offered to the tuner likewise.
+    let gemm = if tuning
+        && super::conv_gemm::applies([kh, kw], stride, padding, groups, mode == Mode::Plain, up)
+    {
+        super::conv_gemm::build(ctx, w, bias, activation, beta, threshold)?
+    } else {
+        Vec::new()
+    };
     // Output channels of the node.
     let out_channels = match mode {
         Mode::Plain => o,
@@ -541,6 +551,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         tiles_scalar,
         constants,
         winograd,
+        gemm,
     }))
 }
 
@@ -667,6 +678,7 @@ impl Op for Conv2d {
         let mut names: Vec<String> = tiles.iter().map(|t| t.name()).collect();
         if !names.is_empty() {
             names.extend(self.winograd.iter().map(|(n, _)| n.clone()));
+            names.extend(self.gemm.iter().map(|g| g.name()));
         }
         names
     }
@@ -676,7 +688,7 @@ impl Op for Conv2d {
         // a power of two; W % 4 picks the kernel kind) and the kernels' source.
         let w = inputs[0][3] * self.up;
         format!(
-            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{} conv@{:08x}",
+            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{} conv@{:08x}{}",
             self.cg * self.groups,
             self.out_channels,
             self.groups,
@@ -689,7 +701,17 @@ impl Op for Conv2d {
             self.up,
             w.next_power_of_two(),
             if w % 4 == 0 { "/4" } else { "" },
-            source_hash(WGSL)
+            source_hash(WGSL),
+            // The GEMM variants' kernels: their shader and the row count's alignment too.
+            if self.gemm.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " gemm@{:08x} hw{}",
+                    super::conv_gemm::shader_hash(),
+                    if inputs[0][2] * w % 4 == 0 { "/4" } else { "" }
+                )
+            }
         )
     }
 
@@ -702,6 +724,9 @@ impl Op for Conv2d {
     ) -> Result<Vec<Step>> {
         if let Some((_, op)) = self.winograd.iter().find(|(n, _)| n == variant) {
             return Ok(op.encode(inputs, outputs));
+        }
+        if let Some(g) = self.gemm.iter().find(|g| g.name() == variant) {
+            return g.encode(gpu, inputs, outputs);
         }
         let w = inputs[0][3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();

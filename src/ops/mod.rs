@@ -9,6 +9,7 @@ pub mod attrs;
 pub mod colour;
 pub mod concat;
 pub mod conv;
+pub mod conv_gemm;
 pub mod conv_transpose;
 pub mod convert;
 pub mod depthmap;
@@ -359,6 +360,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         morphology::KERNELS,
         nconv::KERNELS,
         conv::KERNELS,
+        conv_gemm::KERNELS,
         conv_transpose::KERNELS,
         propagation::KERNELS,
         geometry::KERNELS,
