@@ -1,4 +1,5 @@
-// Elementwise ops: unary maps, broadcasting binary ops and per-channel affine (batch norm).
+// Elementwise ops: unary maps, broadcasting binary ops, per-channel affine (batch norm) and chains
+// of unary and binary maps in one pass (elementwise_chain_f32).
 // Linear index = (wid.y * num_workgroups.x + wid.x) * WG_SIZE + lid (see ops::grid_1d).
 
 // Invocations per workgroup, set by the Rust side (ops::elementwise::WG).
@@ -108,6 +109,31 @@ fn gelu_tanh_f32(x: f32) -> f32 {
     return x / (1.0 + exp(-2.0 * u));
 }
 
+// Unary map `code` (UNARY_OP's codes) of x with attributes a, b; a constant code folds to one
+// case.
+fn unary_map(code: u32, x: f32, a: f32, b: f32) -> f32 {
+    switch code {
+        case 0u: { return max(x, 0.0); }
+        case 1u: { return sigmoid_f32(x); }
+        case 2u: { return softplus_f32(x, a, b); }
+        case 3u: { return select(0.0, 1.0, x > a); }
+        case 4u: { return x * a + b; }
+        case 5u: { return select(x * a, x, x > 0.0); }
+        case 6u: { return select(a * expm1_f32(x), x, x > 0.0); }
+        case 7u: { return tanh_f32(x); }
+        case 8u: { return gelu_f32(x); }
+        case 9u: { return gelu_tanh_f32(x); }
+        case 10u: { return abs(x); }
+        case 11u: { return exp(x); }
+        case 12u: { return sqrt(x); }
+        default: {
+            // clamp: comparisons leave NaN as it is; min > max gives max everywhere (PyTorch).
+            let y = select(x, a, x < a);
+            return select(y, b, y > b);
+        }
+    }
+}
+
 @compute @workgroup_size(WG_SIZE)
 fn unary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) lid: u32) {
@@ -115,29 +141,7 @@ fn unary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     if (i >= un.n) {
         return;
     }
-    let x = un_x[i];
-    var y: f32;
-    switch UNARY_OP {
-        case 0u: { y = max(x, 0.0); }
-        case 1u: { y = sigmoid_f32(x); }
-        case 2u: { y = softplus_f32(x, un.a, un.b); }
-        case 3u: { y = select(0.0, 1.0, x > un.a); }
-        case 4u: { y = x * un.a + un.b; }
-        case 5u: { y = select(x * un.a, x, x > 0.0); }
-        case 6u: { y = select(un.a * expm1_f32(x), x, x > 0.0); }
-        case 7u: { y = tanh_f32(x); }
-        case 8u: { y = gelu_f32(x); }
-        case 9u: { y = gelu_tanh_f32(x); }
-        case 10u: { y = abs(x); }
-        case 11u: { y = exp(x); }
-        case 12u: { y = sqrt(x); }
-        default: {
-            // clamp: comparisons leave NaN as it is; min > max gives max everywhere (PyTorch).
-            y = select(x, un.a, x < un.a);
-            y = select(y, un.b, y > un.b);
-        }
-    }
-    un_y[i] = y;
+    un_y[i] = unary_map(UNARY_OP, un_x[i], un.a, un.b);
 }
 
 // ---- binary with broadcasting ---------------------------------------------------------------
@@ -174,14 +178,22 @@ fn binary_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let idx = vec4<u32>(i0, i1, i2, i3);
     let a = bin_a[dot(idx, bin.a_strides)];
     let b = bin_b[dot(idx, bin.b_strides)];
-    var y: f32;
-    switch BINARY_OP {
-        case 0u: { y = a + b; }
-        case 1u: { y = a - b; }
-        case 2u: { y = a * b; }
-        default: { y = a / b; }
+    bin_y[i] = binary_map(BINARY_OP, a, b);
+}
+
+// Binary op `code` (BINARY_OP's codes).
+fn binary_map(code: u32, a: f32, b: f32) -> f32 {
+    switch code {
+        case 0u: { return a + b; }
+        case 1u: { return a - b; }
+        case 2u: { return a * b; }
+        default: { return a / b; }
     }
-    bin_y[i] = y;
+}
+
+// Coordinates of output element i in `dims` (rank padded to 4 at the front).
+fn coords4(i: u32, d: vec4<u32>) -> vec4<u32> {
+    return vec4<u32>(i / (d.w * d.z * d.y), (i / (d.w * d.z)) % d.y, (i / d.w) % d.z, i % d.w);
 }
 
 // ---- per-channel affine: y = x * scale[c] + shift[c] (batch norm not folded into a conv) ------
@@ -207,4 +219,62 @@ fn channel_affine_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     }
     let c = (i / aff.plane) % aff.channels;
     aff_y[i] = aff_x[i] * aff_scale[c] + aff_shift[c];
+}
+
+// ---- elementwise chains (graph::passes::fuse_elementwise) -----------------------------------
+// One pass over the output for a chain of unary and binary maps, the intermediate values kept
+// in a register: step s applies op steps[s].x to operands steps[s].y (and .z for a binary op),
+// each an input (0 .. 3, read at the output element's broadcast index) or CHAIN_VALUE (the
+// previous step's result). Codes below BINARY_BASE are unary_map's, from BINARY_BASE on
+// binary_map's; args[s] holds a unary step's attributes a, b.
+struct ChainParams {
+    n: u32,
+    nsteps: u32,
+    _p0: u32,
+    _p1: u32,
+    dims: vec4<u32>,                 // output shape, rank padded to 4 at the front
+    strides: array<vec4<u32>, 4>,    // per input, 0 where it broadcasts
+    steps: array<vec4<u32>, 8>,
+    args: array<vec4<f32>, 8>,
+}
+
+const CHAIN_VALUE: u32 = 255u;
+const BINARY_BASE: u32 = 32u;
+
+@group(0) @binding(0) var<uniform> ch: ChainParams;
+@group(0) @binding(1) var<storage, read> ch_x0: array<f32>;
+@group(0) @binding(2) var<storage, read> ch_x1: array<f32>;
+@group(0) @binding(3) var<storage, read> ch_x2: array<f32>;
+@group(0) @binding(4) var<storage, read> ch_x3: array<f32>;
+@group(0) @binding(5) var<storage, read_write> ch_y: array<f32>;
+
+fn chain_operand(r: u32, idx: vec4<u32>, v: f32) -> f32 {
+    switch r {
+        case 0u: { return ch_x0[dot(idx, ch.strides[0])]; }
+        case 1u: { return ch_x1[dot(idx, ch.strides[1])]; }
+        case 2u: { return ch_x2[dot(idx, ch.strides[2])]; }
+        case 3u: { return ch_x3[dot(idx, ch.strides[3])]; }
+        default: { return v; }
+    }
+}
+
+@compute @workgroup_size(WG_SIZE)
+fn elementwise_chain_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.y * nwg.x + wid.x) * WG_SIZE + lid;
+    if (i >= ch.n) {
+        return;
+    }
+    let idx = coords4(i, ch.dims);
+    var v = 0.0;
+    for (var s = 0u; s < ch.nsteps; s++) {
+        let st = ch.steps[s];
+        let a = chain_operand(st.y, idx, v);
+        if (st.x < BINARY_BASE) {
+            v = unary_map(st.x, a, ch.args[s].x, ch.args[s].y);
+        } else {
+            v = binary_map(st.x - BINARY_BASE, a, chain_operand(st.z, idx, v));
+        }
+    }
+    ch_y[i] = v;
 }

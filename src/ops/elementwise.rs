@@ -1,7 +1,8 @@
 //! Elementwise ops (`shaders/elementwise.wgsl`): unary maps (`relu`, `sigmoid`, `softplus`,
 //! `greater`, `scale`, `leaky_relu`, `elu`, `tanh`, `gelu`, `abs`, `exp`, `sqrt`, `clamp`),
-//! binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`) and `batch_norm` when it
-//! could not be folded into a convolution.
+//! binary ops with numpy broadcasting (`add`, `sub`, `mul`, `div`), `batch_norm` when it
+//! could not be folded into a convolution, and `elementwise_chain` (several of the unary and
+//! binary ops in one pass, made at load by `graph::passes::fuse_elementwise`).
 
 use super::kernel::uniform_struct;
 use super::{grid_1d, numel, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
@@ -75,7 +76,29 @@ static CHANNEL_AFFINE: KernelDef = KernelDef {
     workgroup_size: WG,
 };
 
-pub(crate) static KERNELS: &[&KernelDef] = &[&UNARY, &BINARY, &CHANNEL_AFFINE];
+uniform_struct! {
+    struct ChainParams {
+        n: u32,
+        nsteps: u32,
+        _p0: u32,
+        _p1: u32,
+        dims: [u32; 4],
+        strides: [[u32; 4]; CHAIN_MAX_INPUTS],
+        steps: [[u32; 4]; CHAIN_MAX_STEPS],
+        args: [[f32; 4]; CHAIN_MAX_STEPS],
+    }
+}
+
+static ELEMENTWISE_CHAIN: KernelDef = KernelDef {
+    family: FAMILY,
+    wgsl: WGSL,
+    entry: "elementwise_chain_f32",
+    uniform: UniformDecl::of::<ChainParams>(),
+    bindings: 2 + CHAIN_MAX_INPUTS as u32,
+    workgroup_size: WG,
+};
+
+pub(crate) static KERNELS: &[&KernelDef] = &[&UNARY, &BINARY, &CHANNEL_AFFINE, &ELEMENTWISE_CHAIN];
 
 struct Unary {
     kernel: Arc<Kernel>,
@@ -90,41 +113,7 @@ pub fn build_unary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     ctx.expect_arity(1..=1, 1)?;
     ctx.expect_params(&[], &[])?;
     let attrs = ctx.attrs();
-    let (code, a, b) = match ctx.node.op.as_str() {
-        "relu" => (0, 0.0, 0.0),
-        "sigmoid" => (1, 0.0, 0.0),
-        "softplus" => {
-            let beta = attrs.f32("beta", 1.0)?;
-            if beta == 0.0 {
-                return Err(ctx.err("softplus beta must not be 0"));
-            }
-            (2, beta, attrs.f32("threshold", 20.0)?)
-        }
-        "greater" => (3, attrs.f32("value", 0.0)?, 0.0),
-        "scale" => (4, attrs.f32("factor", 1.0)?, attrs.f32("offset", 0.0)?),
-        "leaky_relu" => (5, attrs.f32("negative_slope", 0.01)?, 0.0),
-        "elu" => (6, attrs.f32("alpha", 1.0)?, 0.0),
-        "tanh" => (7, 0.0, 0.0),
-        "gelu" => match attrs.choice("approximate", &["none", "tanh"], "none")? {
-            "none" => (8, 0.0, 0.0),
-            _ => (9, 0.0, 0.0),
-        },
-        "abs" => (10, 0.0, 0.0),
-        "exp" => (11, 0.0, 0.0),
-        "sqrt" => (12, 0.0, 0.0),
-        "clamp" => {
-            let (lo, hi) = (attrs.opt_f32("min")?, attrs.opt_f32("max")?);
-            if lo.is_none() && hi.is_none() {
-                return Err(ctx.err("clamp needs attribute 'min', 'max' or both"));
-            }
-            (
-                13,
-                lo.unwrap_or(f32::NEG_INFINITY),
-                hi.unwrap_or(f32::INFINITY),
-            )
-        }
-        other => return Err(ctx.err(format!("'{other}' is not a unary elementwise op"))),
-    };
+    let (code, a, b) = unary_code(ctx.node.op.as_str(), &attrs, &|m| ctx.err(m))?;
     attrs.finish(&ctx.node.op)?;
     let kernel = ctx.kernel(&UNARY, &[("UNARY_OP", code as f64)])?;
     Ok(Box::new(Unary { kernel, a, b }))
@@ -154,6 +143,68 @@ impl Op for Unary {
     }
 }
 
+/// The unary ops, by JSON name (`unary_f32`'s `UNARY_OP` codes are [`unary_code`]'s).
+pub(crate) const UNARY_OPS: &[&str] = &[
+    "relu",
+    "sigmoid",
+    "softplus",
+    "greater",
+    "scale",
+    "leaky_relu",
+    "elu",
+    "tanh",
+    "gelu",
+    "abs",
+    "exp",
+    "sqrt",
+    "clamp",
+];
+/// The binary ops, by JSON name, in `BINARY_OP` code order.
+pub(crate) const BINARY_OPS: &[&str] = &["add", "sub", "mul", "div"];
+
+/// `unary_f32`'s `UNARY_OP` code of `op` and its two attributes, read from `attrs`.
+fn unary_code(
+    op: &str,
+    attrs: &super::Attrs,
+    err: &dyn Fn(String) -> crate::error::Error,
+) -> Result<(u32, f32, f32)> {
+    Ok(match op {
+        "relu" => (0, 0.0, 0.0),
+        "sigmoid" => (1, 0.0, 0.0),
+        "softplus" => {
+            let beta = attrs.f32("beta", 1.0)?;
+            if beta == 0.0 {
+                return Err(err("softplus beta must not be 0".into()));
+            }
+            (2, beta, attrs.f32("threshold", 20.0)?)
+        }
+        "greater" => (3, attrs.f32("value", 0.0)?, 0.0),
+        "scale" => (4, attrs.f32("factor", 1.0)?, attrs.f32("offset", 0.0)?),
+        "leaky_relu" => (5, attrs.f32("negative_slope", 0.01)?, 0.0),
+        "elu" => (6, attrs.f32("alpha", 1.0)?, 0.0),
+        "tanh" => (7, 0.0, 0.0),
+        "gelu" => match attrs.choice("approximate", &["none", "tanh"], "none")? {
+            "none" => (8, 0.0, 0.0),
+            _ => (9, 0.0, 0.0),
+        },
+        "abs" => (10, 0.0, 0.0),
+        "exp" => (11, 0.0, 0.0),
+        "sqrt" => (12, 0.0, 0.0),
+        "clamp" => {
+            let (lo, hi) = (attrs.opt_f32("min")?, attrs.opt_f32("max")?);
+            if lo.is_none() && hi.is_none() {
+                return Err(err("clamp needs attribute 'min', 'max' or both".into()));
+            }
+            (
+                13,
+                lo.unwrap_or(f32::NEG_INFINITY),
+                hi.unwrap_or(f32::INFINITY),
+            )
+        }
+        other => return Err(err(format!("'{other}' is not a unary elementwise op"))),
+    })
+}
+
 struct Binary {
     kernel: Arc<Kernel>,
 }
@@ -171,6 +222,25 @@ pub fn build_binary(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     };
     let kernel = ctx.kernel(&BINARY, &[("BINARY_OP", code as f64)])?;
     Ok(Box::new(Binary { kernel }))
+}
+
+/// The binary ops' shape rule: numpy broadcasting of size-1 dims, equal ranks 1 to 4.
+fn broadcast_shape(a: &Shape, b: &Shape) -> std::result::Result<Shape, String> {
+    if a.len() != b.len() || a.is_empty() || a.len() > 4 {
+        return Err(format!(
+            "operands must have the same rank (1 to 4), got {a:?} and {b:?}"
+        ));
+    }
+    let mut out = Vec::with_capacity(a.len());
+    for (i, (&x, &y)) in a.iter().zip(b.iter()).enumerate() {
+        out.push(match (x, y) {
+            _ if x == y => x,
+            (1, _) => y,
+            (_, 1) => x,
+            _ => return Err(format!("dim {i} does not broadcast: {a:?} and {b:?}")),
+        });
+    }
+    Ok(out)
 }
 
 /// Contiguous strides of `shape` padded to rank 4, with 0 where the dim broadcasts.
@@ -191,22 +261,7 @@ fn broadcast_strides(shape: &[usize], out: &[usize]) -> [u32; 4] {
 
 impl Op for Binary {
     fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
-        let (a, b) = (&inputs[0], &inputs[1]);
-        if a.len() != b.len() || a.is_empty() || a.len() > 4 {
-            return Err(format!(
-                "operands must have the same rank (1 to 4), got {a:?} and {b:?}"
-            ));
-        }
-        let mut out = Vec::with_capacity(a.len());
-        for (i, (&x, &y)) in a.iter().zip(b.iter()).enumerate() {
-            out.push(match (x, y) {
-                _ if x == y => x,
-                (1, _) => y,
-                (_, 1) => x,
-                _ => return Err(format!("dim {i} does not broadcast: {a:?} and {b:?}")),
-            });
-        }
-        Ok(vec![out])
+        Ok(vec![broadcast_shape(&inputs[0], &inputs[1])?])
     }
     fn flops(&self, _: &[Shape], outputs: &[Shape]) -> u64 {
         numel(&outputs[0]) as u64
@@ -311,6 +366,183 @@ impl Op for ChannelAffine {
                 Bind::Output(0),
             ],
             workgroups: grid_1d(n, 256),
+        }]
+    }
+}
+
+/// Inputs an `elementwise_chain` reads at most (the kernel's input bindings).
+pub(crate) const CHAIN_MAX_INPUTS: usize = 4;
+/// Steps an `elementwise_chain` holds at most (the kernel's uniform arrays).
+pub(crate) const CHAIN_MAX_STEPS: usize = 8;
+/// The kernel's operand reference for the previous step's result (`CHAIN_VALUE`).
+const CHAIN_VALUE: u32 = 255;
+/// The kernel's first binary op code (`BINARY_BASE`).
+const BINARY_BASE: u32 = 32;
+
+/// One step: op code (unary below [`BINARY_BASE`]), operand references, a unary op's attributes.
+struct ChainStep {
+    code: u32,
+    operands: [u32; 2],
+    args: [f32; 2],
+}
+
+struct ElementwiseChain {
+    kernel: Arc<Kernel>,
+    steps: Vec<ChainStep>,
+}
+
+/// `elementwise_chain` (made at load by `graph::passes::fuse_elementwise`; a model file may
+/// hold one too): elementwise ops applied in turn in one pass over the output, the
+/// intermediate values never written. Attribute `steps`: 1 to 8 objects
+/// `{"op": NAME, "operands": [REF, ...], "attrs": {...}}`, NAME a unary op (one operand, its
+/// attributes in `attrs`) or `add`/`sub`/`mul`/`div` (two operands, no attributes); REF is an
+/// input index or -1, the previous step's result. The first step reads inputs only, every later
+/// one the previous result exactly once. 1 to 4 inputs, broadcast as the binary ops do; the
+/// output is the last step's result.
+pub fn build_elementwise_chain(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
+    ctx.expect_arity(1..=CHAIN_MAX_INPUTS, 1)?;
+    ctx.expect_params(&[], &[])?;
+    if let Some(k) = ctx.node.attrs.keys().find(|k| *k != "steps") {
+        return Err(ctx.err(format!("unknown attribute '{k}' (known: [\"steps\"])")));
+    }
+    let list = match ctx.node.attrs.get("steps") {
+        Some(serde_json::Value::Array(l)) if (1..=CHAIN_MAX_STEPS).contains(&l.len()) => l,
+        other => {
+            return Err(ctx.err(format!(
+                "attribute 'steps' must be a list of 1 to {CHAIN_MAX_STEPS} steps, got {}",
+                other.map_or("nothing".to_string(), |v| v.to_string())
+            )))
+        }
+    };
+    let n_in = ctx.node.inputs.len() as i64;
+    let empty = serde_json::Map::new();
+    let mut steps = Vec::with_capacity(list.len());
+    for (s, step) in list.iter().enumerate() {
+        let bad = |m: String| ctx.err(format!("step {s} ({step}): {m}"));
+        let Some(obj) = step.as_object() else {
+            return Err(bad("must be an object".into()));
+        };
+        if let Some(k) = obj
+            .keys()
+            .find(|k| !["op", "operands", "attrs"].contains(&k.as_str()))
+        {
+            return Err(bad(format!("unknown key '{k}'")));
+        }
+        let op = obj.get("op").and_then(|v| v.as_str()).unwrap_or("");
+        let attrs_map = match obj.get("attrs") {
+            None => &empty,
+            Some(serde_json::Value::Object(m)) => m,
+            Some(_) => return Err(bad("'attrs' must be an object".into())),
+        };
+        let refs: Vec<i64> = obj
+            .get("operands")
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().map(|r| r.as_i64().unwrap_or(i64::MIN)).collect())
+            .unwrap_or_default();
+        let (code, args, arity) = if let Some(b) = BINARY_OPS.iter().position(|b| *b == op) {
+            if !attrs_map.is_empty() {
+                return Err(bad(format!("{op} takes no attributes")));
+            }
+            (BINARY_BASE + b as u32, [0.0, 0.0], 2)
+        } else if UNARY_OPS.contains(&op) {
+            let attrs = super::Attrs::new(&ctx.node.name, attrs_map);
+            let (code, a, b) = unary_code(op, &attrs, &bad)?;
+            attrs.finish(op)?;
+            (code, [a, b], 1)
+        } else {
+            return Err(bad(format!(
+                "'{op}' is not an elementwise op (known: {UNARY_OPS:?}, {BINARY_OPS:?})"
+            )));
+        };
+        let chained = refs.iter().filter(|r| **r == -1).count();
+        if refs.len() != arity
+            || refs.iter().any(|r| *r != -1 && !(0..n_in).contains(r))
+            || chained != usize::from(s > 0)
+        {
+            return Err(bad(format!(
+                "'operands' must be {arity} of: input indices 0 .. {} and -1 (the previous step's result), -1 exactly once in every step but the first, never in the first",
+                n_in - 1
+            )));
+        }
+        let r = |r: i64| if r < 0 { CHAIN_VALUE } else { r as u32 };
+        steps.push(ChainStep {
+            code,
+            operands: [r(refs[0]), refs.get(1).map_or(CHAIN_VALUE, |x| r(*x))],
+            args,
+        });
+    }
+    Ok(Box::new(ElementwiseChain {
+        kernel: ctx.kernel(&ELEMENTWISE_CHAIN, &[])?,
+        steps,
+    }))
+}
+
+impl Op for ElementwiseChain {
+    fn output_shapes(&self, inputs: &[Shape]) -> std::result::Result<Vec<Shape>, String> {
+        let mut value: Shape = Vec::new();
+        for (s, st) in self.steps.iter().enumerate() {
+            let operand = |r: u32| {
+                if r == CHAIN_VALUE {
+                    &value
+                } else {
+                    &inputs[r as usize]
+                }
+            };
+            let shape = if st.code >= BINARY_BASE {
+                broadcast_shape(operand(st.operands[0]), operand(st.operands[1]))
+                    .map_err(|e| format!("step {s}: {e}"))?
+            } else {
+                operand(st.operands[0]).clone()
+            };
+            if shape.is_empty() || shape.len() > 4 {
+                return Err(format!(
+                    "step {s}: operands must have rank 1 to 4, got {shape:?}"
+                ));
+            }
+            value = shape;
+        }
+        Ok(vec![value])
+    }
+    fn flops(&self, _: &[Shape], outputs: &[Shape]) -> u64 {
+        (numel(&outputs[0]) * self.steps.len()) as u64
+    }
+    fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {
+        let out = &outputs[0];
+        let n = numel(out);
+        let mut dims = [1u32; 4];
+        for (i, &d) in out.iter().enumerate() {
+            dims[4 - out.len() + i] = d as u32;
+        }
+        let mut strides = [[0u32; 4]; CHAIN_MAX_INPUTS];
+        for (k, shape) in inputs.iter().enumerate() {
+            strides[k] = broadcast_strides(shape, out);
+        }
+        let mut steps = [[0u32; 4]; CHAIN_MAX_STEPS];
+        let mut args = [[0f32; 4]; CHAIN_MAX_STEPS];
+        for (s, st) in self.steps.iter().enumerate() {
+            steps[s] = [st.code, st.operands[0], st.operands[1], 0];
+            args[s] = [st.args[0], st.args[1], 0.0, 0.0];
+        }
+        let params = ChainParams {
+            n: n as u32,
+            nsteps: self.steps.len() as u32,
+            _p0: 0,
+            _p1: 0,
+            dims,
+            strides,
+            steps,
+            args,
+        };
+        // Unused input bindings repeat input 0 (never read).
+        let binds = (0..CHAIN_MAX_INPUTS)
+            .map(|k| Bind::Input(if k < inputs.len() { k } else { 0 }))
+            .chain([Bind::Output(0)])
+            .collect();
+        vec![Step::Dispatch {
+            kernel: self.kernel.clone(),
+            uniform: Uniform::of(&params),
+            binds,
+            workgroups: grid_1d(n, WG),
         }]
     }
 }

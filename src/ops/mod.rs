@@ -300,6 +300,7 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("exp", elementwise::build_unary),
     ("sqrt", elementwise::build_unary),
     ("clamp", elementwise::build_unary),
+    ("elementwise_chain", elementwise::build_elementwise_chain),
     ("dilate", morphology::build_morphology),
     ("erode", morphology::build_morphology),
     ("median_blur", filters::build_median_blur),

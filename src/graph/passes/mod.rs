@@ -2,17 +2,20 @@
 
 mod fold_batch_norm;
 mod fuse_activation;
+mod fuse_elementwise;
 
 use super::Graph;
 use crate::error::Result;
 
 pub use fold_batch_norm::fold_batch_norm;
 pub use fuse_activation::fuse_activation;
+pub use fuse_elementwise::fuse_elementwise;
 
 /// The passes every model goes through after validation, in order.
 pub fn run_all(graph: &mut Graph) -> Result<()> {
     fold_batch_norm(graph)?;
     fuse_activation(graph)?;
+    fuse_elementwise(graph)?;
     Ok(())
 }
 
