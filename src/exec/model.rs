@@ -121,6 +121,19 @@ impl Model {
     /// a failed parameter upload is an error, not a panic).
     pub fn from_graph(ctx: &Arc<Context>, mut graph: Graph, source: &str) -> Result<Arc<Model>> {
         graph.validate_and_sort()?;
+        if let Some(n) = graph
+            .nodes
+            .iter()
+            .find(|n| crate::ops::PASS_OPS.iter().any(|(op, _)| *op == n.op))
+        {
+            return Err(crate::error::Error::graph(
+                &n.name,
+                format!(
+                    "op '{}' is made by the load-time passes from other ops, not read from model files",
+                    n.op
+                ),
+            ));
+        }
         passes::run_all(&mut graph)?;
         ctx.scoped(&format!("loading model {source}"), || {
             Self::build(ctx, graph, source)

@@ -391,8 +391,8 @@ struct ElementwiseChain {
     steps: Vec<ChainStep>,
 }
 
-/// `elementwise_chain` (made at load by `graph::passes::fuse_elementwise`; a model file may
-/// hold one too): elementwise ops applied in turn in one pass over the output, the
+/// `elementwise_chain` (made at load by `graph::passes::fuse_elementwise`, never read from a
+/// model file: `ops::PASS_OPS`): elementwise ops applied in turn in one pass over the output, the
 /// intermediate values never written. Attribute `steps`: 1 to 8 objects
 /// `{"op": NAME, "operands": [REF, ...], "attrs": {...}}`, NAME a unary op (one operand, its
 /// attributes in `attrs`) or `add`/`sub`/`mul`/`div` (two operands, no attributes); REF is an

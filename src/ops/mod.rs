@@ -300,7 +300,6 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("exp", elementwise::build_unary),
     ("sqrt", elementwise::build_unary),
     ("clamp", elementwise::build_unary),
-    ("elementwise_chain", elementwise::build_elementwise_chain),
     ("dilate", morphology::build_morphology),
     ("erode", morphology::build_morphology),
     ("median_blur", filters::build_median_blur),
@@ -332,9 +331,20 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("attention", attention::build_attention),
 ];
 
+/// Ops that only the load-time passes (`graph::passes`) create: built like the others but no
+/// part of the file format (`Model::from_graph` refuses them in a model file), so they have no
+/// exporter lowering or PyTorch fixture of their own; their tests compare them with the nodes
+/// they replace.
+pub const PASS_OPS: &[(&str, BuildFn)] =
+    &[("elementwise_chain", elementwise::build_elementwise_chain)];
+
 /// Builds the op for `node`, or says the op is unknown.
 pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
-    match REGISTRY.iter().find(|(name, _)| *name == ctx.node.op) {
+    match REGISTRY
+        .iter()
+        .chain(PASS_OPS)
+        .find(|(name, _)| *name == ctx.node.op)
+    {
         Some((_, f)) => f(ctx),
         None => {
             let known: Vec<&str> = REGISTRY.iter().map(|(n, _)| *n).collect();

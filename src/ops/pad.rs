@@ -807,10 +807,11 @@ mod tests {
             let model = Model::from_graph(&crate::testing::gpu(), g, "test graph").unwrap();
             let named = [("in0", &x), ("in1", &like)];
             let mut session = Session::for_inputs(&model, &named).unwrap();
-            // Three one-step nodes, plus the pad's copy where it is a graph output.
+            // Two one-step nodes (relu; add and relu, one chain: graph::passes::fuse_elementwise),
+            // plus the pad's copy where it is a graph output.
             assert_eq!(
                 session.step_nodes().len(),
-                if p_is_output { 4 } else { 3 },
+                if p_is_output { 3 } else { 2 },
                 "steps recorded (pad as graph output: {p_is_output})"
             );
             let out = session.run(&named).unwrap();

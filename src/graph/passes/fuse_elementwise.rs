@@ -290,6 +290,26 @@ mod tests {
         assert_eq!(names, ["a+b+c", "d"]);
     }
 
+    /// `elementwise_chain` is no file-format op: a graph naming it is refused before the passes.
+    #[test]
+    fn elementwise_chain_in_a_model_file_is_refused() {
+        let g = graph(
+            xyg(),
+            &["out1"],
+            json!([node(
+                "c",
+                "elementwise_chain",
+                &["x"],
+                "out1",
+                json!({"steps": [{"op": "relu", "operands": [0]}]})
+            )]),
+        );
+        let e = Model::from_graph(&testing::gpu(), g, "file")
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains("load-time passes"), "{e}");
+    }
+
     /// The fused chains equal the unfused nodes run one at a time (bit for bit), on odd sizes,
     /// batch 2, 3 channels and broadcast operands; the session runs two dispatches.
     #[test]
