@@ -223,23 +223,50 @@ fn channel_affine_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
 
 // ---- elementwise chains (graph::passes::fuse_elementwise) -----------------------------------
 // One pass over the output for a chain of unary and binary maps, the intermediate values kept
-// in a register: step s applies op steps[s].x to operands steps[s].y (and .z for a binary op),
-// each an input (0 .. 3, read at the output element's broadcast index) or CHAIN_VALUE (the
-// previous step's result). Codes below BINARY_BASE are unary_map's, from BINARY_BASE on
-// binary_map's; args[s] holds a unary step's attributes a, b.
+// in a register: step s applies op OPs to operands LHSs (and RHSs for a binary op), each an
+// input (0 .. 3, read at the output element's broadcast index) or CHAIN_VALUE (the previous
+// step's result). Codes below BINARY_BASE are unary_map's, from BINARY_BASE on binary_map's;
+// args[s] holds a unary step's attributes a, b. The steps are override constants, so each
+// chain's pipeline folds to its own ops (a switch on a uniform value would run every case on
+// lavapipe, which does not know the value is the same in all lanes).
 struct ChainParams {
     n: u32,
-    nsteps: u32,
     _p0: u32,
     _p1: u32,
+    _p2: u32,
     dims: vec4<u32>,                 // output shape, rank padded to 4 at the front
     strides: array<vec4<u32>, 4>,    // per input, 0 where it broadcasts
-    steps: array<vec4<u32>, 8>,
     args: array<vec4<f32>, 8>,
 }
 
 const CHAIN_VALUE: u32 = 255u;
 const BINARY_BASE: u32 = 32u;
+
+override NSTEPS: u32 = 1u;
+override OP0: u32 = 0u;
+override OP1: u32 = 0u;
+override OP2: u32 = 0u;
+override OP3: u32 = 0u;
+override OP4: u32 = 0u;
+override OP5: u32 = 0u;
+override OP6: u32 = 0u;
+override OP7: u32 = 0u;
+override LHS0: u32 = 0u;
+override LHS1: u32 = 255u;
+override LHS2: u32 = 255u;
+override LHS3: u32 = 255u;
+override LHS4: u32 = 255u;
+override LHS5: u32 = 255u;
+override LHS6: u32 = 255u;
+override LHS7: u32 = 255u;
+override RHS0: u32 = 255u;
+override RHS1: u32 = 255u;
+override RHS2: u32 = 255u;
+override RHS3: u32 = 255u;
+override RHS4: u32 = 255u;
+override RHS5: u32 = 255u;
+override RHS6: u32 = 255u;
+override RHS7: u32 = 255u;
 
 @group(0) @binding(0) var<uniform> ch: ChainParams;
 @group(0) @binding(1) var<storage, read> ch_x0: array<f32>;
@@ -258,6 +285,15 @@ fn chain_operand(r: u32, idx: vec4<u32>, v: f32) -> f32 {
     }
 }
 
+// Step s (all arguments constant after inlining but v and idx).
+fn chain_step(s: u32, op: u32, lhs: u32, rhs: u32, idx: vec4<u32>, v: f32) -> f32 {
+    let a = chain_operand(lhs, idx, v);
+    if (op < BINARY_BASE) {
+        return unary_map(op, a, ch.args[s].x, ch.args[s].y);
+    }
+    return binary_map(op - BINARY_BASE, a, chain_operand(rhs, idx, v));
+}
+
 @compute @workgroup_size(WG_SIZE)
 fn elementwise_chain_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
@@ -266,15 +302,13 @@ fn elementwise_chain_f32(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
         return;
     }
     let idx = coords4(i, ch.dims);
-    var v = 0.0;
-    for (var s = 0u; s < ch.nsteps; s++) {
-        let st = ch.steps[s];
-        let a = chain_operand(st.y, idx, v);
-        if (st.x < BINARY_BASE) {
-            v = unary_map(st.x, a, ch.args[s].x, ch.args[s].y);
-        } else {
-            v = binary_map(st.x - BINARY_BASE, a, chain_operand(st.z, idx, v));
-        }
-    }
+    var v = chain_step(0u, OP0, LHS0, RHS0, idx, 0.0);
+    if (NSTEPS > 1u) { v = chain_step(1u, OP1, LHS1, RHS1, idx, v); }
+    if (NSTEPS > 2u) { v = chain_step(2u, OP2, LHS2, RHS2, idx, v); }
+    if (NSTEPS > 3u) { v = chain_step(3u, OP3, LHS3, RHS3, idx, v); }
+    if (NSTEPS > 4u) { v = chain_step(4u, OP4, LHS4, RHS4, idx, v); }
+    if (NSTEPS > 5u) { v = chain_step(5u, OP5, LHS5, RHS5, idx, v); }
+    if (NSTEPS > 6u) { v = chain_step(6u, OP6, LHS6, RHS6, idx, v); }
+    if (NSTEPS > 7u) { v = chain_step(7u, OP7, LHS7, RHS7, idx, v); }
     ch_y[i] = v;
 }

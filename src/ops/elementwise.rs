@@ -79,12 +79,11 @@ static CHANNEL_AFFINE: KernelDef = KernelDef {
 uniform_struct! {
     struct ChainParams {
         n: u32,
-        nsteps: u32,
         _p0: u32,
         _p1: u32,
+        _p2: u32,
         dims: [u32; 4],
         strides: [[u32; 4]; CHAIN_MAX_INPUTS],
-        steps: [[u32; 4]; CHAIN_MAX_STEPS],
         args: [[f32; 4]; CHAIN_MAX_STEPS],
     }
 }
@@ -374,7 +373,8 @@ impl Op for ChannelAffine {
 pub(crate) const CHAIN_MAX_INPUTS: usize = 4;
 /// Steps an `elementwise_chain` holds at most (the kernel's uniform arrays).
 pub(crate) const CHAIN_MAX_STEPS: usize = 8;
-/// The kernel's operand reference for the previous step's result (`CHAIN_VALUE`).
+/// The kernel's operand reference for the previous step's result (`CHAIN_VALUE`, also the
+/// unused right operand of a unary step).
 const CHAIN_VALUE: u32 = 255;
 /// The kernel's first binary op code (`BINARY_BASE`).
 const BINARY_BASE: u32 = 32;
@@ -471,8 +471,24 @@ pub fn build_elementwise_chain(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             args,
         });
     }
+    // The steps are the pipeline's override constants (one pipeline per distinct chain).
+    const OP: [&str; CHAIN_MAX_STEPS] = ["OP0", "OP1", "OP2", "OP3", "OP4", "OP5", "OP6", "OP7"];
+    const LHS: [&str; CHAIN_MAX_STEPS] = [
+        "LHS0", "LHS1", "LHS2", "LHS3", "LHS4", "LHS5", "LHS6", "LHS7",
+    ];
+    const RHS: [&str; CHAIN_MAX_STEPS] = [
+        "RHS0", "RHS1", "RHS2", "RHS3", "RHS4", "RHS5", "RHS6", "RHS7",
+    ];
+    let mut constants = vec![("NSTEPS", steps.len() as f64)];
+    for (s, st) in steps.iter().enumerate() {
+        constants.extend([
+            (OP[s], st.code as f64),
+            (LHS[s], st.operands[0] as f64),
+            (RHS[s], st.operands[1] as f64),
+        ]);
+    }
     Ok(Box::new(ElementwiseChain {
-        kernel: ctx.kernel(&ELEMENTWISE_CHAIN, &[])?,
+        kernel: ctx.kernel(&ELEMENTWISE_CHAIN, &constants)?,
         steps,
     }))
 }
@@ -517,20 +533,17 @@ impl Op for ElementwiseChain {
         for (k, shape) in inputs.iter().enumerate() {
             strides[k] = broadcast_strides(shape, out);
         }
-        let mut steps = [[0u32; 4]; CHAIN_MAX_STEPS];
         let mut args = [[0f32; 4]; CHAIN_MAX_STEPS];
         for (s, st) in self.steps.iter().enumerate() {
-            steps[s] = [st.code, st.operands[0], st.operands[1], 0];
             args[s] = [st.args[0], st.args[1], 0.0, 0.0];
         }
         let params = ChainParams {
             n: n as u32,
-            nsteps: self.steps.len() as u32,
             _p0: 0,
             _p1: 0,
+            _p2: 0,
             dims,
             strides,
-            steps,
             args,
         };
         // Unused input bindings repeat input 0 (never read).

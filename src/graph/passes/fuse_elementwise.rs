@@ -115,7 +115,7 @@ pub fn fuse_elementwise(graph: &mut Graph) -> Result<()> {
 mod tests {
     use crate::exec::{Model, Session, Tensor};
     use crate::graph::{passes, Graph};
-    use crate::testing::{self, run_op, Rng};
+    use crate::testing::{self, assert_close, run_op, Rng};
     use serde_json::{json, Value};
 
     fn graph(inputs: Value, outputs: &[&str], nodes: Value) -> Graph {
@@ -310,7 +310,7 @@ mod tests {
         assert!(e.to_string().contains("load-time passes"), "{e}");
     }
 
-    /// The fused chains equal the unfused nodes run one at a time (bit for bit), on odd sizes,
+    /// The fused chains equal the unfused nodes run one at a time (to a few ulp), on odd sizes,
     /// batch 2, 3 channels and broadcast operands; the session runs two dispatches.
     #[test]
     fn elementwise_chain_matches_unfused_nodes() {
@@ -342,14 +342,19 @@ mod tests {
         let inputs = [("x", &x), ("y", &y), ("g", &g), ("h", &hh)];
         let mut session = Session::for_inputs(&model, &inputs).unwrap();
         let got = session.run(&inputs).unwrap();
+        // The same f32 operations, but one pipeline: the compiler may rewrite across steps
+        // (measured on lavapipe: out1 bit for bit, out2 within 3 ulp of the unfused nodes).
         for ((name, got), want) in got.iter().zip([&out1, &out2]) {
-            assert_eq!(got.shape, want.shape, "{name}");
-            let same = got
+            let ulps = got
                 .data
                 .iter()
                 .zip(&want.data)
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "{name}: the chain differs from the unfused nodes");
+                .map(|(a, b)| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs())
+                .max()
+                .unwrap_or(0);
+            eprintln!("{name}: at most {ulps} ulp from the unfused nodes");
+            assert_close(name, got, want, 1e-6);
+            assert!(ulps <= 4, "{name}: {ulps} ulp from the unfused nodes");
         }
     }
 }
