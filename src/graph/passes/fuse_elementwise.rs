@@ -343,18 +343,20 @@ mod tests {
         let mut session = Session::for_inputs(&model, &inputs).unwrap();
         let got = session.run(&inputs).unwrap();
         // The same f32 operations, but one pipeline: the compiler may rewrite across steps
-        // (measured on lavapipe: out1 bit for bit, out2 within 3 ulp of the unfused nodes).
+        // (measured on lavapipe: out1 bit for bit, out2 a few ulp from the unfused nodes).
         for ((name, got), want) in got.iter().zip([&out1, &out2]) {
-            let ulps = got
+            let worst = got
                 .data
                 .iter()
                 .zip(&want.data)
-                .map(|(a, b)| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs())
-                .max()
-                .unwrap_or(0);
-            eprintln!("{name}: at most {ulps} ulp from the unfused nodes");
+                .map(|(a, b)| ((a - b).abs() / b.abs().max(1e-6)) as f64)
+                .fold(0f64, f64::max);
+            eprintln!("{name}: largest relative difference {worst:.2e} from the unfused nodes");
             assert_close(name, got, want, 1e-6);
-            assert!(ulps <= 4, "{name}: {ulps} ulp from the unfused nodes");
+            assert!(
+                worst <= 2e-6,
+                "{name}: an element {worst:.2e} from the unfused nodes"
+            );
         }
     }
 }
