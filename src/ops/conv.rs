@@ -202,6 +202,9 @@ struct Conv2d {
     winograd: Vec<(String, super::winograd::Winograd)>,
     /// The input is a virtual concat of the node's inputs (`fused_input`), if set.
     fused: Option<Fused>,
+    /// 1x1 GEMM implementations the tuner may pick (`gemm_*`, ops::conv_gemm); none for a
+    /// fused input (the GEMM reads one source).
+    gemm: Vec<super::conv_gemm::Conv1x1Gemm>,
 }
 
 /// A fused input (`graph::passes::fuse_conv_input`): the conv's input is the concat along
@@ -651,6 +654,16 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             ));
         }
     }
+    // 1x1 convolutions as a matrix product (ops::conv_gemm), offered to the tuner likewise;
+    // not for a fused input, since the GEMM reads one source.
+    let gemm = if tuning
+        && fused_parts.is_none()
+        && super::conv_gemm::applies([kh, kw], stride, padding, groups, mode == Mode::Plain, up)
+    {
+        super::conv_gemm::build(ctx, w, bias, activation, beta, threshold)?
+    } else {
+        Vec::new()
+    };
     // Output channels of the node.
     let out_channels = match mode {
         Mode::Plain => o,
@@ -747,6 +760,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         constants,
         winograd,
         fused,
+        gemm,
     }))
 }
 
@@ -996,6 +1010,7 @@ impl Op for Conv2d {
         let mut names: Vec<String> = tiles.iter().map(|t| t.name()).collect();
         if !names.is_empty() {
             names.extend(self.winograd.iter().map(|(n, _)| n.clone()));
+            names.extend(self.gemm.iter().map(|g| g.name()));
         }
         names
     }
@@ -1024,7 +1039,7 @@ impl Op for Conv2d {
             }
         };
         format!(
-            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{}{} conv@{:08x}",
+            "c{} o{} g{} k{}x{} s{}x{} d{}x{} up{} w{}{}{} conv@{:08x}{}",
             self.cg * self.groups,
             self.out_channels,
             self.groups,
@@ -1038,7 +1053,17 @@ impl Op for Conv2d {
             w.next_power_of_two(),
             if w % 4 == 0 { "/4" } else { "" },
             fused,
-            source_hash(WGSL)
+            source_hash(WGSL),
+            // The GEMM variants' kernels: their shader and the row count's alignment too.
+            if self.gemm.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " gemm@{:08x} hw{}",
+                    super::conv_gemm::shader_hash(),
+                    if inputs[0][2] * w % 4 == 0 { "/4" } else { "" }
+                )
+            }
         )
     }
 
@@ -1075,6 +1100,9 @@ impl Op for Conv2d {
                 ));
             }
             return Ok(steps);
+        }
+        if let Some(g) = self.gemm.iter().find(|g| g.name() == variant) {
+            return g.encode(gpu, inputs, outputs);
         }
         let w = self.virtual_shape(inputs)[3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();

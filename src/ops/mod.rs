@@ -9,6 +9,7 @@ pub mod attrs;
 pub mod colour;
 pub mod concat;
 pub mod conv;
+pub mod conv_gemm;
 pub mod conv_transpose;
 pub mod convert;
 pub mod depthmap;
@@ -381,9 +382,20 @@ pub const REGISTRY: &[(&str, BuildFn)] = &[
     ("attention", attention::build_attention),
 ];
 
+/// Ops that only the load-time passes (`graph::passes`) create: built like the others but no
+/// part of the file format (`Model::from_graph` refuses them in a model file), so they have no
+/// exporter lowering or PyTorch fixture of their own; their tests compare them with the nodes
+/// they replace.
+pub const PASS_OPS: &[(&str, BuildFn)] =
+    &[("elementwise_chain", elementwise::build_elementwise_chain)];
+
 /// Builds the op for `node`, or says the op is unknown.
 pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
-    match REGISTRY.iter().find(|(name, _)| *name == ctx.node.op) {
+    match REGISTRY
+        .iter()
+        .chain(PASS_OPS)
+        .find(|(name, _)| *name == ctx.node.op)
+    {
         Some((_, f)) => f(ctx),
         None => {
             let known: Vec<&str> = REGISTRY.iter().map(|(n, _)| *n).collect();
@@ -410,6 +422,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         morphology::KERNELS,
         nconv::KERNELS,
         conv::KERNELS,
+        conv_gemm::KERNELS,
         conv_transpose::KERNELS,
         propagation::KERNELS,
         geometry::KERNELS,
