@@ -40,7 +40,28 @@ enum Command {
     Hf(cli::hf::HfArgs),
 }
 
+/// Exits quietly, as a Unix filter does, when stdout is a pipe whose reader has gone
+/// (`depthc info MODEL | head`): `println!` panics on EPIPE (Rust ignores SIGPIPE), and the
+/// panic's message and backtrace would only be noise. Status 141 is what a shell reports for a
+/// process that SIGPIPE ended.
+fn exit_quietly_on_broken_pipe() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let msg = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default_hook(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    exit_quietly_on_broken_pipe();
     let args = Args::parse();
     let result = match args.command {
         Command::Devices(a) => cli::devices::main(a),

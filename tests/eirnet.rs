@@ -9,8 +9,9 @@ mod common;
 use depthc::inputs::Placement;
 use depthc::io::crop::{crop, pad_bottom_right, Crop, Window};
 use depthc::testing::{gpu, with_timeout};
-use depthc::{Model, Session, Tensor};
+use depthc::{Context, Model, Session};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The configurations of `reference.eirnet.CONFIGS`.
 const CONFIGS: [&str; 8] = [
@@ -27,14 +28,16 @@ const CONFIGS: [&str; 8] = [
 /// Runs a whole-network fixture the way `depthc complete` / `run` do: the input zero-padded at the
 /// bottom/right to the model's `spatial_multiple`, the outputs cropped back; compares every
 /// expected output. Returns the failures and the worst relative L2 error per output name.
-fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<String>, Vec<String>) {
+/// With `every_variant`, also every kernel variant the tuner could pick
+/// (`common::check_every_variant`).
+fn check_padded(ctx: &Arc<Context>, path: &Path, every_variant: bool) -> (Vec<String>, Vec<String>) {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
     let tol = common::fixture_tolerance(path);
     let inputs = common::tensors_with_prefix(path, "fixture.input.");
     let expected = common::tensors_with_prefix(path, "fixture.expected.");
     let mut failures = Vec::new();
     let mut report = Vec::new();
-    let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
+    let run = |ctx: &Arc<Context>| -> depthc::Result<common::Ran> {
         let model = Model::load(ctx, path)?;
         assert_eq!(
             model.spatial_multiple(),
@@ -48,16 +51,30 @@ fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<Stri
         let named = [("sparse_depth", &padded)];
         let mut session = Session::for_inputs(&model, &named)?;
         let outs = session.run(&named)?;
-        outs.into_iter()
+        let outs = outs
+            .into_iter()
             .map(|(n, t)| Ok((n, crop(t, &Window::full(h, w))?)))
-            .collect()
-    })();
-    match result {
+            .collect::<depthc::Result<_>>()?;
+        Ok(common::Ran::new(&session, outs))
+    };
+    match run(ctx) {
         Err(e) => failures.push(format!("{name}: {e}")),
-        Ok(outputs) => {
-            let (f, r) = common::compare_outputs(&name, &outputs, &expected, tol);
+        Ok(ran) => {
+            let (f, r) = common::compare_outputs(&name, &ran.outputs, &expected, tol);
             failures.extend(f);
             report.extend(r);
+            if every_variant {
+                failures.extend(common::check_every_variant(
+                    &name,
+                    &ran.outputs,
+                    run,
+                    |label, outs| {
+                        let (f, r) = common::compare_outputs(label, outs, &expected, tol);
+                        eprintln!("{}", r.join("\n"));
+                        f
+                    },
+                ));
+            }
             for needed in ["depth", "confidence"] {
                 if !expected.iter().any(|(n, _)| n == needed) {
                     failures.push(format!("{name}: no expected '{needed}'"));
@@ -68,8 +85,15 @@ fn check_padded(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<Stri
     (failures, report)
 }
 
-/// `extra`: more `eirnet.py --fixtures` arguments.
-fn variants_match(sizes: &str, batch: usize, extra: &[&str], timeout_s: u64) {
+/// `extra`: more `eirnet.py --fixtures` arguments; `every_variant`: also every kernel variant, at
+/// the first of `sizes`.
+fn variants_match(
+    sizes: &str,
+    batch: usize,
+    extra: &[&str],
+    every_variant: bool,
+    timeout_s: u64,
+) {
     let dir = common::tmp_dir(&format!("eirnet_{}", sizes.replace(',', "_")));
     let dir_s = dir.to_string_lossy().to_string();
     let batch_s = batch.to_string();
@@ -98,12 +122,14 @@ fn variants_match(sizes: &str, batch: usize, extra: &[&str], timeout_s: u64) {
             assert!(f.exists(), "{} missing", f.display());
         }
     }
+    let first_size = format!("__{}.safetensors", sizes.split(',').next().unwrap_or(""));
     let (failures, report) = with_timeout(timeout_s, move || {
         let ctx = gpu();
         let mut failures = Vec::new();
         let mut report = Vec::new();
         for p in &files {
-            let (f, r) = check_padded(&ctx, p);
+            let sweep = every_variant && p.to_string_lossy().ends_with(&first_size);
+            let (f, r) = check_padded(&ctx, p, sweep);
             failures.extend(f);
             report.extend(r);
         }
@@ -121,10 +147,11 @@ fn variants_match(sizes: &str, batch: usize, extra: &[&str], timeout_s: u64) {
 }
 
 /// All 8 configurations, batch 2, at 40×56 (multiples of 8) and 37×53 (padded to 40×56 by the
-/// input layer, outputs cropped back), against the float64 module: rel L2 ≤ 1e-5.
+/// input layer, outputs cropped back), against the float64 module: rel L2 ≤ 1e-5; at 40×56 with
+/// every kernel variant the tuner could pick, too.
 #[test]
 fn eirnet_variants_match_pytorch() {
-    variants_match("40x56,37x53", 2, &[], 900);
+    variants_match("40x56,37x53", 2, &[], true, 900);
 }
 
 /// The same at the KITTI size, batch 1, on the K1 frame (`--crop kitti`'s window) with the
@@ -142,7 +169,7 @@ fn eirnet_variants_match_pytorch_full_size() {
     let (ckpt, k1) = (shared.join(ckpt), shared.join(k1));
     let (ckpt, k1) = (ckpt.to_string_lossy(), k1.to_string_lossy());
     let extra = ["--init-from", &ckpt, "--input-png", &k1, "--gate", "0.5"];
-    variants_match("352x1216", 1, &extra, 3600);
+    variants_match("352x1216", 1, &extra, false, 3600);
 }
 
 /// `eirnet.py --init-from` the official NCNN-conf KITTI L1 state dict: every tensor the EIR-Net

@@ -6,8 +6,9 @@
 mod common;
 
 use depthc::testing::gpu;
-use depthc::{Model, Session, Tensor};
+use depthc::{Context, Model, Tensor};
 use std::path::Path;
+use std::sync::Arc;
 
 fn rel_l2(got: &[f64], want: &[f64]) -> f64 {
     let num: f64 = got.iter().zip(want).map(|(a, b)| (a - b) * (a - b)).sum();
@@ -15,7 +16,8 @@ fn rel_l2(got: &[f64], want: &[f64]) -> f64 {
     (num / den.max(1e-300)).sqrt()
 }
 
-/// Runs one fixture; returns the failures, printing the figures.
+/// Runs one fixture, then again with every kernel variant the tuner could pick
+/// (`common::check_every_variant`); returns the failures, printing the figures.
 fn check(path: &Path) -> Vec<String> {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
     let tol = common::fixture_tolerance(path);
@@ -28,18 +30,40 @@ fn check(path: &Path) -> Vec<String> {
         get(&inputs, "range_image").unwrap(),
         get(&inputs, "dynamic_mask").unwrap(),
     );
-    let outputs = {
-        let model = Model::load(&gpu(), path).unwrap();
-        let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-        let mut session = Session::for_inputs(&model, &named).unwrap();
-        session.run(&named).unwrap()
+    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let run = |ctx: &Arc<Context>| common::run_session(&Model::load(ctx, path)?, &named);
+    let outputs = run(&gpu()).unwrap().outputs;
+    let check_outputs = |name: &str, outputs: &[(String, Tensor)]| {
+        check_outputs(name, outputs, &expected, &scan, &mask, tol)
+    };
+    let mut failures = check_outputs(&name, &outputs);
+    failures.extend(common::check_every_variant(
+        &name,
+        &outputs,
+        run,
+        check_outputs,
+    ));
+    failures
+}
+
+/// `outputs` against `expected` under the dynamic mask, and equal to the scan outside it.
+fn check_outputs(
+    name: &str,
+    outputs: &[(String, Tensor)],
+    expected: &[(String, Tensor)],
+    scan: &Tensor,
+    mask: &Tensor,
+    tol: f64,
+) -> Vec<String> {
+    let get = |list: &[(String, Tensor)], n: &str| {
+        list.iter().find(|(k, _)| k == n).map(|(_, t)| t.clone())
     };
     let [n, _, h, w] = [scan.shape[0], scan.shape[1], scan.shape[2], scan.shape[3]];
     let plane = h * w;
     let mut failures = Vec::new();
     for (out, first_channel) in [("xyz", 1), ("intensity", 4)] {
-        let got = get(&outputs, out).unwrap();
-        let want = get(&expected, out).unwrap();
+        let got = get(outputs, out).unwrap();
+        let want = get(expected, out).unwrap();
         assert_eq!(got.shape, want.shape, "{name}/{out}");
         let c = got.shape[1];
         let (mut g_in, mut w_in, mut passed, mut outside) =

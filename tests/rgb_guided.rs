@@ -9,8 +9,9 @@ mod common;
 use depthc::inputs::place_named;
 use depthc::io::crop::{crop, Crop, Window};
 use depthc::testing::{gpu, with_timeout};
-use depthc::{Model, Session, Tensor};
+use depthc::{Context, Model, Session, Tensor};
 use std::path::Path;
+use std::sync::Arc;
 
 const ARCHS: [(&str, &[&str]); 3] = [
     ("enet", &["depth", "rgb_depth", "d_depth"]),
@@ -20,42 +21,62 @@ const ARCHS: [(&str, &[&str]); 3] = [
 
 /// Runs `model` on `inputs` the way `depthc run` does (the input layer pads the images to the
 /// model's `spatial_multiple`, the outputs are cropped back to the frame).
-fn run_placed(
-    model: &std::sync::Arc<Model>,
-    inputs: Vec<(String, Tensor)>,
-) -> depthc::Result<Vec<(String, Tensor)>> {
+fn run_placed(model: &Arc<Model>, inputs: Vec<(String, Tensor)>) -> depthc::Result<common::Ran> {
     let (placed, p) = place_named(inputs, Crop::None, model.spatial_multiple())?;
     let named: Vec<(&str, &Tensor)> = placed.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let mut session = Session::for_inputs(model, &named)?;
-    let outs = session.run(&named)?;
-    let Some(p) = p else { return Ok(outs) };
-    let (h, w) = p.cropped();
-    outs.into_iter()
-        .map(|(n, t)| Ok((n, crop(t, &Window::full(h, w))?)))
-        .collect()
+    let mut outs = session.run(&named)?;
+    if let Some(p) = p {
+        let (h, w) = p.cropped();
+        outs = outs
+            .into_iter()
+            .map(|(n, t)| Ok((n, crop(t, &Window::full(h, w))?)))
+            .collect::<depthc::Result<_>>()?;
+    }
+    Ok(common::Ran::new(&session, outs))
 }
 
-/// A whole-network fixture through the input layer: (failures, report lines).
-fn check_placed(ctx: &std::sync::Arc<depthc::Context>, path: &Path) -> (Vec<String>, Vec<String>) {
+/// A whole-network fixture through the input layer: (failures, report lines). With
+/// `every_variant`, also every kernel variant the tuner could pick (`common::check_every_variant`).
+fn check_placed(ctx: &Arc<Context>, path: &Path, every_variant: bool) -> (Vec<String>, Vec<String>) {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
     let tol = common::fixture_tolerance(path);
     let inputs = common::tensors_with_prefix(path, "fixture.input.");
     let expected = common::tensors_with_prefix(path, "fixture.expected.");
-    let result = Model::load(ctx, path).and_then(|model| {
-        assert_eq!(
-            model.spatial_multiple(),
-            Some(32),
-            "{name}: spatial_multiple"
-        );
-        run_placed(&model, inputs)
-    });
-    match result {
+    let run = |ctx: &Arc<Context>| {
+        Model::load(ctx, path).and_then(|model| {
+            assert_eq!(
+                model.spatial_multiple(),
+                Some(32),
+                "{name}: spatial_multiple"
+            );
+            run_placed(&model, inputs.clone())
+        })
+    };
+    match run(ctx) {
         Err(e) => (vec![format!("{name}: {e}")], vec![]),
-        Ok(outputs) => common::compare_outputs(&name, &outputs, &expected, tol),
+        Ok(ran) => {
+            let (mut failures, report) =
+                common::compare_outputs(&name, &ran.outputs, &expected, tol);
+            if every_variant {
+                failures.extend(common::check_every_variant(
+                    &name,
+                    &ran.outputs,
+                    run,
+                    |label, outs| {
+                        let (f, r) = common::compare_outputs(label, outs, &expected, tol);
+                        eprintln!("{}", r.join("\n"));
+                        f
+                    },
+                ));
+            }
+            (failures, report)
+        }
     }
 }
 
-fn networks_match(sizes: &str, batch: usize, timeout_s: u64) {
+/// `every_variant`: also every kernel variant, at the first of `sizes`.
+fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64) {
     let dir = common::tmp_dir(&format!("rgb_guided_{}", sizes.replace(',', "_")));
     let (dir_s, batch_s) = (dir.to_string_lossy().to_string(), batch.to_string());
     let log = common::python(&[
@@ -70,7 +91,7 @@ fn networks_match(sizes: &str, batch: usize, timeout_s: u64) {
     eprintln!("{log}");
     let mut files = Vec::new();
     for (arch, outputs) in ARCHS {
-        for s in sizes.split(',') {
+        for (k, s) in sizes.split(',').enumerate() {
             let f = dir.join(format!("{arch}__{s}.safetensors"));
             assert!(f.exists(), "{} missing", f.display());
             let expected = common::tensors_with_prefix(&f, "fixture.expected.");
@@ -81,14 +102,15 @@ fn networks_match(sizes: &str, batch: usize, timeout_s: u64) {
                     f.display()
                 );
             }
-            files.push(f);
+            // The variant sweep at the first size only (the others are padded to it).
+            files.push((f, every_variant && k == 0));
         }
     }
     let (failures, report) = with_timeout(timeout_s, move || {
         let ctx = gpu();
         let (mut failures, mut report) = (Vec::new(), Vec::new());
-        for p in &files {
-            let (f, r) = check_placed(&ctx, p);
+        for (p, every_variant) in &files {
+            let (f, r) = check_placed(&ctx, p, *every_variant);
             failures.extend(f);
             report.extend(r);
         }
@@ -106,10 +128,11 @@ fn networks_match(sizes: &str, batch: usize, timeout_s: u64) {
 }
 
 /// ENet, PENet and NNNet, batch 2, at 64×96 and 50×70 (padded to 64×96 by the input layer, the
-/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output.
+/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; at 64×96
+/// with every kernel variant the tuner could pick, too.
 #[test]
 fn rgb_guided_networks_match_pytorch() {
-    networks_match("64x96,50x70", 2, 1200);
+    networks_match("64x96,50x70", 2, true, 1200);
 }
 
 /// The same at the KITTI size, batch 1:
@@ -119,7 +142,7 @@ fn rgb_guided_networks_match_pytorch() {
 #[test]
 #[ignore = "352x1216: minutes of float64 PyTorch and lavapipe"]
 fn rgb_guided_networks_match_pytorch_full_size() {
-    networks_match("352x1216", 1, 3600);
+    networks_match("352x1216", 1, false, 3600);
 }
 
 /// `convert.py` on a checkpoint shaped like the authors' release (`rgb_guided.py --authors-check`:
@@ -177,7 +200,7 @@ fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
             "{conv}"
         );
         let outs = run_placed(&model, inputs).expect("the converted model runs");
-        common::compare_outputs(&name, &outs, &expected, 1e-5)
+        common::compare_outputs(&name, &outs.outputs, &expected, 1e-5)
     });
     eprintln!("{}", report.join("\n"));
     assert!(failures.is_empty(), "{}", failures.join("\n"));

@@ -171,8 +171,59 @@ struct Conv2d {
     tiles_scalar: Vec<TileShape>,
     /// The override constants other than PW, OV, PT and RT.
     constants: Vec<(&'static str, f64)>,
-    /// Winograd implementations the tuner may pick (`wino4`, `wino2`), by variant name.
-    winograd: Vec<(String, Box<dyn Op>)>,
+    /// Winograd implementations the tuner may pick (`wino4`, `wino2`), built on first use.
+    winograd: Option<Winograds>,
+}
+
+/// The Winograd variants of one conv2d node, each built (filters transformed and uploaded, kernel
+/// compiled) the first time a session times or runs it: most nodes end up on a register tile,
+/// and building both at load nearly doubled the load time of a tuned NCNN-conf.
+struct Winograds {
+    node: String,
+    weight: ParamTensor,
+    bias: Option<ParamTensor>,
+    padding: [usize; 2],
+    act: u32,
+    beta: f32,
+    threshold: f32,
+    /// (variant name, output tile side m, the op once built).
+    ops: Vec<(String, usize, std::sync::Mutex<Option<Box<dyn Op>>>)>,
+}
+
+impl Winograds {
+    fn names(&self) -> impl Iterator<Item = &String> {
+        self.ops.iter().map(|(n, _, _)| n)
+    }
+
+    /// The steps of variant `variant`, building it first if need be; `None` when it is not one
+    /// of these.
+    fn encode(
+        &self,
+        gpu: &Context,
+        variant: &str,
+        inputs: &[Shape],
+        outputs: &[Shape],
+    ) -> Option<Result<Vec<Step>>> {
+        let (_, m, cell) = self.ops.iter().find(|(n, _, _)| n == variant)?;
+        let mut op = cell.lock().unwrap_or_else(|p| p.into_inner());
+        if op.is_none() {
+            match super::winograd::build(
+                gpu,
+                &self.node,
+                *m,
+                &self.weight,
+                self.bias.as_ref(),
+                self.padding,
+                self.act,
+                self.beta,
+                self.threshold,
+            ) {
+                Ok(built) => *op = Some(built),
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        op.as_ref().map(|op| Ok(op.encode(inputs, outputs)))
+    }
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -409,7 +460,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
                         }
                     }
                 }
-                (upload_chunks(ctx, w, groups, tpg, ov)?, bt)
+                (upload_chunks(ctx.gpu, &ctx.node.name, w, groups, tpg, ov)?, bt)
             }
             Mode::Gated { .. } => {
                 // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
@@ -430,7 +481,10 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
                     shape: vec![8 * tpg, cg, kh, kw],
                     data: vw,
                 };
-                (upload_chunks(ctx, &virtual_weight, 1, tpg, ov)?, bt)
+                (
+                    upload_chunks(ctx.gpu, &ctx.node.name, &virtual_weight, 1, tpg, ov)?,
+                    bt,
+                )
             }
         };
         Ok(Layout {
@@ -447,22 +501,25 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     // Winograd F(4x4, 3x3) and F(2x2, 3x3) (ops::winograd) for 3x3 stride-1 convolutions: fewer
     // multiply-adds, a little more rounding (every golden holds with either: BENCHMARKS.md,
     // "Winograd"); offered to the tuner, which keeps them where they are faster.
-    let mut winograd = Vec::new();
-    if tuning
+    let winograd = (tuning
         && registers
-        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain)
-    {
-        let act = ["none", "relu", "sigmoid", "softplus"]
+        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain))
+    .then(|| Winograds {
+        node: ctx.node.name.clone(),
+        weight: w.clone(),
+        bias: bias.cloned(),
+        padding,
+        act: ["none", "relu", "sigmoid", "softplus"]
             .iter()
             .position(|a| *a == activation)
-            .unwrap_or(0) as u32;
-        for m in [4, 2] {
-            winograd.push((
-                format!("wino{m}"),
-                super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold)?,
-            ));
-        }
-    }
+            .unwrap_or(0) as u32,
+        beta,
+        threshold,
+        ops: [4, 2]
+            .into_iter()
+            .map(|m| (format!("wino{m}"), m, std::sync::Mutex::new(None)))
+            .collect(),
+    });
     // Output channels of the node.
     let out_channels = match mode {
         Mode::Plain => o,
@@ -548,7 +605,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
 /// while they fit, else one tile and a range of its input channels. Within a chunk:
 /// `[tile][ci][ky][kx][OT]`, zero past the group's channels.
 pub(crate) fn upload_chunks(
-    ctx: &BuildCtx,
+    gpu: &Context,
+    node: &str,
     w: &ParamTensor,
     groups: usize,
     tpg: usize,
@@ -565,10 +623,10 @@ pub(crate) fn upload_chunks(
     let total_tiles = groups * tpg;
     // As many chunks as needed, balanced.
     let tiles_per_chunk = total_tiles.div_ceil(total_tiles.div_ceil(tiles_per_chunk));
-    let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
+    let limit = gpu.limits.max_uniform_buffer_binding_size;
     if limit < (CHUNK_VEC4 * 16) as u64 {
         return Err(Error::Limit {
-            what: format!("uniform buffer for the weights of '{}'", ctx.node.name),
+            what: format!("uniform buffer for the weights of '{node}'"),
             needed: (CHUNK_VEC4 * 16) as u64,
             limit,
         });
@@ -591,13 +649,12 @@ pub(crate) fn upload_chunks(
                     }
                 }
             }
-            let buffer = ctx.gpu.create_buffer(
-                &format!("{}/weight{}", ctx.node.name, chunks.len()),
+            let buffer = gpu.create_buffer(
+                &format!("{node}/weight{}", chunks.len()),
                 (CHUNK_VEC4 * 16) as u64,
                 wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             )?;
-            ctx.gpu
-                .queue
+            gpu.queue
                 .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
             chunks.push(Chunk {
                 buffer: Arc::new(buffer),
@@ -665,8 +722,8 @@ impl Op for Conv2d {
             _ => &self.tiles_scalar,
         };
         let mut names: Vec<String> = tiles.iter().map(|t| t.name()).collect();
-        if !names.is_empty() {
-            names.extend(self.winograd.iter().map(|(n, _)| n.clone()));
+        if let (false, Some(wino)) = (names.is_empty(), &self.winograd) {
+            names.extend(wino.names().cloned());
         }
         names
     }
@@ -700,8 +757,12 @@ impl Op for Conv2d {
         outputs: &[Shape],
         variant: &str,
     ) -> Result<Vec<Step>> {
-        if let Some((_, op)) = self.winograd.iter().find(|(n, _)| n == variant) {
-            return Ok(op.encode(inputs, outputs));
+        if let Some(steps) = self
+            .winograd
+            .as_ref()
+            .and_then(|wino| wino.encode(gpu, variant, inputs, outputs))
+        {
+            return steps;
         }
         let w = inputs[0][3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();

@@ -13,10 +13,11 @@
 use super::conv::{upload_chunks, Chunk};
 use super::kernel::uniform_struct;
 use super::{
-    nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl,
+    compile, nchw, upload_f32, window_out_2d, Bind, KernelDef, Op, Shape, Step, Uniform,
+    UniformDecl,
 };
-use crate::device::Kernel;
-use crate::error::Result;
+use crate::device::{Context, Kernel};
+use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
 use std::sync::Arc;
 
@@ -133,11 +134,13 @@ struct Winograd {
     threshold: f32,
 }
 
-/// Builds the op for the filter `weight` `[O, C, 3, 3]` (and `bias` `[O]`); `act` is conv2d's
-/// activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`, `threshold`).
+/// Builds the op of conv2d node `node` for the filter `weight` `[O, C, 3, 3]` (and `bias`
+/// `[O]`); `act` is conv2d's activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`,
+/// `threshold`). `ops::conv` calls it on the variant's first use, not at load.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn build(
-    ctx: &BuildCtx,
+    gpu: &Context,
+    node: &str,
     m: usize,
     weight: &ParamTensor,
     bias: Option<&ParamTensor>,
@@ -146,17 +149,20 @@ pub(crate) fn build(
     beta: f32,
     threshold: f32,
 ) -> Result<Box<dyn Op>> {
+    let err = |msg: String| Error::graph(node, format!("conv2d: {msg}"));
     if m != 2 && m != 4 {
-        return Err(ctx.err(format!("Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}")));
+        return Err(err(format!(
+            "Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}"
+        )));
     }
     if weight.shape.len() != 4 || weight.shape[2..] != [3, 3] {
-        return Err(ctx.err(format!(
+        return Err(err(format!(
             "Winograd F({m}x{m}, 3x3) needs a 3x3 weight [O, C, 3, 3], got {:?}",
             weight.shape
         )));
     }
     if act > 3 {
-        return Err(ctx.err(format!("Winograd: unknown activation code {act}")));
+        return Err(err(format!("Winograd: unknown activation code {act}")));
     }
     let [o, c] = [weight.shape[0], weight.shape[1]];
     let t = m + 2;
@@ -177,12 +183,14 @@ pub(crate) fn build(
             .map(|v| v as f32)
             .collect(),
     };
-    let chunks = upload_chunks(ctx, &u, 1, tiles, ov)?;
+    let label = format!("{node}/wino{m}");
+    let chunks = upload_chunks(gpu, &label, &u, 1, tiles, ov)?;
     let mut bt = vec![0f32; tiles * ot];
     if let Some(b) = bias {
         bt[..o].copy_from_slice(&b.data);
     }
-    let kernel = ctx.kernel(
+    let kernel = compile(
+        gpu,
         &CONV2D_WINOGRAD,
         &[
             ("M", m as f64),
@@ -194,7 +202,7 @@ pub(crate) fn build(
     Ok(Box::new(Winograd {
         kernel,
         chunks,
-        bias: ctx.upload("bias", &bt)?,
+        bias: upload_f32(gpu, &format!("{label}/bias"), &bt)?,
         m,
         tx,
         c,

@@ -1,11 +1,13 @@
 //! Shared by the integration tests: paths, fixture and golden loading.
 #![allow(dead_code)]
 
-use depthc::device::Context;
+use depthc::device::{Context, ContextOptions, TuneMode, TuneOptions};
 use depthc::io::tensors::read_safetensors;
 use depthc::testing::rel_l2;
 use depthc::{Model, Session, Tensor};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -201,8 +203,9 @@ pub fn fixture_tolerance(path: &Path) -> f64 {
 }
 
 /// Runs a fixture (model + `fixture.input.*`) on the device and compares every
-/// `fixture.expected.*` output with the declared tolerance; returns the failures.
-pub fn check_fixture(ctx: &std::sync::Arc<Context>, path: &Path) -> Vec<String> {
+/// `fixture.expected.*` output with the declared tolerance, then does the same with every kernel
+/// variant the tuner could pick ([`check_every_variant`]); returns the failures.
+pub fn check_fixture(ctx: &Arc<Context>, path: &Path) -> Vec<String> {
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
@@ -213,25 +216,188 @@ pub fn check_fixture(ctx: &std::sync::Arc<Context>, path: &Path) -> Vec<String> 
     };
     let inputs = tensors_with_prefix(path, "fixture.input.");
     let expected = tensors_with_prefix(path, "fixture.expected.");
-    let result = (|| -> depthc::Result<Vec<(String, Tensor)>> {
-        let model = Model::load(ctx, path)?;
-        let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-        let mut session = Session::for_inputs(&model, &named)?;
-        session.run(&named)
-    })();
-    match result {
+    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let run = |ctx: &Arc<Context>| run_session(&Model::load(ctx, path)?, &named);
+    let check = |label: &str, outputs: &[(String, Tensor)]| {
+        let (failures, report) = compare_outputs(label, outputs, &expected, tol);
+        for line in report {
+            eprintln!("{line}");
+        }
+        failures
+    };
+    match run(ctx) {
         Err(e) => vec![format!("{name}: {e}")],
-        Ok(outputs) => {
-            let (mut failures, report) = compare_outputs(&name, &outputs, &expected, tol);
-            for line in report {
-                eprintln!("{line}");
-            }
+        Ok(ran) => {
+            let mut failures = check(&name, &ran.outputs);
             if expected.is_empty() {
                 failures.push(format!("{name}: no expected outputs"));
             }
+            failures.extend(check_every_variant(&name, &ran.outputs, run, check));
             failures
         }
     }
+}
+
+/// What one session of a model gave: its outputs and the kernel variants it offered and ran.
+pub struct Ran {
+    pub outputs: Vec<(String, Tensor)>,
+    /// Every variant some node offered other than its default (`Session::variant_options`).
+    pub offered: Vec<String>,
+    /// Every variant some node ran (`Session::variants`).
+    pub ran: Vec<String>,
+}
+
+impl Ran {
+    /// `outputs`, with what `session` offered and ran.
+    pub fn new(session: &Session, outputs: Vec<(String, Tensor)>) -> Ran {
+        let mut offered: Vec<String> = Vec::new();
+        for (_, variants) in session.variant_options() {
+            for v in variants.into_iter().skip(1) {
+                if !offered.contains(&v) {
+                    offered.push(v);
+                }
+            }
+        }
+        let mut ran: Vec<String> = session.variants().iter().map(|(_, v)| v.to_string()).collect();
+        ran.sort();
+        ran.dedup();
+        Ran {
+            outputs,
+            offered,
+            ran,
+        }
+    }
+}
+
+/// One session of `model` at `named`'s shapes, run once.
+pub fn run_session(model: &Arc<Model>, named: &[(&str, &Tensor)]) -> depthc::Result<Ran> {
+    let mut session = Session::for_inputs(model, named)?;
+    let outputs = session.run(named)?;
+    Ok(Ran::new(&session, outputs))
+}
+
+/// The variant [`check_every_variant`] forces to list the others: no op offers it, so every node
+/// runs its default kernel, but the model is built as for tuning (every weight layout, every
+/// variant's kernels), and so offers every variant.
+pub const LISTING_VARIANT: &str = "default";
+
+/// A context on the test device that forces kernel variant `variant` wherever a node offers it
+/// (nothing timed; other nodes run their defaults): one per variant and test process.
+pub fn forcing(variant: &str) -> Arc<Context> {
+    static CONTEXTS: Mutex<BTreeMap<String, Arc<Context>>> = Mutex::new(BTreeMap::new());
+    let mut contexts = CONTEXTS.lock().unwrap_or_else(|p| p.into_inner());
+    contexts
+        .entry(variant.to_string())
+        .or_insert_with(|| {
+            Context::with_options(&ContextOptions {
+                tune: TuneOptions {
+                    mode: TuneMode::Off,
+                    cache: None,
+                    force_variant: Some(variant.to_string()),
+                    budget: None,
+                },
+                ..ContextOptions::default()
+            })
+            .unwrap_or_else(|e| panic!("tests need a Vulkan device (lavapipe in CI): {e}"))
+        })
+        .clone()
+}
+
+/// Whether `variant` sums in another order than the default kernel (Winograd: transformed tiles),
+/// so that its outputs are only close to the default's, not equal.
+pub fn reorders_sums(variant: &str) -> bool {
+    variant.starts_with("wino")
+}
+
+/// Done-when 2 of issue 12: every kernel variant the tuner can pick for a model, forced in turn.
+/// `run` runs the model (loaded on the context it is given) the way the test does; `default` is
+/// what it gave on the test device (tuner off); `check` compares outputs with the test's reference
+/// and returns the failures. The register-tile variants sum in the default's order, so their
+/// outputs must equal `default` bit for bit (cheap, and stronger than the reference's tolerance);
+/// the variants that reorder sums ([`reorders_sums`]) go through `check`. Each forced variant must
+/// have run on some node. Returns the failures, each naming `name` and the variant.
+pub fn check_every_variant(
+    name: &str,
+    default: &[(String, Tensor)],
+    run: impl Fn(&Arc<Context>) -> depthc::Result<Ran>,
+    check: impl Fn(&str, &[(String, Tensor)]) -> Vec<String>,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    let listed = match run(&forcing(LISTING_VARIANT)) {
+        Ok(r) => r,
+        Err(e) => return vec![format!("{name} [built for tuning, default kernels]: {e}")],
+    };
+    // Built for tuning, the default kernels must still give the default's bits.
+    failures.extend(bit_differences(
+        &format!("{name} [built for tuning]"),
+        &listed.outputs,
+        default,
+    ));
+    for v in &listed.offered {
+        let label = format!("{name} [variant {v}]");
+        let ran = match run(&forcing(v)) {
+            Ok(r) => r,
+            Err(e) => {
+                failures.push(format!("{label}: {e}"));
+                continue;
+            }
+        };
+        if !ran.ran.contains(v) {
+            failures.push(format!(
+                "{label}: no node ran it (ran: {:?})",
+                ran.ran
+            ));
+        }
+        if reorders_sums(v) {
+            failures.extend(check(&label, &ran.outputs));
+        } else {
+            failures.extend(bit_differences(&label, &ran.outputs, default));
+        }
+    }
+    if !listed.offered.is_empty() {
+        eprintln!(
+            "{name}: {} kernel variants forced: {}",
+            listed.offered.len(),
+            listed.offered.join(", ")
+        );
+    }
+    failures
+}
+
+/// Where `got` differs from `want` in names, shapes or any bit.
+pub fn bit_differences(
+    label: &str,
+    got: &[(String, Tensor)],
+    want: &[(String, Tensor)],
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    for (n, w) in want {
+        let Some((_, g)) = got.iter().find(|(k, _)| k == n) else {
+            failures.push(format!("{label}: output '{n}' missing"));
+            continue;
+        };
+        if g.shape != w.shape {
+            failures.push(format!(
+                "{label}/{n}: shape {:?}, the default's {:?}",
+                g.shape, w.shape
+            ));
+            continue;
+        }
+        let differ = g
+            .data
+            .iter()
+            .zip(&w.data)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        if differ > 0 {
+            failures.push(format!(
+                "{label}/{n}: {differ} of {} values differ from the default kernels' (rel L2 {:.2e})",
+                w.data.len(),
+                rel_l2(&g.data, &w.data)
+            ));
+        }
+    }
+    failures
 }
 
 /// Compares every expected output with the one of that name: shape, finiteness and relative L2
