@@ -102,8 +102,9 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
                     f.display()
                 );
             }
-            // The variant sweep at the first size only (the others are padded to it).
-            files.push((f, every_variant && k == 0));
+            // The variant sweep at the first size only (the others are padded to it), and not
+            // for ENet: PENet is ENet plus a refinement, so it runs ENet's convolutions too.
+            files.push((f, every_variant && k == 0 && arch != "enet"));
         }
     }
     let (failures, report) = with_timeout(timeout_s, move || {
@@ -128,8 +129,9 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
 }
 
 /// ENet, PENet and NNNet, batch 2, at 64×96 and 50×70 (padded to 64×96 by the input layer, the
-/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; at 64×96
-/// with every kernel variant the tuner could pick, too.
+/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; PENet
+/// (ENet's convolutions and more) and NNNet at 64×96 with every kernel variant the tuner could
+/// pick, too.
 #[test]
 fn rgb_guided_networks_match_pytorch() {
     networks_match("64x96,50x70", 2, true, 1200);

@@ -57,6 +57,12 @@ const R2_ROWS: usize = 4;
 const MAX_TILE_VARIANTS: usize = 3;
 /// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
 const CHUNK_VEC4: usize = 4096;
+/// Most bytes of transformed filters ((m + 2)^2 per 3x3 filter, f32) a Winograd variant may
+/// have. A conv with more channels than that (1024 -> 1024 for F(4x4): 151 MB; PENet's
+/// backbone has seven) runs at its network's coarsest scale, where a Winograd tile is mostly
+/// padding, and building and holding 1.8-4x its weights cost more than the variant could win
+/// (forced on PENet, its filters alone took minutes to build in a debug build).
+const WINOGRAD_FILTERS_MAX: usize = 64 << 20;
 
 uniform_struct! {
     struct ConvParams {
@@ -517,9 +523,11 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         threshold,
         ops: [4, 2]
             .into_iter()
+            .filter(|m| (m + 2) * (m + 2) * o * cg * 4 <= WINOGRAD_FILTERS_MAX)
             .map(|m| (format!("wino{m}"), m, std::sync::Mutex::new(None)))
             .collect(),
-    });
+    })
+    .filter(|wino| !wino.ops.is_empty());
     // Output channels of the node.
     let out_channels = match mode {
         Mode::Plain => o,
