@@ -269,3 +269,24 @@ fn info_prints_the_planned_input_size() {
         "{line:?}"
     );
 }
+
+/// `depthc info MODEL | head` with a reader that has already gone: the CLI exits quietly (status
+/// 141, a shell's code for a process SIGPIPE ended) instead of panicking in `println!`. The read
+/// end is closed before the process writes, so every write fails with EPIPE.
+#[test]
+fn cli_exits_quietly_when_stdout_is_a_closed_pipe() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_depthc"))
+        .args(["info", "ipbasic-gaussian-extrapolate"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run depthc info");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait for depthc info");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("Broken pipe"),
+        "{stderr}"
+    );
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+}
