@@ -102,9 +102,11 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
                     f.display()
                 );
             }
-            // The variant sweep at the first size only (the others are padded to it), and not
-            // for ENet: PENet is ENet plus a refinement, so it runs ENet's convolutions too.
-            files.push((f, every_variant && k == 0 && arch != "enet"));
+            // The variant sweep at the first size only (the others are padded to it), on NNNet:
+            // its encoder has one conv of each shape of ENet's (PENet's backbone; seven of
+            // each there, 500 MiB of weights, minutes per forced variant in a debug build) and
+            // its own decoder and CSPN++.
+            files.push((f, every_variant && k == 0 && arch == "nnnet"));
         }
     }
     let (failures, report) = with_timeout(timeout_s, move || {
@@ -129,9 +131,9 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
 }
 
 /// ENet, PENet and NNNet, batch 2, at 64×96 and 50×70 (padded to 64×96 by the input layer, the
-/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; PENet
-/// (ENet's convolutions and more) and NNNet at 64×96 with every kernel variant the tuner could
-/// pick, too.
+/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; NNNet
+/// (whose encoder has the shapes of ENet's convolutions) at 64×96 with every kernel variant the
+/// tuner could pick, too.
 #[test]
 fn rgb_guided_networks_match_pytorch() {
     networks_match("64x96,50x70", 2, true, 1200);
