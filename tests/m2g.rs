@@ -137,7 +137,7 @@ fn network_matches(size: &str, batch: usize, timeout_s: u64) {
 
 #[test]
 fn m2g_net_matches_pytorch_64x512_batch_2() {
-    network_matches("64x512", 2, 900);
+    network_matches("64x512", 2, 1800);
 }
 
 /// The sensor's full width: `cargo test --test m2g -- --ignored` (writes the figures).

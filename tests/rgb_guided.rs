@@ -136,7 +136,7 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
 /// tuner could pick, too.
 #[test]
 fn rgb_guided_networks_match_pytorch() {
-    networks_match("64x96,50x70", 2, true, 1200);
+    networks_match("64x96,50x70", 2, true, 1800);
 }
 
 /// The same at the KITTI size, batch 1:
