@@ -72,6 +72,12 @@ const R2_ROWS: usize = 4;
 const MAX_TILE_VARIANTS: usize = 3;
 /// vec4s in one uniform-buffer weight chunk (64 KiB, the shader's `cw` array).
 const CHUNK_VEC4: usize = 4096;
+/// Most bytes of transformed filters ((m + 2)^2 per 3x3 filter, f32) a Winograd variant may
+/// have. A conv with more channels than that (1024 -> 1024 for F(4x4): 151 MB; PENet's
+/// backbone has seven) runs at its network's coarsest scale, where a Winograd tile is mostly
+/// padding, and building and holding 1.8-4x its weights cost more than the variant could win
+/// (forced on PENet, its filters alone took minutes to build in a debug build).
+const WINOGRAD_FILTERS_MAX: usize = 64 << 20;
 
 uniform_struct! {
     struct ConvParams {
@@ -198,8 +204,8 @@ struct Conv2d {
     tiles_scalar: Vec<TileShape>,
     /// The override constants other than PW, OV, PT and RT.
     constants: Vec<(&'static str, f64)>,
-    /// Winograd implementations the tuner may pick (`wino4`, `wino2`), by variant name.
-    winograd: Vec<(String, super::winograd::Winograd)>,
+    /// Winograd implementations the tuner may pick (`wino4`, `wino2`), built on first use.
+    winograd: Option<Winograds>,
     /// The input is a virtual concat of the node's inputs (`fused_input`), if set.
     fused: Option<Fused>,
     /// 1x1 GEMM implementations the tuner may pick (`gemm_*`, ops::conv_gemm); none for a
@@ -347,6 +353,56 @@ fn parse_fused(
         }
     };
     Ok(Some((source, (up_op, up_like), pad, mode)))
+}
+
+/// The Winograd variants of one conv2d node, each built (filters transformed and uploaded, kernel
+/// compiled) the first time a session times or runs it: most nodes end up on a register tile,
+/// and building both at load nearly doubled the load time of a tuned NCNN-conf.
+struct Winograds {
+    node: String,
+    weight: ParamTensor,
+    bias: Option<ParamTensor>,
+    padding: [usize; 2],
+    act: u32,
+    beta: f32,
+    threshold: f32,
+    /// (variant name, output tile side m, the op once built).
+    ops: Vec<(String, usize, std::sync::Mutex<Option<super::winograd::Winograd>>)>,
+}
+
+impl Winograds {
+    fn names(&self) -> impl Iterator<Item = &String> {
+        self.ops.iter().map(|(n, _, _)| n)
+    }
+
+    /// `f` applied to variant `variant`, built first if need be; `None` when it is not one of
+    /// these.
+    fn with<T>(
+        &self,
+        gpu: &Context,
+        variant: &str,
+        f: impl FnOnce(&super::winograd::Winograd) -> Result<T>,
+    ) -> Option<Result<T>> {
+        let (_, m, cell) = self.ops.iter().find(|(n, _, _)| n == variant)?;
+        let mut op = cell.lock().unwrap_or_else(|p| p.into_inner());
+        if op.is_none() {
+            match super::winograd::build(
+                gpu,
+                &self.node,
+                *m,
+                &self.weight,
+                self.bias.as_ref(),
+                self.padding,
+                self.act,
+                self.beta,
+                self.threshold,
+            ) {
+                Ok(built) => *op = Some(built),
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        op.as_ref().map(f)
+    }
 }
 
 /// Input columns spanned by `pt` outputs of a window of `k` taps.
@@ -600,7 +656,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
                         }
                     }
                 }
-                (upload_chunks(ctx, w, groups, tpg, ov)?, bt)
+                (upload_chunks(ctx.gpu, &ctx.node.name, w, groups, tpg, ov)?, bt)
             }
             Mode::Gated { .. } => {
                 // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
@@ -621,7 +677,10 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
                     shape: vec![8 * tpg, cg, kh, kw],
                     data: vw,
                 };
-                (upload_chunks(ctx, &virtual_weight, 1, tpg, ov)?, bt)
+                (
+                    upload_chunks(ctx.gpu, &ctx.node.name, &virtual_weight, 1, tpg, ov)?,
+                    bt,
+                )
             }
         };
         Ok(Layout {
@@ -638,22 +697,27 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     // Winograd F(4x4, 3x3) and F(2x2, 3x3) (ops::winograd) for 3x3 stride-1 convolutions: fewer
     // multiply-adds, a little more rounding (every golden holds with either: BENCHMARKS.md,
     // "Winograd"); offered to the tuner, which keeps them where they are faster.
-    let mut winograd = Vec::new();
-    if tuning
+    let winograd = (tuning
         && registers
-        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain)
-    {
-        let act = ["none", "relu", "sigmoid", "softplus"]
+        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain))
+    .then(|| Winograds {
+        node: ctx.node.name.clone(),
+        weight: w.clone(),
+        bias: bias.cloned(),
+        padding,
+        act: ["none", "relu", "sigmoid", "softplus"]
             .iter()
             .position(|a| *a == activation)
-            .unwrap_or(0) as u32;
-        for m in [4, 2] {
-            winograd.push((
-                format!("wino{m}"),
-                super::winograd::build(ctx, m, w, bias, padding, act, beta, threshold)?,
-            ));
-        }
-    }
+            .unwrap_or(0) as u32,
+        beta,
+        threshold,
+        ops: [4, 2]
+            .into_iter()
+            .filter(|m| (m + 2) * (m + 2) * o * cg * 4 <= WINOGRAD_FILTERS_MAX)
+            .map(|m| (format!("wino{m}"), m, std::sync::Mutex::new(None)))
+            .collect(),
+    })
+    .filter(|wino| !wino.ops.is_empty());
     // 1x1 convolutions as a matrix product (ops::conv_gemm), offered to the tuner likewise;
     // not for a fused input, since the GEMM reads one source.
     let gemm = if tuning
@@ -768,7 +832,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
 /// while they fit, else one tile and a range of its input channels. Within a chunk:
 /// `[tile][ci][ky][kx][OT]`, zero past the group's channels.
 pub(crate) fn upload_chunks(
-    ctx: &BuildCtx,
+    gpu: &Context,
+    node: &str,
     w: &ParamTensor,
     groups: usize,
     tpg: usize,
@@ -785,10 +850,10 @@ pub(crate) fn upload_chunks(
     let total_tiles = groups * tpg;
     // As many chunks as needed, balanced.
     let tiles_per_chunk = total_tiles.div_ceil(total_tiles.div_ceil(tiles_per_chunk));
-    let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
+    let limit = gpu.limits.max_uniform_buffer_binding_size;
     if limit < (CHUNK_VEC4 * 16) as u64 {
         return Err(Error::Limit {
-            what: format!("uniform buffer for the weights of '{}'", ctx.node.name),
+            what: format!("uniform buffer for the weights of '{node}'"),
             needed: (CHUNK_VEC4 * 16) as u64,
             limit,
         });
@@ -811,13 +876,12 @@ pub(crate) fn upload_chunks(
                     }
                 }
             }
-            let buffer = ctx.gpu.create_buffer(
-                &format!("{}/weight{}", ctx.node.name, chunks.len()),
+            let buffer = gpu.create_buffer(
+                &format!("{node}/weight{}", chunks.len()),
                 (CHUNK_VEC4 * 16) as u64,
                 wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             )?;
-            ctx.gpu
-                .queue
+            gpu.queue
                 .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
             chunks.push(Chunk {
                 buffer: Arc::new(buffer),
@@ -1008,8 +1072,10 @@ impl Op for Conv2d {
             _ => &self.tiles_scalar,
         };
         let mut names: Vec<String> = tiles.iter().map(|t| t.name()).collect();
+        if let (false, Some(wino)) = (names.is_empty(), &self.winograd) {
+            names.extend(wino.names().cloned());
+        }
         if !names.is_empty() {
-            names.extend(self.winograd.iter().map(|(n, _)| n.clone()));
             names.extend(self.gemm.iter().map(|g| g.name()));
         }
         names
@@ -1074,32 +1140,12 @@ impl Op for Conv2d {
         outputs: &[Shape],
         variant: &str,
     ) -> Result<Vec<Step>> {
-        if let Some((_, op)) = self.winograd.iter().find(|(n, _)| n == variant) {
-            if self.fused.is_none() {
-                return Ok(op.encode(inputs, outputs));
-            }
-            // Winograd for every source, a transformed one read through its transform.
-            let view = self.input_view(inputs).map_err(Error::Gpu)?;
-            let fused = match self.fused.as_ref().and_then(|f| f.transformed.as_ref()) {
-                Some(t) => Some(op.fused_kernel(gpu, t.mode)?),
-                None => None,
-            };
-            let mut steps = Vec::new();
-            for seg in &view.segments {
-                let f = match (&fused, seg.transformed) {
-                    (Some(k), true) => Some((k, &view.geometry)),
-                    _ => None,
-                };
-                steps.extend(op.encode_range(
-                    &view.shape,
-                    outputs,
-                    seg.input,
-                    seg.start,
-                    seg.len,
-                    f,
-                ));
-            }
-            return Ok(steps);
+        if let Some(steps) = self
+            .winograd
+            .as_ref()
+            .and_then(|wino| wino.with(gpu, variant, |op| self.encode_winograd(gpu, op, inputs, outputs)))
+        {
+            return steps;
         }
         if let Some(g) = self.gemm.iter().find(|g| g.name() == variant) {
             return g.encode(gpu, inputs, outputs);
@@ -1143,6 +1189,34 @@ impl Op for Conv2d {
 }
 
 impl Conv2d {
+    /// The steps of Winograd variant `op`: for a fused input, one range of dispatches per
+    /// source, a transformed one read through its transform.
+    fn encode_winograd(
+        &self,
+        gpu: &Context,
+        op: &super::winograd::Winograd,
+        inputs: &[Shape],
+        outputs: &[Shape],
+    ) -> Result<Vec<Step>> {
+        if self.fused.is_none() {
+            return Ok(op.encode(inputs, outputs));
+        }
+        let view = self.input_view(inputs).map_err(Error::Gpu)?;
+        let fused = match self.fused.as_ref().and_then(|f| f.transformed.as_ref()) {
+            Some(t) => Some(op.fused_kernel(gpu, t.mode)?),
+            None => None,
+        };
+        let mut steps = Vec::new();
+        for seg in &view.segments {
+            let f = match (&fused, seg.transformed) {
+                (Some(k), true) => Some((k, &view.geometry)),
+                _ => None,
+            };
+            steps.extend(op.encode_range(&view.shape, outputs, seg.input, seg.start, seg.len, f));
+        }
+        Ok(steps)
+    }
+
     /// The dispatches of `kernel` (a tile of `rt` rows x `pt` columns) over `layout`'s chunks;
     /// a fused input's transformed source with `fused` (same tile, one row), segment by segment.
     #[allow(clippy::too_many_arguments)]

@@ -165,7 +165,7 @@ pub(crate) fn build(
                 }
                 let l = Arc::new(GemmLayout {
                     ov: tile.ov,
-                    chunks: upload_chunks(ctx, weight, 1, tpg, tile.ov)?,
+                    chunks: upload_chunks(ctx.gpu, &ctx.node.name, weight, 1, tpg, tile.ov)?,
                     bias: ctx.upload(&format!("gemm_bias_o{ot}"), &bt)?,
                 });
                 layouts.push(l.clone());

@@ -13,11 +13,11 @@
 use super::conv::{upload_chunks, Chunk, SourceGeometry};
 use super::kernel::uniform_struct;
 use super::{
-    compile, nchw, window_out_2d, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform,
+    compile, nchw, upload_f32, window_out_2d, Bind, KernelDef, Op, Shape, Step, Uniform,
     UniformDecl,
 };
 use crate::device::{Context, Kernel};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
 use std::sync::Arc;
 
@@ -149,11 +149,13 @@ pub(crate) struct Winograd {
     threshold: f32,
 }
 
-/// Builds the op for the filter `weight` `[O, C, 3, 3]` (and `bias` `[O]`); `act` is conv2d's
-/// activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`, `threshold`).
+/// Builds the op of conv2d node `node` for the filter `weight` `[O, C, 3, 3]` (and `bias`
+/// `[O]`); `act` is conv2d's activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`,
+/// `threshold`). `ops::conv` calls it on the variant's first use, not at load.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn build(
-    ctx: &BuildCtx,
+    gpu: &Context,
+    node: &str,
     m: usize,
     weight: &ParamTensor,
     bias: Option<&ParamTensor>,
@@ -162,17 +164,20 @@ pub(crate) fn build(
     beta: f32,
     threshold: f32,
 ) -> Result<Winograd> {
+    let err = |msg: String| Error::graph(node, format!("conv2d: {msg}"));
     if m != 2 && m != 4 {
-        return Err(ctx.err(format!("Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}")));
+        return Err(err(format!(
+            "Winograd F(m x m, 3x3) needs m = 2 or 4, got {m}"
+        )));
     }
     if weight.shape.len() != 4 || weight.shape[2..] != [3, 3] {
-        return Err(ctx.err(format!(
+        return Err(err(format!(
             "Winograd F({m}x{m}, 3x3) needs a 3x3 weight [O, C, 3, 3], got {:?}",
             weight.shape
         )));
     }
     if act > 3 {
-        return Err(ctx.err(format!("Winograd: unknown activation code {act}")));
+        return Err(err(format!("Winograd: unknown activation code {act}")));
     }
     let [o, c] = [weight.shape[0], weight.shape[1]];
     let t = m + 2;
@@ -193,7 +198,8 @@ pub(crate) fn build(
             .map(|v| v as f32)
             .collect(),
     };
-    let chunks = upload_chunks(ctx, &u, 1, tiles, ov)?;
+    let label = format!("{node}/wino{m}");
+    let chunks = upload_chunks(gpu, &label, &u, 1, tiles, ov)?;
     let mut bt = vec![0f32; tiles * ot];
     if let Some(b) = bias {
         bt[..o].copy_from_slice(&b.data);
@@ -204,12 +210,12 @@ pub(crate) fn build(
         ("TX", tx as f64),
         ("ACT", act as f64),
     ];
-    let kernel = ctx.kernel(&CONV2D_WINOGRAD, &constants)?;
+    let kernel = compile(gpu, &CONV2D_WINOGRAD, &constants)?;
     Ok(Winograd {
         kernel,
         constants,
         chunks,
-        bias: ctx.upload("bias", &bt)?,
+        bias: upload_f32(gpu, &format!("{label}/bias"), &bt)?,
         m,
         tx,
         c,
