@@ -30,7 +30,11 @@ const CONFIGS: [&str; 8] = [
 /// expected output. Returns the failures and the worst relative L2 error per output name.
 /// With `every_variant`, also every kernel variant the tuner could pick
 /// (`common::check_every_variant`).
-fn check_padded(ctx: &Arc<Context>, path: &Path, every_variant: bool) -> (Vec<String>, Vec<String>) {
+fn check_padded(
+    ctx: &Arc<Context>,
+    path: &Path,
+    every_variant: bool,
+) -> (Vec<String>, Vec<String>) {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
     let tol = common::fixture_tolerance(path);
     let inputs = common::tensors_with_prefix(path, "fixture.input.");
@@ -87,13 +91,7 @@ fn check_padded(ctx: &Arc<Context>, path: &Path, every_variant: bool) -> (Vec<St
 
 /// `extra`: more `eirnet.py --fixtures` arguments; `every_variant`: also every kernel variant, at
 /// the first of `sizes`.
-fn variants_match(
-    sizes: &str,
-    batch: usize,
-    extra: &[&str],
-    every_variant: bool,
-    timeout_s: u64,
-) {
+fn variants_match(sizes: &str, batch: usize, extra: &[&str], every_variant: bool, timeout_s: u64) {
     let dir = common::tmp_dir(&format!("eirnet_{}", sizes.replace(',', "_")));
     let dir_s = dir.to_string_lossy().to_string();
     let batch_s = batch.to_string();

@@ -374,7 +374,13 @@ fn u16_depth_input_matches_f32_input_in_f16_storage() {
         let model = depthc::models::resolve(&ctx, depthc::models::DEFAULT_MODEL).unwrap();
         let (h, w) = (24, 37);
         let kitti: Vec<u16> = (0..h * w)
-            .map(|i| if i % 7 == 0 { (i * 131 % 20000) as u16 } else { 0 })
+            .map(|i| {
+                if i % 7 == 0 {
+                    (i * 131 % 20000) as u16
+                } else {
+                    0
+                }
+            })
             .collect();
         let metres: Vec<f32> = kitti.iter().map(|&v| v as f32 / 256.0).collect();
         let mut session = Session::for_size(&model, 1, h, w).unwrap();

@@ -38,7 +38,11 @@ fn run_placed(model: &Arc<Model>, inputs: Vec<(String, Tensor)>) -> depthc::Resu
 
 /// A whole-network fixture through the input layer: (failures, report lines). With
 /// `every_variant`, also every kernel variant the tuner could pick (`common::check_every_variant`).
-fn check_placed(ctx: &Arc<Context>, path: &Path, every_variant: bool) -> (Vec<String>, Vec<String>) {
+fn check_placed(
+    ctx: &Arc<Context>,
+    path: &Path,
+    every_variant: bool,
+) -> (Vec<String>, Vec<String>) {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
     let tol = common::fixture_tolerance(path);
     let inputs = common::tensors_with_prefix(path, "fixture.input.");

@@ -288,7 +288,14 @@ fn build_sub_op(ctx: &BuildCtx, op: &str, attrs: &Value, inputs: usize) -> Resul
 fn parse_fused(
     ctx: &BuildCtx,
     v: &Value,
-) -> Result<Option<(usize, (Box<dyn Op>, Option<usize>), Option<(Box<dyn Op>, Option<usize>)>, u32)>> {
+) -> Result<
+    Option<(
+        usize,
+        (Box<dyn Op>, Option<usize>),
+        Option<(Box<dyn Op>, Option<usize>)>,
+        u32,
+    )>,
+> {
     let obj = v
         .as_object()
         .ok_or_else(|| ctx.err("attribute 'fused_input' must be an object"))?;
@@ -317,7 +324,11 @@ fn parse_fused(
     };
     let source = match t.as_u64() {
         Some(k @ (0 | 1)) => k as usize,
-        _ => return Err(ctx.err(format!("fused_input: 'transformed' must be 0 or 1, got {t}"))),
+        _ => {
+            return Err(ctx.err(format!(
+                "fused_input: 'transformed' must be 0 or 1, got {t}"
+            )))
+        }
     };
     let up = obj
         .get("upsample")
@@ -367,7 +378,11 @@ struct Winograds {
     beta: f32,
     threshold: f32,
     /// (variant name, output tile side m, the op once built).
-    ops: Vec<(String, usize, std::sync::Mutex<Option<super::winograd::Winograd>>)>,
+    ops: Vec<(
+        String,
+        usize,
+        std::sync::Mutex<Option<super::winograd::Winograd>>,
+    )>,
 }
 
 impl Winograds {
@@ -656,7 +671,10 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
                         }
                     }
                 }
-                (upload_chunks(ctx.gpu, &ctx.node.name, w, groups, tpg, ov)?, bt)
+                (
+                    upload_chunks(ctx.gpu, &ctx.node.name, w, groups, tpg, ov)?,
+                    bt,
+                )
             }
             Mode::Gated { .. } => {
                 // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
@@ -1140,11 +1158,11 @@ impl Op for Conv2d {
         outputs: &[Shape],
         variant: &str,
     ) -> Result<Vec<Step>> {
-        if let Some(steps) = self
-            .winograd
-            .as_ref()
-            .and_then(|wino| wino.with(gpu, variant, |op| self.encode_winograd(gpu, op, inputs, outputs)))
-        {
+        if let Some(steps) = self.winograd.as_ref().and_then(|wino| {
+            wino.with(gpu, variant, |op| {
+                self.encode_winograd(gpu, op, inputs, outputs)
+            })
+        }) {
             return steps;
         }
         if let Some(g) = self.gemm.iter().find(|g| g.name() == variant) {
@@ -1677,7 +1695,11 @@ mod tests {
             nodes.push(node("pad", "pad", vec!["up", "skip"], json!({})));
             t = "pad";
         }
-        let cat_in = if fc.first { vec![t, "skip"] } else { vec!["skip", t] };
+        let cat_in = if fc.first {
+            vec![t, "skip"]
+        } else {
+            vec!["skip", t]
+        };
         nodes.push(node("cat", "concat", cat_in, json!({})));
         let mut conv = node(
             "conv",
@@ -1731,7 +1753,13 @@ mod tests {
     }
 
     fn fused_cases() -> Vec<FusedCase> {
-        let bl = |ac: bool| ("upsample_bilinear", json!({"align_corners": ac, "scale": [2, 2]}), false);
+        let bl = |ac: bool| {
+            (
+                "upsample_bilinear",
+                json!({"align_corners": ac, "scale": [2, 2]}),
+                false,
+            )
+        };
         let like_bl = |ac: bool| ("upsample_bilinear", json!({"align_corners": ac}), true);
         let nn_like = ("upsample_nearest", json!({}), true);
         let nn_scale = ("upsample_nearest", json!({"scale": [2, 2]}), false);
@@ -1754,10 +1782,40 @@ mod tests {
             fc(2, [5, 3], [13, 19], [5, 8], bl(true), true, false, 7, 3),
             fc(2, [3, 6], [11, 23], [4, 10], bl(false), true, true, 9, 3),
             // Bilinear to the skip's size (no pad), both corner rules.
-            fc(1, [4, 5], [9, 14], [4, 5], like_bl(true), false, false, 6, 3),
-            fc(2, [7, 2], [10, 17], [3, 6], like_bl(false), false, true, 5, 1),
+            fc(
+                1,
+                [4, 5],
+                [9, 14],
+                [4, 5],
+                like_bl(true),
+                false,
+                false,
+                6,
+                3,
+            ),
+            fc(
+                2,
+                [7, 2],
+                [10, 17],
+                [3, 6],
+                like_bl(false),
+                false,
+                true,
+                5,
+                1,
+            ),
             // NCNN's decoders: nearest to the skip's size, either order.
-            fc(2, [2, 2], [11, 29], [5, 14], nn_like.clone(), false, false, 2, 3),
+            fc(
+                2,
+                [2, 2],
+                [11, 29],
+                [5, 14],
+                nn_like.clone(),
+                false,
+                false,
+                2,
+                3,
+            ),
             fc(1, [2, 2], [12, 32], [6, 16], nn_like, false, true, 2, 3),
             fc(2, [6, 5], [14, 23], [6, 10], nn_scale, true, false, 12, 5),
         ]
@@ -1822,8 +1880,7 @@ mod tests {
                 for fuse in [Absorb::Concat, Absorb::Transforms] {
                     let label = format!("{label} {fuse:?}");
                     let model = Model::from_graph(&ctx, fused_graph(&fc, fuse), "fused").unwrap();
-                    let ops: Vec<&str> =
-                        model.nodes.iter().map(|n| n.op_name.as_str()).collect();
+                    let ops: Vec<&str> = model.nodes.iter().map(|n| n.op_name.as_str()).collect();
                     let want: &[&str] = match (fuse, fc.pad) {
                         (Absorb::Concat, true) => &[fc.up.0, "pad", "conv2d"],
                         (Absorb::Concat, false) => &[fc.up.0, "conv2d"],
@@ -1842,7 +1899,11 @@ mod tests {
                 }
             }
         }
-        assert_eq!(ran.len(), variants.len() - 1, "variants that never ran: {ran:?}");
+        assert_eq!(
+            ran.len(),
+            variants.len() - 1,
+            "variants that never ran: {ran:?}"
+        );
     }
 
     /// Kernel sizes 1 to 7 and channel counts 1 to 33 both ways, batch 2, with and without bias.

@@ -127,7 +127,10 @@ pub enum InputTransform {
     /// `upsample_nearest`: source index floor(dst·in/out), exact.
     Nearest,
     /// `upsample_bilinear`: the source-index ratios (H, W) the upsample kernel uses.
-    Bilinear { ratio: [f32; 2], align_corners: bool },
+    Bilinear {
+        ratio: [f32; 2],
+        align_corners: bool,
+    },
     /// `pad` with zeros (constant mode, value 0, no cropping) by these top and left amounts.
     ZeroPad { top: usize, left: usize },
 }

@@ -258,7 +258,11 @@ impl Ran {
                 }
             }
         }
-        let mut ran: Vec<String> = session.variants().iter().map(|(_, v)| v.to_string()).collect();
+        let mut ran: Vec<String> = session
+            .variants()
+            .iter()
+            .map(|(_, v)| v.to_string())
+            .collect();
         ran.sort();
         ran.dedup();
         Ran {
@@ -344,10 +348,7 @@ pub fn check_every_variant(
             }
         };
         if !ran.ran.contains(v) {
-            failures.push(format!(
-                "{label}: no node ran it (ran: {:?})",
-                ran.ran
-            ));
+            failures.push(format!("{label}: no node ran it (ran: {:?})", ran.ran));
         }
         let differences = bit_differences(&label, &ran.outputs, default);
         if reorders_sums(v) {

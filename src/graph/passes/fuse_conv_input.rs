@@ -68,12 +68,8 @@ fn zero_pad(node: &NodeSpec) -> bool {
 fn chain(graph: &Graph, tensor: &str) -> (Option<usize>, Option<usize>) {
     let pad = sole_producer(graph, tensor, &["pad"]).filter(|&i| zero_pad(&graph.nodes[i]));
     let up_tensor = pad.map_or(tensor, |i| graph.nodes[i].inputs[0].as_str());
-    let up = sole_producer(
-        graph,
-        up_tensor,
-        &["upsample_nearest", "upsample_bilinear"],
-    )
-    .filter(|&i| (1..=2).contains(&graph.nodes[i].inputs.len()));
+    let up = sole_producer(graph, up_tensor, &["upsample_nearest", "upsample_bilinear"])
+        .filter(|&i| (1..=2).contains(&graph.nodes[i].inputs.len()));
     match up {
         // A pad alone is no upsampling: leave it (it passes through or runs as its own node).
         None => (None, None),
@@ -96,7 +92,10 @@ fn find(graph: &Graph, absorb: Absorb) -> Option<(usize, Vec<usize>, Vec<String>
         if conv.op != "conv2d"
             || conv.inputs.len() != 1
             || conv.attrs.contains_key("fused_input")
-            || conv.attrs.get("groups").is_some_and(|g| g.as_u64() != Some(1))
+            || conv
+                .attrs
+                .get("groups")
+                .is_some_and(|g| g.as_u64() != Some(1))
         {
             return None;
         }
@@ -104,7 +103,10 @@ fn find(graph: &Graph, absorb: Absorb) -> Option<(usize, Vec<usize>, Vec<String>
         let cat_node = &graph.nodes[cat];
         if cat_node.inputs.len() != 2
             || cat_node.attrs.keys().any(|k| k != "axis")
-            || cat_node.attrs.get("axis").is_some_and(|a| a.as_u64() != Some(1))
+            || cat_node
+                .attrs
+                .get("axis")
+                .is_some_and(|a| a.as_u64() != Some(1))
         {
             return None;
         }
@@ -212,7 +214,12 @@ mod tests {
             inputs: vec![info("skip"), info("x")],
             outputs: outputs.iter().map(|o| info(o)).collect(),
             nodes: vec![
-                node("up", "upsample_bilinear", &["x"], json!({"align_corners": true})),
+                node(
+                    "up",
+                    "upsample_bilinear",
+                    &["x"],
+                    json!({"align_corners": true}),
+                ),
                 node("pad", "pad", &["up", "skip"], json!({})),
                 node("cat", "concat", &["skip", "pad"], json!({})),
                 node("conv", "conv2d", &["cat"], json!({"padding": [1, 1]})),
