@@ -30,6 +30,21 @@ pub fn gpu() -> Arc<Context> {
     .clone()
 }
 
+/// A fresh context on the test device whose nodes run kernel variant `variant` wherever they
+/// offer it (`None`: every node its default), nothing timed: for the variants' own tests.
+pub fn forcing(variant: Option<&str>) -> Arc<Context> {
+    Context::with_options(&ContextOptions {
+        tune: crate::device::TuneOptions {
+            mode: TuneMode::Off,
+            cache: None,
+            force_variant: variant.map(str::to_string),
+            budget: None,
+        },
+        ..ContextOptions::default()
+    })
+    .unwrap_or_else(|e| panic!("tests need a Vulkan device (lavapipe in CI): {e}"))
+}
+
 /// Runs `f` on another thread and fails the test if it takes longer than `secs`.
 /// The thread carries the test's name, so [`shared_or_skip`] inside `f` names the test.
 pub fn with_timeout<T: Send + 'static>(secs: u64, f: impl FnOnce() -> T + Send + 'static) -> T {

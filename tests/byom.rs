@@ -1,6 +1,7 @@
 //! The "bring your own model" example of weights-format/README.md runs: a user's RGB-guided network
 //! trained for a few steps on `depthc synth` frames, exported, run with `depthc run` (checked
-//! against PyTorch inside the script) and `depthc complete --rgb --calib`, then scored.
+//! against PyTorch inside the script, with the default kernels and with each kernel variant the
+//! tuner could pick) and `depthc complete --rgb --calib`, then scored.
 
 mod common;
 
@@ -20,9 +21,15 @@ fn bring_your_own_model_example_runs() {
         "2",
         "--steps",
         "25",
+        "--every-variant",
     ]);
     eprintln!("{log}");
     assert!(log.contains("depthc run vs PyTorch"), "{log}");
+    assert!(log.contains("every kernel variant forced: "), "{log}");
+    assert!(
+        log.contains("depthc run [variant "),
+        "no variant was offered: {log}"
+    );
     let completed: Vec<_> = std::fs::read_dir(work.join("completed"))
         .expect("completed folder")
         .filter_map(|e| e.ok())

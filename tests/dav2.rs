@@ -18,13 +18,11 @@ use std::path::Path;
 
 const TOLERANCE: f64 = 1e-4;
 
-fn run(
-    model: &std::sync::Arc<Model>,
-    inputs: &[(String, Tensor)],
-) -> depthc::Result<Vec<(String, Tensor)>> {
+fn run(model: &std::sync::Arc<Model>, inputs: &[(String, Tensor)]) -> depthc::Result<common::Ran> {
     let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let mut session = Session::for_inputs(model, &named)?;
-    session.run(&named)
+    let outputs = session.run(&named)?;
+    Ok(common::Ran::new(&session, outputs))
 }
 
 /// Checks what every Depth Anything V2 model file must say about its input and output.
@@ -83,7 +81,8 @@ fn dav2_vits_matches_pytorch_350x1204() {
 /// with every key of `reference/dav2_keys.json`, the release's layout, holding the weights of the
 /// fixture made by running the authors' module) and that fixture's inputs and float64 outputs;
 /// `convert.py` converts the file (recognised by its tensor names, nothing renamed) and the model
-/// reproduces the authors' output on both cases.
+/// reproduces the authors' output on both cases (the first also with every kernel variant the
+/// tuner could pick).
 #[test]
 fn converted_dav2_checkpoint_reproduces_the_authors_module() {
     let dir = common::tmp_dir("dav2_authors");
@@ -116,20 +115,35 @@ fn converted_dav2_checkpoint_reproduces_the_authors_module() {
                 )
             })
             .collect();
-    let (failures, report) = with_timeout(900, move || {
+    let path = model_path.clone();
+    let (failures, report) = with_timeout(1800, move || {
         let ctx = gpu();
-        let model = Model::load(&ctx, &model_path).expect("converted model loads");
+        let model = Model::load(&ctx, &path).expect("converted model loads");
         check_conventions(&model);
         // the release's file name makes it the official ViT-S checkpoint, Apache-2.0
         assert_eq!(model.provenance()["licence"], "Apache-2.0");
         let (mut failures, mut report) = (Vec::new(), Vec::new());
-        for (case, inputs, expected) in &cases {
+        for (k, (case, inputs, expected)) in cases.iter().enumerate() {
             match run(&model, inputs) {
                 Err(e) => failures.push(format!("{case}: {e}")),
-                Ok(outs) => {
-                    let (f, r) = common::compare_outputs(case, &outs, expected, TOLERANCE);
+                Ok(ran) => {
+                    let (f, r) = common::compare_outputs(case, &ran.outputs, expected, TOLERANCE);
                     failures.extend(f);
                     report.extend(r);
+                    // The first case also with every kernel variant the tuner could pick.
+                    if k == 0 {
+                        failures.extend(common::check_every_variant(
+                            case,
+                            &ran.outputs,
+                            |ctx| Model::load(ctx, &path).and_then(|m| run(&m, inputs)),
+                            |label, outs| {
+                                let (f, r) =
+                                    common::compare_outputs(label, outs, expected, TOLERANCE);
+                                eprintln!("{}", r.join("\n"));
+                                f
+                            },
+                        ));
+                    }
                 }
             }
         }

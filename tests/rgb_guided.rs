@@ -106,11 +106,9 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
                     f.display()
                 );
             }
-            // The variant sweep at the first size only (the others are padded to it), on NNNet:
-            // its encoder has one conv of each shape of ENet's (PENet's backbone; seven of
-            // each there, 500 MiB of weights, minutes per forced variant in a debug build) and
-            // its own decoder and CSPN++.
-            files.push((f, every_variant && k == 0 && arch == "nnnet"));
+            // The variant sweep at the first size only (the others are padded to it), on PENet
+            // (ENet, its backbone, is all in it) and NNNet.
+            files.push((f, every_variant && k == 0 && arch != "enet"));
         }
     }
     let (failures, report) = with_timeout(timeout_s, move || {
@@ -135,9 +133,8 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
 }
 
 /// ENet, PENet and NNNet, batch 2, at 64×96 and 50×70 (padded to 64×96 by the input layer, the
-/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; NNNet
-/// (whose encoder has the shapes of ENet's convolutions) at 64×96 with every kernel variant the
-/// tuner could pick, too.
+/// outputs cropped back), against the float64 modules: rel L2 ≤ 1e-5 for every output; PENet and
+/// NNNet at 64×96 with every kernel variant the tuner could pick, too.
 #[test]
 fn rgb_guided_networks_match_pytorch() {
     networks_match("64x96,50x70", 2, true, 1800);
@@ -157,7 +154,8 @@ fn rgb_guided_networks_match_pytorch_full_size() {
 /// every key of `weights-format/reference/penet_keys.json` — for PENet the training class's 12
 /// extra tensors and the int64 step counters too — holding the weights of the fixture made by
 /// running the authors' own module), then the converted model on that fixture's inputs in
-/// depthc's conventions (rgb / 255, cy − 11.5): within 1e-5 of the authors' float64 output.
+/// depthc's conventions (rgb / 255, cy − 11.5): within 1e-5 of the authors' float64 output, with
+/// the default kernels and with every variant the tuner could pick.
 fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
     let dir = common::tmp_dir(&format!("authors_{arch}"));
     let d = dir.to_string_lossy().to_string();
@@ -196,7 +194,7 @@ fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
         assert!(expected.iter().any(|(n, _)| n == o), "no expected {o}");
     }
     let name = arch.to_string();
-    let (failures, report) = with_timeout(900, move || {
+    let (failures, report) = with_timeout(1800, move || {
         let ctx = gpu();
         let model = Model::load(&ctx, &model_path).expect("converted model loads");
         assert_eq!(model.spatial_multiple(), Some(32));
@@ -207,8 +205,20 @@ fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
             conv["notes"].as_str().is_some_and(|n| n.contains("11.5")),
             "{conv}"
         );
-        let outs = run_placed(&model, inputs).expect("the converted model runs");
-        common::compare_outputs(&name, &outs.outputs, &expected, 1e-5)
+        let outs = run_placed(&model, inputs.clone()).expect("the converted model runs");
+        let (mut failures, report) = common::compare_outputs(&name, &outs.outputs, &expected, 1e-5);
+        // And with every kernel variant the tuner could pick.
+        failures.extend(common::check_every_variant(
+            &name,
+            &outs.outputs,
+            |ctx| Model::load(ctx, &model_path).and_then(|m| run_placed(&m, inputs.clone())),
+            |label, outs| {
+                let (f, r) = common::compare_outputs(label, outs, &expected, 1e-5);
+                eprintln!("{}", r.join("\n"));
+                f
+            },
+        ));
+        (failures, report)
     });
     eprintln!("{}", report.join("\n"));
     assert!(failures.is_empty(), "{}", failures.join("\n"));

@@ -20,6 +20,7 @@ fn every_shader_validates_with_naga() {
         // these families are compiled with the shared activation functions in front (src/ops)
         if [
             "conv.wgsl",
+            "conv_deep.wgsl",
             "conv_gemm.wgsl",
             "conv_transpose.wgsl",
             "elementwise.wgsl",

@@ -93,6 +93,18 @@ pub fn main(args: InfoArgs) -> Result<()> {
             println!("  {node}: {v}");
         }
     }
+    // Every variant some node offers (what `DEPTHC_TUNE_VARIANT` can force, one at a time).
+    let mut offered: Vec<String> = Vec::new();
+    for (_, variants) in session.variant_options() {
+        for v in variants {
+            if !offered.contains(&v) {
+                offered.push(v);
+            }
+        }
+    }
+    if !offered.is_empty() {
+        println!("kernel variants offered: {}", offered.join(", "));
+    }
     Ok(())
 }
 

@@ -858,13 +858,16 @@ impl Session {
             .collect::<Result<_>>()?;
 
         // Every node encoded with its kernel variant (the tuner's choice, or the op's own).
-        let variants = tune::choose_variants(model, &shapes, &plan, &buffers)?;
+        let mut variants = tune::choose_variants(model, &shapes, &plan, &buffers)?;
         let mut encoded: Vec<(usize, Step)> = Vec::new();
         for (i, node) in model.nodes.iter().enumerate() {
             if node.outputs.iter().any(|t| alias_of[t.0].is_some()) {
                 continue; // passed through: nothing to record
             }
             let ins: Vec<Shape> = node.inputs.iter().map(|t| shapes[t.0].clone()).collect();
+            if variants[i].is_none() {
+                variants[i] = node.op.default_variant(&ins);
+            }
             let outs: Vec<Shape> = node.outputs.iter().map(|t| shapes[t.0].clone()).collect();
             let steps = match &variants[i] {
                 Some(v) => node.op.encode_variant(&ctx, &ins, &outs, v)?,
@@ -1459,7 +1462,8 @@ impl Session {
     }
 
     /// The kernel variant of every node that has a choice of them (node name, variant), as the
-    /// tuner or [`crate::device::TuneOptions::force_variant`] chose it ([`crate::device::tune`]).
+    /// tuner or [`crate::device::TuneOptions::force_variant`] chose it ([`crate::device::tune`]),
+    /// or the op's [`crate::ops::Op::default_variant`] where neither did.
     pub fn variants(&self) -> Vec<(&str, &str)> {
         self.variants
             .iter()

@@ -136,7 +136,9 @@ static CONV2D_DIRECT: KernelDef = conv_kernel("conv2d_direct_f32");
 pub(crate) static KERNELS: &[&KernelDef] = &[&CONV2D_R2, &CONV2D_X4, &CONV2D, &CONV2D_DIRECT];
 
 /// One uniform buffer of weights: channel tiles `ct0 .. ct0 + tiles` (global over groups),
-/// input channels `ci0 .. ci0 + cic` of each tile's group (also ops::winograd's filters).
+/// input channels `ci0 .. ci0 + cic` of each tile's group (also ops::winograd's filters,
+/// ops::conv_transpose's phases, and what ops::conv_deep lays its weights out from).
+#[derive(Clone)]
 pub(crate) struct Chunk {
     pub buffer: Arc<wgpu::Buffer>,
     pub ct0: usize,
@@ -211,6 +213,9 @@ struct Conv2d {
     /// 1x1 GEMM implementations the tuner may pick (`gemm_*`, ops::conv_gemm); none for a
     /// fused input (the GEMM reads one source).
     gemm: Vec<super::conv_gemm::Conv1x1Gemm>,
+    /// The deep-layer kernel (ops::conv_deep: many weights, few pixels), the default at small
+    /// outputs and offered to the tuner; weights laid out on first use.
+    deep: Option<super::conv_deep::ConvDeep>,
 }
 
 /// A fused input (`graph::passes::fuse_conv_input`): the conv's input is the concat along
@@ -760,6 +765,34 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         "leaky_relu" => 5,
         _ => 0,
     };
+    // Layers with many weights (ops::conv_deep), read as one input or a plain fused concat.
+    let deep = if registers
+        && mode == Mode::Plain
+        && groups == 1
+        && up == 1
+        && matches!(fused_parts, None | Some(None))
+        && super::conv_deep::worth_it(o * cg * kh * kw)
+    {
+        use super::conv_deep::{Axis, ConvDeep, Grid};
+        let grid = Grid {
+            rows: Axis::conv(kh, stride[0], padding[0], dilation[0]),
+            cols: Axis::conv(kw, stride[1], padding[1], dilation[1]),
+        };
+        ConvDeep::new(
+            ctx.gpu,
+            &ctx.node.name,
+            [cg, o],
+            vec![layouts[0].chunks.clone()],
+            layouts[0].ov,
+            bias,
+            vec![grid],
+            act,
+            beta,
+            threshold,
+        )
+    } else {
+        None
+    };
     let gate = u32::from(matches!(mode, Mode::Gated { .. }));
     let constants: Vec<(&'static str, f64)> = vec![
         ("KH", kh as f64),
@@ -843,6 +876,7 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         winograd,
         fused,
         gemm,
+        deep,
     }))
 }
 
@@ -1013,6 +1047,13 @@ impl Conv2d {
             .unwrap_or_else(|_| inputs[0].clone())
     }
 
+    /// The deep kernel's variant, where it is the default at these shapes.
+    fn deep_default(&self, inputs: &[Shape]) -> Option<String> {
+        let deep = self.deep.as_ref()?;
+        let out = self.output_shapes(inputs).ok()?;
+        deep.default_for(&out[0])
+    }
+
     /// The transformed source's kernel for tile `t` (its default tile: the one built at load).
     fn fused_kernel(&self, gpu: Option<&Context>, t: TileShape) -> Result<Option<Arc<Kernel>>> {
         let Some(tr) = self.fused.as_ref().and_then(|f| f.transformed.as_ref()) else {
@@ -1095,8 +1136,21 @@ impl Op for Conv2d {
         }
         if !names.is_empty() {
             names.extend(self.gemm.iter().map(|g| g.name()));
+            if let Some(d) = &self.deep {
+                let default = self.deep_default(inputs);
+                let deep = d.names(default.as_deref());
+                if default.is_some() {
+                    names.splice(0..0, deep);
+                } else {
+                    names.extend(deep);
+                }
+            }
         }
         names
+    }
+
+    fn default_variant(&self, inputs: &[Shape]) -> Option<String> {
+        self.deep_default(inputs)
     }
 
     fn tune_class(&self, inputs: &[Shape]) -> String {
@@ -1138,8 +1192,16 @@ impl Op for Conv2d {
             if w % 4 == 0 { "/4" } else { "" },
             fused,
             source_hash(WGSL),
-            // The GEMM variants' kernels: their shader and the row count's alignment too.
-            if self.gemm.is_empty() {
+            // The GEMM and deep variants' kernels: their shaders (and the row count's alignment).
+            match &self.deep {
+                // Its speed depends on the pixel count, so the rows count too.
+                Some(_) => format!(
+                    " deep@{:08x} h{}",
+                    super::conv_deep::shader_hash(),
+                    inputs[0][2].next_power_of_two()
+                ),
+                None => String::new(),
+            } + &if self.gemm.is_empty() {
                 String::new()
             } else {
                 format!(
@@ -1167,6 +1229,14 @@ impl Op for Conv2d {
         }
         if let Some(g) = self.gemm.iter().find(|g| g.name() == variant) {
             return g.encode(gpu, inputs, outputs);
+        }
+        if let Some(deep) = &self.deep {
+            // A fused input here is a plain concat of inputs 0 and 1 (no transform).
+            let view = self.input_view(inputs).map_err(Error::Gpu)?;
+            let concat = self.fused.is_some().then(|| view.segments[0].len);
+            if let Some(steps) = deep.encode(gpu, variant, &[view.shape], outputs, concat) {
+                return steps;
+            }
         }
         let w = self.virtual_shape(inputs)[3] * self.up;
         let x4 = w % 4 == 0 && self.kernel_x4.is_some();

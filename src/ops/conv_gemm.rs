@@ -274,27 +274,13 @@ impl Conv1x1Gemm {
 #[cfg(test)]
 mod tests {
     use super::{tiles_for, CONV1X1_GEMM, CONV1X1_GEMM_X4};
-    use crate::device::{Context, ContextOptions, TuneMode, TuneOptions};
+    use crate::device::Context;
     use crate::exec::{Model, Session, Tensor};
     use crate::graph::ParamTensor;
     use crate::ops::Step;
-    use crate::testing::{self, assert_close, Rng};
+    use crate::testing::{self, assert_close, forcing, Rng};
     use serde_json::json;
     use std::sync::Arc;
-
-    /// A context whose nodes run `variant` where they offer it (`None`: every default).
-    fn forcing(variant: Option<&str>) -> Arc<Context> {
-        Context::with_options(&ContextOptions {
-            tune: TuneOptions {
-                mode: TuneMode::Off,
-                cache: None,
-                force_variant: variant.map(str::to_string),
-                budget: None,
-            },
-            ..ContextOptions::default()
-        })
-        .unwrap_or_else(|e| panic!("tests need a Vulkan device (lavapipe in CI): {e}"))
-    }
 
     #[derive(Clone, Copy, Debug)]
     struct Case {

@@ -17,9 +17,11 @@
 //! (one row; both take the phase's taps along W unrolled, at most 7, and the span in registers)
 //! and `conv_transpose2d_direct_f32` (any window).
 
+use super::conv::Chunk;
 use super::kernel::uniform_struct;
 use super::{nchw, Bind, BuildCtx, KernelDef, Op, Shape, Step, Uniform, UniformDecl};
-use crate::device::Kernel;
+use crate::device::tune::source_hash;
+use crate::device::{Context, Kernel};
 use crate::error::{Error, Result};
 use crate::graph::ParamTensor;
 use std::sync::Arc;
@@ -127,16 +129,6 @@ fn gcd(a: usize, b: usize) -> usize {
     }
 }
 
-/// One uniform buffer of weights of one phase: channel tiles `ct0 .. ct0 + tiles` (global over
-/// groups), input channels `ci0 .. ci0 + cic` of each tile's group.
-struct Chunk {
-    buffer: Arc<wgpu::Buffer>,
-    ct0: usize,
-    tiles: usize,
-    ci0: usize,
-    cic: usize,
-}
-
 /// One output phase: output rows `q·sh + a[0]`, columns `q·sw + a[1]`.
 struct Phase {
     a: [usize; 2],
@@ -166,7 +158,13 @@ struct ConvTranspose2d {
     pt: usize,
     beta: f32,
     threshold: f32,
+    /// The deep-layer kernel (ops::conv_deep: many weights, few pixels), the default at small
+    /// outputs and offered to the tuner; weights laid out on first use.
+    deep: Option<super::conv_deep::ConvDeep>,
 }
+
+/// The tuner's name of the phase kernels above (the default where `deep` is not).
+const TILED: &str = "tiled";
 
 /// `conv_transpose2d`: x `[N, C, H, W]`, weight `[C, O/groups, kh, kw]`, optional bias `[O]`.
 pub fn build_conv_transpose2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
@@ -333,6 +331,42 @@ pub fn build_conv_transpose2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
             }
         }
     }
+    // Layers with many weights (ops::conv_deep): its grids are the phases.
+    let deep = if groups == 1 && super::conv_deep::worth_it(c * og * kh * kw) {
+        use super::conv_deep::{Axis, ConvDeep, Grid};
+        let axis = |a: usize, ph: &AxisPhase, s: usize, step: usize| Axis {
+            out_step: s,
+            out_offset: a,
+            in_step: 1,
+            first: ph.off,
+            tap_step: step as i64,
+            taps: ph.taps.clone(),
+        };
+        // In the phases' order (rows, then columns), as `phases` holds their chunks.
+        let mut grids = Vec::new();
+        for (a, rp) in rows.iter().enumerate() {
+            for (b, cp) in cols.iter().enumerate() {
+                grids.push(Grid {
+                    rows: axis(a, rp, stride[0], step[0]),
+                    cols: axis(b, cp, stride[1], step[1]),
+                });
+            }
+        }
+        ConvDeep::new(
+            ctx.gpu,
+            &ctx.node.name,
+            [c, o],
+            phases.iter().map(|p| p.chunks.clone()).collect(),
+            ov,
+            bias,
+            grids,
+            act,
+            beta,
+            threshold,
+        )
+    } else {
+        None
+    };
     Ok(Box::new(ConvTranspose2d {
         phases,
         bias: ctx.upload("bias", &bt)?,
@@ -348,6 +382,7 @@ pub fn build_conv_transpose2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         pt,
         beta,
         threshold,
+        deep,
     }))
 }
 
@@ -456,6 +491,13 @@ impl ConvTranspose2d {
         }
         Ok(out)
     }
+
+    /// The deep kernel's variant, where it is the default at these shapes.
+    fn deep_default(&self, inputs: &[Shape]) -> Option<String> {
+        let deep = self.deep.as_ref()?;
+        let out = self.output_shapes(inputs).ok()?;
+        deep.default_for(&out[0])
+    }
 }
 
 impl Op for ConvTranspose2d {
@@ -496,6 +538,68 @@ impl Op for ConvTranspose2d {
         let taps = axis_taps(0, x[2], y[2]) * axis_taps(1, x[3], y[3]);
         let og = (self.out_channels / self.groups) as u64;
         2 * (x[0] * x[1]) as u64 * og * taps
+    }
+
+    fn variants(&self, inputs: &[Shape]) -> Vec<String> {
+        let Some(deep) = &self.deep else {
+            return Vec::new();
+        };
+        let default = self.deep_default(inputs);
+        let mut names = deep.names(default.as_deref());
+        match default {
+            Some(_) => names.push(TILED.to_string()),
+            None => names.insert(0, TILED.to_string()),
+        }
+        names
+    }
+
+    fn default_variant(&self, inputs: &[Shape]) -> Option<String> {
+        self.deep_default(inputs)
+    }
+
+    fn tune_class(&self, inputs: &[Shape]) -> String {
+        // What the best kernel depends on: the window, the channels and the input's size
+        // (rounded up to powers of two), and both kernels' sources.
+        format!(
+            "c{} o{} k{}x{} s{}x{} p{}x{} d{}x{} h{} w{} conv_transpose@{:08x} deep@{:08x}",
+            self.in_channels,
+            self.out_channels,
+            self.k[0],
+            self.k[1],
+            self.stride[0],
+            self.stride[1],
+            self.padding[0],
+            self.padding[1],
+            self.dilation[0],
+            self.dilation[1],
+            inputs[0][2].next_power_of_two(),
+            inputs[0][3].next_power_of_two(),
+            source_hash(WGSL),
+            super::conv_deep::shader_hash()
+        )
+    }
+
+    fn encode_variant(
+        &self,
+        gpu: &Context,
+        inputs: &[Shape],
+        outputs: &[Shape],
+        variant: &str,
+    ) -> Result<Vec<Step>> {
+        if variant == TILED {
+            return Ok(self.encode(inputs, outputs));
+        }
+        match self
+            .deep
+            .as_ref()
+            .and_then(|d| d.encode(gpu, variant, inputs, outputs, None))
+        {
+            Some(steps) => steps,
+            None => Err(Error::Gpu(format!(
+                "conv_transpose2d has no kernel variant '{variant}' (it has {:?})",
+                self.variants(inputs)
+            ))),
+        }
     }
 
     fn encode(&self, inputs: &[Shape], outputs: &[Shape]) -> Vec<Step> {

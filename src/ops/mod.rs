@@ -9,6 +9,7 @@ pub mod attrs;
 pub mod colour;
 pub mod concat;
 pub mod conv;
+pub mod conv_deep;
 pub mod conv_gemm;
 pub mod conv_transpose;
 pub mod convert;
@@ -112,6 +113,12 @@ pub trait Op: Send + Sync {
         _variant: &str,
     ) -> Result<Vec<Step>> {
         Ok(self.encode(inputs, outputs))
+    }
+    /// The variant [`Op::encode_variant`] runs when the tuner chooses none (tuning off, or no
+    /// choice cached yet), where that is not [`Op::encode`]'s: an implementation that needs the
+    /// device to build (e.g. `ops::conv_deep`'s weights, laid out on first use). Default: none.
+    fn default_variant(&self, _inputs: &[Shape]) -> Option<String> {
+        None
     }
     /// What this op does to its input 0, at these shapes, if a convolution can apply it on the
     /// fly while reading (`graph::passes::fuse_conv_input` moves such nodes into `conv2d`):
@@ -425,6 +432,7 @@ pub fn kernels() -> Vec<&'static KernelDef> {
         morphology::KERNELS,
         nconv::KERNELS,
         conv::KERNELS,
+        conv_deep::KERNELS,
         conv_gemm::KERNELS,
         conv_transpose::KERNELS,
         propagation::KERNELS,

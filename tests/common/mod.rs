@@ -307,10 +307,11 @@ pub fn forcing(variant: &str) -> Arc<Context> {
         .clone()
 }
 
-/// Whether `variant` sums in another order than the default kernel (Winograd: transformed tiles),
-/// so that its outputs are only close to the default's, not equal.
+/// Whether `variant` sums in another order than the default kernel (Winograd: transformed tiles;
+/// the deep-layer kernel: all input channels in one pass, not chunk by chunk), so that its outputs
+/// are only close to the default's, not equal.
 pub fn reorders_sums(variant: &str) -> bool {
-    variant.starts_with("wino")
+    variant.starts_with("wino") || variant.starts_with("deep")
 }
 
 /// Done-when 2 of issue 12: every kernel variant the tuner can pick for a model, forced in turn.

@@ -77,9 +77,9 @@ def read_intrinsics(calib):
     return [float(vals[k][0]) for k in ("fx", "fy", "cx", "cy")]
 
 
-def run(cmd):
+def run(cmd, env=None):
     print("$ " + " ".join(cmd), flush=True)
-    out = subprocess.run(cmd, capture_output=True, text=True)
+    out = subprocess.run(cmd, capture_output=True, text=True, env=None if env is None else {**os.environ, **env})
     if out.returncode != 0:
         raise SystemExit(f"{cmd[0]} failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
     return out.stdout + out.stderr
@@ -92,6 +92,8 @@ def main():
     ap.add_argument("--frames", type=int, default=3)
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--every-variant", action="store_true",
+                    help="also compare depthc run with PyTorch with each kernel variant the tuner could pick forced")
     a = ap.parse_args()
     torch.manual_seed(a.seed)
     frames = os.path.join(a.work, "frames")
@@ -156,6 +158,28 @@ def main():
     print(f"depthc run vs PyTorch on {s0}: max |diff| {diff.max() * 1e3:.4f} mm, mean {diff.mean() * 1e3:.5f} mm")
     if not diff.max() < 1e-3:
         raise SystemExit("depthc run and PyTorch disagree by more than 1 mm")
+    if a.every_variant:
+        # What `depthc info` lists as offered (every node built as for tuning), each forced in turn.
+        h, w = got.shape[-2:]
+        listing = run([a.depthc, "info", model, "--size", f"{h}x{w}"], env={"DEPTHC_TUNE_VARIANT": "default"})
+        offered = [l.split(":", 1)[1].strip().split(", ") for l in listing.splitlines()
+                   if l.startswith("kernel variants offered:")]
+        variants = offered[0] if offered else []
+        for v in variants:
+            # Some node runs it (`depthc info` lists what each node runs, forced included).
+            chosen = run([a.depthc, "info", model, "--size", f"{h}x{w}"], env={"DEPTHC_TUNE_VARIANT": v})
+            if f" {v} x" not in chosen:
+                raise SystemExit(f"variant {v} is offered but no node runs it when forced:\n{chosen}")
+            vout = os.path.join(a.work, f"run_{v}.safetensors")
+            run([a.depthc, "run", model, "--input", f"sparse_depth={frames}/velodyne_raw/{s0}.png",
+                 "--input", f"rgb={frames}/image/{s0}.png", "--input", f"intrinsics={kfile}", "-o", vout],
+                env={"DEPTHC_TUNE_VARIANT": v})
+            d = np.abs(load_file(vout)["depth"] - want)
+            same = "bit-identical to" if np.array_equal(load_file(vout)["depth"], got) else "differs from"
+            print(f"depthc run [variant {v}] vs PyTorch: max |diff| {d.max() * 1e3:.4f} mm ({same} the default kernels)")
+            if not d.max() < 1e-3:
+                raise SystemExit(f"with variant {v}, depthc run and PyTorch disagree by more than 1 mm")
+        print(f"every kernel variant forced: {len(variants)} ({', '.join(variants)})")
 
     # 4. complete the folder with colour and calibration, then score it
     done = os.path.join(a.work, "completed")
