@@ -1960,7 +1960,13 @@ mod tests {
                     let (fused, ran_variants) =
                         testing::run_graph_on(&ctx, fused_graph(&fc, fuse), &inputs)
                             .unwrap_or_else(|e| panic!("{label}: {e}"));
-                    assert_close(&label, &fused[0], &plain[0], 1e-6);
+                    // Winograd's transforms scale the rounding of the reordered sum (1.01e-6
+                    // seen on one seed), so its bound is looser; a wiring fault is O(1) either way.
+                    let tol = match v {
+                        Some(name) if name.starts_with("wino") => 1e-5,
+                        _ => 1e-6,
+                    };
+                    assert_close(&label, &fused[0], &plain[0], tol);
                     if let Some(name) = v {
                         if ran_variants.iter().any(|(_, r)| r == name) {
                             ran.insert(name);
