@@ -1,5 +1,6 @@
-// Activation functions shared by the conv, conv_transpose and elementwise shaders, prepended to
-// each (`concat!` in their modules; WGSL has no includes), so that one fix reaches all three.
+// Activation functions shared by the conv family's shaders (conv, conv_gemm, conv_deep,
+// conv_transpose, winograd) and the elementwise shader, prepended to each (`concat!` in their
+// modules; WGSL has no includes), so that one fix reaches all.
 
 // log(1 + e) for e >= 0, as PyTorch's log1p. lavapipe's log has an absolute error of about 1e-7
 // just above 1 (98 % relative error in softplus(-15); 2e-6 relative for u = 1.07), so e < 1 takes
@@ -47,4 +48,19 @@ fn softplus_f32(x: f32, beta: f32, threshold: f32) -> f32 {
 
 fn sigmoid_f32(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
+}
+
+// The activation a convolution fuses into its output, by code (the conv modules'
+// `conv::activation_code`): 0 none, 1 relu, 2 sigmoid, 3 softplus(beta, threshold),
+// 4 elu(alpha = beta), 5 leaky_relu(slope = beta). Shaders pass their `ACT` override, so the
+// switch folds to one case when the pipeline is built.
+fn activate(v: f32, act: u32, beta: f32, threshold: f32) -> f32 {
+    switch act {
+        case 1u: { return max(v, 0.0); }
+        case 2u: { return sigmoid_f32(v); }
+        case 3u: { return softplus_f32(v, beta, threshold); }
+        case 4u: { return select(beta * expm1_f32(v), v, v > 0.0); }
+        case 5u: { return select(v * beta, v, v > 0.0); }
+        default: { return v; }
+    }
 }

@@ -129,19 +129,7 @@ override NX4: u32 = (XM + SPAN + 3u) / 4u;
 @group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> cy: array<f32>;
 
-// log1p_f32, exp_reduced_f32, expm1_f32, softplus_f32, sigmoid_f32: shaders/activation.wgsl
-// (prepended).
-
-fn activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return sigmoid_f32(v); }
-        case 3u: { return softplus_f32(v, cp.beta, cp.threshold); }
-        case 4u: { return select(cp.beta * expm1_f32(v), v, v > 0.0); }
-        case 5u: { return select(v * cp.beta, v, v > 0.0); }
-        default: { return v; }
-    }
-}
+// activate, sigmoid_f32 and the rest: shaders/activation.wgsl (prepended).
 
 // Where an invocation works; `ok` is false past the last pixel tile (it computes a clamped
 // tile and stores nothing).
@@ -402,7 +390,7 @@ fn store_px0(t: Tile, acc: ptr<function, Acc>, ox: u32, i: u32, v: u32) {
         let k = ((t.n * cp.o + t.g * cp.og + oc) * cp.hout + oy) * cp.wout + ox;
         for (var j = 0u; j < 4u; j++) {
             if (oc + j < cp.og) {
-                cy[k + j * plane] = activate(f[j]) * sigmoid_f32(g[j]);
+                cy[k + j * plane] = activate(f[j], ACT, cp.beta, cp.threshold) * sigmoid_f32(g[j]);
             }
         }
         return;
@@ -420,7 +408,7 @@ fn store_px0(t: Tile, acc: ptr<function, Acc>, ox: u32, i: u32, v: u32) {
                 s += cy[kj];
             }
             if (last) {
-                s = activate(s);
+                s = activate(s, ACT, cp.beta, cp.threshold);
             }
             cy[kj] = s;
         }

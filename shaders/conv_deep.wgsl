@@ -76,19 +76,7 @@ override WG_SIZE: u32;
 @group(0) @binding(4) var<storage, read> db: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> dy: array<f32>;
 
-// log1p_f32, exp_reduced_f32, expm1_f32, softplus_f32, sigmoid_f32: shaders/activation.wgsl
-// (prepended).
-
-fn deep_activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return sigmoid_f32(v); }
-        case 3u: { return softplus_f32(v, dp.beta, dp.threshold); }
-        case 4u: { return select(dp.beta * expm1_f32(v), v, v > 0.0); }
-        case 5u: { return select(v * dp.beta, v, v > 0.0); }
-        default: { return v; }
-    }
-}
+// activate, sigmoid_f32 and the rest: shaders/activation.wgsl (prepended).
 
 // [v * 4 + p]: channels 4v .. 4v + 3 at pixel p (constant indices only once inlined).
 alias DeepTile = array<vec4<f32>, 8>;
@@ -141,7 +129,7 @@ fn deep_store(n: u32, k4: u32, v: u32, q: u32, val: vec4<f32>) {
     let base = ((n * dp.o + oc) * dp.hout + oy) * dp.wout + ox;
     for (var j = 0u; j < 4u; j++) {
         if (oc + j < dp.o) {
-            dy[base + j * plane] = deep_activate(b[j]);
+            dy[base + j * plane] = activate(b[j], ACT, dp.beta, dp.threshold);
         }
     }
 }

@@ -61,17 +61,7 @@ const ACC_MAX: u32 = 32u;
 @group(0) @binding(4) var<storage, read_write> cy: array<f32>;
 @group(0) @binding(4) var<storage, read_write> cy4: array<vec4<f32>>;
 
-// log1p_f32, exp_reduced_f32, expm1_f32, softplus_f32, sigmoid_f32: shaders/activation.wgsl
-// (prepended).
-
-fn activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return sigmoid_f32(v); }
-        case 3u: { return softplus_f32(v, cp.beta, cp.threshold); }
-        default: { return v; }
-    }
-}
+// activate, sigmoid_f32 and the rest: shaders/activation.wgsl (prepended).
 
 // acc[j * PV + q]: output channel j of the tile, the pixels of slot q.
 alias Acc = array<vec4<f32>, ACC_MAX>;
@@ -156,7 +146,7 @@ fn finish(s0: f32, prev: f32, bias: f32) -> f32 {
         s += prev;
     }
     if (last) {
-        s = activate(s);
+        s = activate(s, ACT, cp.beta, cp.threshold);
     }
     return s;
 }

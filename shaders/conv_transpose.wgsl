@@ -95,16 +95,7 @@ override NR: u32 = NH + RT - 1u;
 @group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> cy: array<f32>;
 
-// log1p_f32, exp_reduced_f32, softplus_f32, sigmoid_f32: shaders/activation.wgsl (prepended).
-
-fn activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return sigmoid_f32(v); }
-        case 3u: { return softplus_f32(v, cp.beta, cp.threshold); }
-        default: { return v; }
-    }
-}
+// activate, sigmoid_f32 and the rest: shaders/activation.wgsl (prepended).
 
 // Where an invocation works, in phase coordinates; `ok` is false past the last pixel tile (it
 // computes a clamped tile and stores nothing).
@@ -246,7 +237,7 @@ fn store_px0(t: Tile, acc: ptr<function, Acc>, ox: u32, i: u32, v: u32) {
                 s += cy[kj];
             }
             if (last) {
-                s = activate(s);
+                s = activate(s, ACT, cp.beta, cp.threshold);
             }
             cy[kj] = s;
         }

@@ -85,17 +85,7 @@ const ACC_MAX: u32 = 144u;
 @group(0) @binding(3) var<storage, read> wb: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> wy: array<f32>;
 
-// sigmoid_f32, softplus_f32: shaders/activation.wgsl (prepended). The same codes as conv.wgsl's
-// `activate` (plain convolutions only).
-fn activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return sigmoid_f32(v); }
-        case 3u: { return softplus_f32(v, wp.beta, wp.threshold); }
-        default: { return v; }
-    }
-}
-
+// activate, sigmoid_f32 and the rest: shaders/activation.wgsl (prepended).
 
 // One patch row or transformed row of T (<= 6) values: columns 0-3 in a, 4-5 in b.
 struct Row {
@@ -330,7 +320,7 @@ fn store_row(p: Where, k: u32, i: u32, c0: Six4, c1: Six4, c2: Six4, c3: Six4, c
                         s += wy[kq];
                     }
                     if (last) {
-                        s = activate(s);
+                        s = activate(s, ACT, wp.beta, wp.threshold);
                     }
                     wy[kq] = s;
                 }

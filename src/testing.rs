@@ -349,6 +349,23 @@ pub fn dispatched_entries(
 }
 
 /// Asserts relative L2 ≤ `tol`, with a message naming the case.
+/// f64 reference of the conv family's fused activations (PyTorch semantics), by attribute name;
+/// `beta` is softplus's beta, elu's alpha or leaky_relu's negative slope.
+pub fn activation_ref(name: &str, v: f64, beta: f64, threshold: f64) -> f64 {
+    match name {
+        "none" => v,
+        "relu" => v.max(0.0),
+        "sigmoid" => 1.0 / (1.0 + (-v).exp()),
+        "softplus" if v * beta > threshold => v,
+        "softplus" => (v * beta).exp().ln_1p() / beta,
+        "elu" if v > 0.0 => v,
+        "elu" => beta * v.exp_m1(),
+        "leaky_relu" if v > 0.0 => v,
+        "leaky_relu" => beta * v,
+        other => panic!("no reference for activation '{other}'"),
+    }
+}
+
 pub fn assert_close(case: &str, got: &Tensor, want: &Tensor, tol: f64) {
     assert_eq!(got.shape, want.shape, "{case}: shape");
     let e = rel_l2(&got.data, &want.data);

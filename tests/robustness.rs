@@ -5,7 +5,8 @@
 
 mod common;
 
-use depthc::device::ContextOptions;
+use depthc::device::storage::Storage;
+use depthc::device::{ContextOptions, TuneMode, TuneOptions};
 use depthc::testing::{gpu, with_timeout};
 use depthc::{models, Context, Error, Input, Intrinsics, Model, Session, Tensor};
 use serde_json::{json, Value};
@@ -16,9 +17,20 @@ use std::sync::Arc;
 /// The binding limit the tests force: 256 KiB.
 const LIMIT: u64 = 256 * 1024;
 
+/// Tuner off, as on [`gpu`]: the default variants on both, so outputs compare bit for bit
+/// (a tuning context could pick Winograd or GEMM, which sum in another order, and would write
+/// the user's tuning cache).
+fn untuned() -> TuneOptions {
+    TuneOptions {
+        mode: TuneMode::Off,
+        ..TuneOptions::default()
+    }
+}
+
 fn forced(limit: u64) -> Arc<Context> {
     let ctx = Context::with_options(&ContextOptions {
         max_binding_bytes: Some(limit),
+        tune: untuned(),
         ..ContextOptions::default()
     })
     .expect("a device with a forced binding limit");
@@ -153,6 +165,44 @@ fn an_input_over_the_forced_binding_limit_is_refused_with_the_numbers_and_the_la
         }
         // The device is still usable after the refusals.
         run(&model, 8, 16).unwrap();
+    });
+}
+
+/// In f16 storage a tensor's buffer holds 2 bytes a value, so the limit admits twice the
+/// values: the size refused above in f32 fits, and the refusal of a larger one counts 2 bytes.
+#[test]
+fn the_binding_limit_counts_the_bytes_of_f16_storage() {
+    with_timeout(300, || {
+        let d = tmp("limit-f16");
+        let (graph, params) = widening_graph(8);
+        let small = Context::with_options(&ContextOptions {
+            max_binding_bytes: Some(LIMIT),
+            storage: Storage::F16,
+            tune: untuned(),
+            ..ContextOptions::default()
+        })
+        .expect("a device with f16 storage and a forced binding limit");
+        let model = load_model(&small, &d, "widening", &graph, &params).unwrap();
+        // 64x256: `wide` is [1, 8, 64, 256], 2 · 131072 = 262144 bytes: at the limit, so it runs.
+        let out = run(&model, 64, 256).unwrap_or_else(|e| panic!("64x256 in f16: {e}"));
+        assert!(out.iter().all(|v| v.is_finite()));
+        // 64x512: 524288 bytes. The largest that fit, worked by hand: 8·64·w·2 ≤ 262144 → w ≤
+        // 256; at the aspect ratio 1:8, h = 4k, w = 32k: 8·4k·32k·2 ≤ 262144 → k ≤ 11.3 → 44x352.
+        let e = Session::for_size(&model, 1, 64, 512)
+            .err()
+            .expect("refused");
+        let msg = e.to_string();
+        let Error::TooLarge(t) = e else {
+            panic!("expected Error::TooLarge, got {msg}")
+        };
+        assert_eq!(
+            (t.tensor.as_str(), t.needed, t.limit),
+            ("wide", 524288, LIMIT),
+            "{msg}"
+        );
+        assert_eq!(t.at_height, Some((64, 256)), "{msg}");
+        assert_eq!(t.at_aspect, Some((44, 352)), "{msg}");
+        run(&model, 44, 352).unwrap_or_else(|e| panic!("44x352 in f16: {e}"));
     });
 }
 

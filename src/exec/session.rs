@@ -303,10 +303,12 @@ fn unravel(mut i: usize, shape: &[usize]) -> Vec<usize> {
     at
 }
 
-/// Bytes of the largest tensor at `shapes`, or `None` when the model refuses them.
+/// Bytes of the largest tensor's buffer at `shapes` (in the context's storage type), or `None`
+/// when the model refuses them.
 fn peak_tensor_bytes(model: &Model, shapes: &[(String, Shape)]) -> Option<u64> {
     let all = model.infer_shapes(shapes).ok()?;
-    all.iter().map(|s| numel(s).max(1) as u64 * 4).max()
+    let storage = model.ctx.storage();
+    all.iter().map(|s| storage.buffer_bytes(numel(s))).max()
 }
 
 /// The largest `k` in `1..=max_k` for which `probe(k)` fits (`Some(true)`), given that `probe`
@@ -324,16 +326,18 @@ fn largest_fitting(max_k: usize, probe: impl Fn(usize) -> Option<bool>) -> Optio
     (1..=lo).rev().take(64).find(|&k| probe(k) == Some(true))
 }
 
-/// When a tensor at `input_shapes` (inferred as `shapes`) is over `limit` bytes: the largest
-/// tensor, and the largest input sizes that fit at the same height and at the same aspect ratio
-/// (multiples of the model's spatial multiple), found by shape inference.
+/// When a tensor's buffer at `input_shapes` (inferred as `shapes`) is over `limit` bytes: the
+/// largest tensor, and the largest input sizes that fit at the same height and at the same
+/// aspect ratio (multiples of the model's spatial multiple), found by shape inference. Buffers
+/// are sized in the context's storage type (f16 storage: 2 bytes a value).
 fn too_large(
     model: &Model,
     input_shapes: &[(String, Shape)],
     shapes: &[Shape],
     limit: u64,
 ) -> Option<TooLarge> {
-    let bytes = |s: &Shape| numel(s).max(1) as u64 * 4;
+    let storage = model.ctx.storage();
+    let bytes = |s: &Shape| storage.buffer_bytes(numel(s));
     // The largest tensor (the first of equals): the one that bounds the sizes that fit.
     let (t, peak) =
         shapes.iter().map(bytes).enumerate().fold(

@@ -442,6 +442,20 @@ enum Mode {
 }
 
 /// `conv2d`: x `[N, C, H, W]`, weight `[O, C/groups, kh, kw]`, optional bias `[O]`.
+/// The `ACT` code of a fused activation, the one table for every conv family shader
+/// (`activate` in shaders/activation.wgsl); `None` for a name it does not know.
+pub(crate) fn activation_code(name: &str) -> Option<u32> {
+    Some(match name {
+        "none" => 0,
+        "relu" => 1,
+        "sigmoid" => 2,
+        "softplus" => 3,
+        "elu" => 4,
+        "leaky_relu" => 5,
+        _ => return None,
+    })
+}
+
 pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     build(ctx, Mode::Plain)
 }
@@ -757,14 +771,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         Mode::Gated { .. } => o / 2,
     };
 
-    let act = match activation {
-        "relu" => 1,
-        "sigmoid" => 2,
-        "softplus" => 3,
-        "elu" => 4,
-        "leaky_relu" => 5,
-        _ => 0,
-    };
+    let act = activation_code(activation)
+        .ok_or_else(|| ctx.err(format!("no fused activation '{activation}'")))?;
     // Layers with many weights (ops::conv_deep), read as one input or a plain fused concat.
     let deep = if registers
         && mode == Mode::Plain
@@ -1469,14 +1477,6 @@ mod tests {
         }
     }
 
-    fn softplus_ref(x: f64, beta: f64, threshold: f64) -> f64 {
-        if x * beta > threshold {
-            x
-        } else {
-            (x * beta).exp().ln_1p() / beta
-        }
-    }
-
     /// Plain f64 convolution (PyTorch semantics), then the activation.
     fn reference(cs: &Case, x: &Tensor, w: &ParamTensor, b: Option<&ParamTensor>) -> Tensor {
         let [n, c, h, wd] = [x.shape[0], x.shape[1], x.shape[2], x.shape[3]];
@@ -1514,12 +1514,7 @@ mod tests {
                                 }
                             }
                         }
-                        let v = match cs.act {
-                            "relu" => s.max(0.0),
-                            "sigmoid" => 1.0 / (1.0 + (-s).exp()),
-                            "softplus" => softplus_ref(s, cs.beta, cs.threshold),
-                            _ => s,
-                        };
+                        let v = testing::activation_ref(cs.act, s, cs.beta, cs.threshold);
                         y.data[((b_ * o + oc) * ho + oy) * wo + ox] = v as f32;
                     }
                 }
@@ -1635,7 +1630,6 @@ mod tests {
     /// reference; widths that are and are not multiples of 4 reach both kernel kinds.
     #[test]
     fn conv2d_every_tile_variant_matches_reference() {
-        use crate::device::{Context, ContextOptions, TuneMode, TuneOptions};
         let mut rng = Rng::fresh("conv2d_every_tile_variant_matches_reference");
         let mut cases = Vec::new();
         for (c, o, k, p) in [
@@ -1659,16 +1653,7 @@ mod tests {
         ];
         let mut ran = std::collections::BTreeSet::new();
         for name in names {
-            let ctx = Context::with_options(&ContextOptions {
-                tune: TuneOptions {
-                    mode: TuneMode::Off,
-                    cache: None,
-                    force_variant: Some(name.to_string()),
-                    budget: None,
-                },
-                ..ContextOptions::default()
-            })
-            .unwrap();
+            let ctx = testing::forcing(Some(name));
             for cs in &cases {
                 let (w, b) = params_of(cs, &mut rng);
                 let mut params = vec![("weight", w.clone())];
@@ -1896,7 +1881,6 @@ mod tests {
     /// may pick; and the pass fired: one node, no concat, upsample or pad left.
     #[test]
     fn conv2d_fused_input_matches_unfused_graph() {
-        use crate::device::{Context, ContextOptions, TuneMode, TuneOptions};
         let mut rng = Rng::fresh("conv2d_fused_input_matches_unfused_graph");
         let variants = [
             None,
@@ -1911,16 +1895,7 @@ mod tests {
         for v in variants {
             let ctx = match v {
                 None => testing::gpu(),
-                Some(name) => Context::with_options(&ContextOptions {
-                    tune: TuneOptions {
-                        mode: TuneMode::Off,
-                        cache: None,
-                        force_variant: Some(name.to_string()),
-                        budget: None,
-                    },
-                    ..ContextOptions::default()
-                })
-                .unwrap(),
+                Some(_) => testing::forcing(v),
             };
             for (i, fc) in fused_cases().into_iter().enumerate() {
                 // Forced variants on three cases (W a multiple of 4 and not, bilinear with real

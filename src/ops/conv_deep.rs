@@ -197,7 +197,7 @@ pub(crate) struct ConvDeep {
     /// 4 · `chunk_ov` channels, the taps in the grid's order.
     chunks: Vec<Vec<Chunk>>,
     chunk_ov: usize,
-    /// The activation's `ACT` code (conv.wgsl's).
+    /// The activation's `ACT` code (`conv::activation_code`).
     act: u32,
     beta: f32,
     threshold: f32,
@@ -516,14 +516,6 @@ mod tests {
         }
     }
 
-    fn act_f64(act: &str, v: f64) -> f64 {
-        match act {
-            "relu" => v.max(0.0),
-            "sigmoid" => 1.0 / (1.0 + (-v).exp()),
-            _ => v,
-        }
-    }
-
     /// f64 reference (PyTorch semantics): the output shape and values.
     fn reference(cs: &Case, x: &[f32], w: &[f32], b: &[f32]) -> Tensor {
         let (kh, kw) = (cs.k[0], cs.k[1]);
@@ -576,7 +568,7 @@ mod tests {
                 }
                 for k in 0..ho * wo {
                     let i = (n * cs.o + oc) * ho * wo + k;
-                    y[i] = act_f64(cs.act, y[i] + b[oc] as f64);
+                    y[i] = testing::activation_ref(cs.act, y[i] + b[oc] as f64, 1.0, 20.0);
                 }
             }
         }

@@ -120,7 +120,7 @@ pub(crate) struct Conv1x1Gemm {
     layout: Arc<GemmLayout>,
     c: usize,
     o: usize,
-    /// The activation's `ACT` code (conv.wgsl's: 0 none, 1 relu, 2 sigmoid, 3 softplus).
+    /// The activation's `ACT` code (`conv::activation_code`).
     act: u32,
     beta: f32,
     threshold: f32,
@@ -142,13 +142,11 @@ pub(crate) fn build(
             weight.shape
         )));
     }
-    let act = match activation {
-        "none" => 0,
-        "relu" => 1,
-        "sigmoid" => 2,
-        "softplus" => 3,
-        other => return Err(ctx.err(format!("the 1x1 GEMM kernel has no activation '{other}'"))),
-    };
+    let act = super::conv::activation_code(activation).ok_or_else(|| {
+        ctx.err(format!(
+            "the 1x1 GEMM kernel has no activation '{activation}'"
+        ))
+    })?;
     let [o, c] = [weight.shape[0], weight.shape[1]];
     let tiles = tiles_for(o);
     let mut layouts: Vec<Arc<GemmLayout>> = Vec::new();
@@ -338,13 +336,7 @@ mod tests {
                     for ci in 0..cs.c {
                         s += x.data[(n * cs.c + ci) * hw + p] as f64 * w[oc * cs.c + ci] as f64;
                     }
-                    let v = match cs.act {
-                        "relu" => s.max(0.0),
-                        "sigmoid" => 1.0 / (1.0 + (-s).exp()),
-                        "softplus" if s > 20.0 => s,
-                        "softplus" => s.exp().ln_1p(),
-                        _ => s,
-                    };
+                    let v = testing::activation_ref(cs.act, s, 1.0, 20.0);
                     y.data[(n * cs.o + oc) * hw + p] = v as f32;
                 }
             }

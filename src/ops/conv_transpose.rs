@@ -268,12 +268,8 @@ pub fn build_conv_transpose2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
         pt = 8;
     }
 
-    let act = match activation {
-        "relu" => 1,
-        "sigmoid" => 2,
-        "softplus" => 3,
-        _ => 0,
-    };
+    let act = super::conv::activation_code(activation)
+        .ok_or_else(|| ctx.err(format!("no fused activation '{activation}'")))?;
     let limit = ctx.gpu.limits.max_uniform_buffer_binding_size;
     if limit < (CHUNK_VEC4 * 16) as u64 {
         return Err(Error::Limit {
@@ -770,11 +766,7 @@ mod tests {
             .enumerate()
             .map(|(i, &s)| {
                 let s = s + b.map_or(0.0, |b| b.data[(i / plane) % cs.o] as f64);
-                (match cs.act {
-                    "relu" => s.max(0.0),
-                    "sigmoid" => 1.0 / (1.0 + (-s).exp()),
-                    _ => s,
-                }) as f32
+                testing::activation_ref(cs.act, s, 1.0, 20.0) as f32
             })
             .collect();
         Tensor::new(vec![n, cs.o, ho, wo], data).unwrap()

@@ -150,7 +150,7 @@ pub(crate) struct Winograd {
 }
 
 /// Builds the op of conv2d node `node` for the filter `weight` `[O, C, 3, 3]` (and `bias`
-/// `[O]`); `act` is conv2d's activation code (0 none, 1 relu, 2 sigmoid, 3 softplus with `beta`,
+/// `[O]`); `act` is conv2d's activation code (`conv::activation_code`, with `beta` and
 /// `threshold`). `ops::conv` calls it on the variant's first use, not at load.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn build(
@@ -176,7 +176,7 @@ pub(crate) fn build(
             weight.shape
         )));
     }
-    if act > 3 {
+    if act > 5 {
         return Err(err(format!("Winograd: unknown activation code {act}")));
     }
     let [o, c] = [weight.shape[0], weight.shape[1]];
@@ -341,7 +341,7 @@ impl Winograd {
 #[cfg(test)]
 mod tests {
     use super::CONV2D_WINOGRAD;
-    use crate::device::{Context, ContextOptions};
+    use crate::device::Context;
     use crate::exec::{Model, Session, Tensor};
     use crate::graph::ParamTensor;
     use crate::ops::Step;
@@ -355,19 +355,8 @@ mod tests {
         static F2: OnceLock<Arc<Context>> = OnceLock::new();
         static F4: OnceLock<Arc<Context>> = OnceLock::new();
         let cell = if m == 2 { &F2 } else { &F4 };
-        cell.get_or_init(|| {
-            Context::with_options(&ContextOptions {
-                tune: crate::device::TuneOptions {
-                    mode: crate::device::TuneMode::Off,
-                    cache: None,
-                    force_variant: Some(format!("wino{m}")),
-                    budget: None,
-                },
-                ..ContextOptions::default()
-            })
-            .unwrap_or_else(|e| panic!("tests need a Vulkan device (lavapipe in CI): {e}"))
-        })
-        .clone()
+        cell.get_or_init(|| testing::forcing(Some(&format!("wino{m}"))))
+            .clone()
     }
 
     #[derive(Clone, Copy)]
@@ -426,13 +415,7 @@ mod tests {
                                 }
                             }
                         }
-                        let v = match cs.act {
-                            "relu" => s.max(0.0),
-                            "sigmoid" => 1.0 / (1.0 + (-s).exp()),
-                            "softplus" if s * cs.beta > cs.threshold => s,
-                            "softplus" => (s * cs.beta).exp().ln_1p() / cs.beta,
-                            _ => s,
-                        };
+                        let v = testing::activation_ref(cs.act, s, cs.beta, cs.threshold);
                         y[((n * cs.o + oc) * ho + oy) * wo + ox] = v as f32;
                     }
                 }
