@@ -276,7 +276,7 @@ mod tests {
     use crate::exec::{Model, Session, Tensor};
     use crate::graph::ParamTensor;
     use crate::ops::Step;
-    use crate::testing::{self, assert_close, forcing, Rng};
+    use crate::testing::{self, forcing, Rng};
     use serde_json::json;
     use std::sync::Arc;
 
@@ -324,24 +324,52 @@ mod tests {
         p
     }
 
-    /// f64 1x1 convolution, then the activation (softplus with beta 1, threshold 20).
-    fn reference(cs: &Case, x: &Tensor, params: &[(&str, ParamTensor)]) -> Tensor {
+    /// f64 1x1 convolution, then the activation (softplus with beta 1, threshold 20); and per
+    /// output the sum of its terms' magnitudes (|bias| + Σ |x·w|), which bounds f32's rounding.
+    fn reference(cs: &Case, x: &Tensor, params: &[(&str, ParamTensor)]) -> (Tensor, Vec<f32>) {
         let hw = cs.h * cs.w;
         let w = &params[0].1.data;
         let mut y = Tensor::zeros(vec![cs.n, cs.o, cs.h, cs.w]);
+        let mut terms = vec![0f32; y.data.len()];
         for n in 0..cs.n {
             for oc in 0..cs.o {
                 for p in 0..hw {
                     let mut s = params.get(1).map_or(0.0, |b| b.1.data[oc] as f64);
+                    let mut t = s.abs();
                     for ci in 0..cs.c {
-                        s += x.data[(n * cs.c + ci) * hw + p] as f64 * w[oc * cs.c + ci] as f64;
+                        let xw = x.data[(n * cs.c + ci) * hw + p] as f64 * w[oc * cs.c + ci] as f64;
+                        s += xw;
+                        t += xw.abs();
                     }
                     let v = testing::activation_ref(cs.act, s, 1.0, 20.0);
                     y.data[(n * cs.o + oc) * hw + p] = v as f32;
+                    terms[(n * cs.o + oc) * hw + p] = t as f32;
                 }
             }
         }
-        y
+        (y, terms)
+    }
+
+    /// `got` against [`reference`]: ‖got − want‖₂ / ‖terms‖₂ within `tol`. Relative to the
+    /// terms, not to `want`, so that a sum that nearly cancels (one output, x·w ≈ −bias: 1.9e-5
+    /// "relative" error on one CI seed) does not fail a correct kernel; a wrong one is still off
+    /// by about the terms' size.
+    fn assert_matches(label: &str, got: &Tensor, (want, terms): &(Tensor, Vec<f32>), tol: f64) {
+        assert_eq!(got.shape, want.shape, "{label}: shape");
+        let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|d| d * d).sum::<f64>().sqrt();
+        let diff = norm(
+            &mut got
+                .data
+                .iter()
+                .zip(&want.data)
+                .map(|(&a, &b)| a as f64 - b as f64),
+        );
+        let scale = norm(&mut terms.iter().map(|&t| t as f64));
+        let err = if scale > 0.0 { diff / scale } else { diff };
+        assert!(
+            err <= tol,
+            "{label}: error {err:.3e} of the terms' size > {tol:.1e}"
+        );
     }
 
     /// Runs `cs` on `ctx`; the output and the variant its node ran (None: the default).
@@ -411,7 +439,7 @@ mod tests {
                 .unwrap();
                 let (got, variant) = run(&ctx, cs, &params, &x);
                 let label = format!("{name} {cs:?}");
-                assert_close(&label, &got, &reference(cs, &x, &params), 1e-5);
+                assert_matches(&label, &got, &reference(cs, &x, &params), 1e-5);
                 let (want, default) = run(&direct, cs, &params, &x);
                 assert_eq!(default, None, "{label}: the default context tuned");
                 if variant.as_deref() != Some(name.as_str()) {
@@ -467,7 +495,7 @@ mod tests {
             .unwrap();
             let (got, variant) = run(&ctx, &cs, &params, &x);
             assert_eq!(variant.as_deref(), Some("gemm_o16p8"), "{cs:?}");
-            assert_close(&format!("{cs:?}"), &got, &reference(&cs, &x, &params), 1e-5);
+            assert_matches(&format!("{cs:?}"), &got, &reference(&cs, &x, &params), 1e-5);
         }
     }
 
