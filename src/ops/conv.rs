@@ -441,7 +441,6 @@ enum Mode {
     Gated { up: usize },
 }
 
-/// `conv2d`: x `[N, C, H, W]`, weight `[O, C/groups, kh, kw]`, optional bias `[O]`.
 /// The `ACT` code of a fused activation, the one table for every conv family shader
 /// (`activate` in shaders/activation.wgsl); `None` for a name it does not know.
 pub(crate) fn activation_code(name: &str) -> Option<u32> {
@@ -456,6 +455,7 @@ pub(crate) fn activation_code(name: &str) -> Option<u32> {
     })
 }
 
+/// `conv2d`: x `[N, C, H, W]`, weight `[O, C/groups, kh, kw]`, optional bias `[O]`.
 pub fn build_conv2d(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     build(ctx, Mode::Plain)
 }
