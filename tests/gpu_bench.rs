@@ -51,7 +51,14 @@ fn gpu_sh_quick_writes_the_table() {
             cells[5].parse().unwrap_or(f64::NAN),
         );
         assert!(d > 0.0 && t > 0.0, "{row}");
-        assert!((r - d / t).abs() <= 0.01 * r.max(0.01) + 0.006, "{row}");
+        // The ratio is of the unrounded times, the cells are rounded to 0.1 ms and 0.01: it
+        // lies between the ratios of the cells' rounding intervals (at a few ms that interval is
+        // wide: 5.6 / 3.0 printed with the ratio 1.84, which a 1 % bound refused).
+        let (lo, hi) = ((d - 0.05) / (t + 0.05), (d + 0.05) / (t - 0.05).max(1e-9));
+        assert!(
+            r >= lo - 0.005 && r <= hi + 0.005,
+            "{row}: ratio outside [{lo:.3}, {hi:.3}]"
+        );
         assert!(
             table.contains(" (cpu);"),
             "the header names the PyTorch device: {table}"
