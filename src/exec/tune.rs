@@ -75,6 +75,9 @@ pub(super) fn choose_variants(
                 ms,
             },
         );
+        // The losers' first-use builds (up to 4x the weights for Winograd) would otherwise stay
+        // for the model's life.
+        node.op.release_unchosen(&best);
         out.push(Some(best));
     }
     Ok(out)

@@ -154,12 +154,101 @@ struct Tiling {
 }
 
 /// The weights and bias laid out for one channel-tile width (OT = 4 * ov).
+#[derive(Clone)]
 struct Layout {
     ov: usize,
     /// Channel tiles per group.
     tpg: usize,
     chunks: Vec<Chunk>,
     bias: Arc<wgpu::Buffer>,
+}
+
+/// Bytes of a layout's weights and bias on the device.
+fn layout_bytes(l: &Layout) -> u64 {
+    l.chunks.iter().map(|c| c.buffer.size()).sum::<u64>() + l.bias.size()
+}
+
+/// A plain (ungated) convolution's weights `[O, cg, kh, kw]` and bias laid out for channel tiles
+/// of 4 * `ov`, in `groups` groups.
+fn plain_layout(
+    gpu: &Context,
+    node: &str,
+    w: &ParamTensor,
+    bias: Option<&[f32]>,
+    groups: usize,
+    ov: usize,
+) -> Result<Layout> {
+    let (ot, og) = (4 * ov, w.shape[0] / groups);
+    let tpg = og.div_ceil(ot);
+    let mut bt = vec![0f32; groups * tpg * ot];
+    if let Some(b) = bias {
+        for g in 0..groups {
+            for oc in 0..og {
+                bt[(g * tpg + oc / ot) * ot + oc % ot] = b[g * og + oc];
+            }
+        }
+    }
+    Ok(Layout {
+        ov,
+        tpg,
+        chunks: upload_chunks(gpu, node, w, groups, tpg, ov)?,
+        bias: super::upload_f32(gpu, &format!("{node}/bias_o{ot}"), &bt)?,
+    })
+}
+
+/// Where the implementations a plain conv builds on first use (the other tile width's layout,
+/// Winograd's filters) find its weights: the default layout's chunks, read back from the device,
+/// so that tuning keeps no host copy of them (PENet's weights are 528 MB).
+struct WeightSource {
+    node: String,
+    /// `[O, cg, kh, kw]`.
+    shape: [usize; 4],
+    groups: usize,
+    layout: Layout,
+    /// The bias, small enough to keep.
+    bias: Option<Vec<f32>>,
+}
+
+impl WeightSource {
+    fn weights(&self, gpu: &Context) -> Result<ParamTensor> {
+        read_chunks(
+            gpu,
+            &self.node,
+            &self.layout.chunks,
+            self.shape,
+            self.groups,
+            self.layout.tpg,
+            self.layout.ov,
+        )
+    }
+}
+
+/// The other channel-tile width's layout (for the tile variants of that width), laid out the
+/// first time a session times or runs one of them.
+struct AltLayout {
+    ov: usize,
+    source: Arc<WeightSource>,
+    built: std::sync::Mutex<Option<Layout>>,
+}
+
+impl AltLayout {
+    fn get(&self, gpu: &Context) -> Result<Layout> {
+        let mut built = self.built.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(l) = &*built {
+            return Ok(l.clone());
+        }
+        let src = &self.source;
+        let w = src.weights(gpu)?;
+        let l = plain_layout(gpu, &src.node, &w, src.bias.as_deref(), src.groups, self.ov)?;
+        *built = Some(l.clone());
+        Ok(l)
+    }
+
+    /// Drops the layout; returns its bytes.
+    fn release(&self) -> u64 {
+        let mut built = self.built.lock().unwrap_or_else(|p| p.into_inner());
+        built.take().map_or(0, |l| layout_bytes(&l))
+    }
 }
 
 /// One register-tile shape the tuner may pick: OT = 4 * ov channels x pt columns x rt rows.
@@ -181,9 +270,10 @@ struct Conv2d {
     kernel: Tiling,
     /// vec4 input loads, used when W is a multiple of 4.
     kernel_x4: Option<Tiling>,
-    /// The default layout first; a second (the other channel-tile width) when the tuner may
-    /// pick tiles of that width.
-    layouts: Vec<Layout>,
+    /// The weights for the default channel-tile width.
+    layout: Layout,
+    /// The other width's, when the tuner may pick tiles of that width.
+    alt_layout: Option<AltLayout>,
     /// Channels of the output tensor (gated: half the weight's).
     out_channels: usize,
     groups: usize,
@@ -371,13 +461,12 @@ fn parse_fused(
     Ok(Some((source, (up_op, up_like), pad, mode)))
 }
 
-/// The Winograd variants of one conv2d node, each built (filters transformed and uploaded, kernel
-/// compiled) the first time a session times or runs it: most nodes end up on a register tile,
-/// and building both at load nearly doubled the load time of a tuned NCNN-conf.
+/// The Winograd variants of one conv2d node, each built (weights read back, filters transformed
+/// and uploaded, kernel compiled) the first time a session times or runs it, and dropped when
+/// the tuner picks another: most nodes end up on a register tile, and building both at load
+/// nearly doubled the load time of a tuned NCNN-conf.
 struct Winograds {
-    node: String,
-    weight: ParamTensor,
-    bias: Option<ParamTensor>,
+    source: Arc<WeightSource>,
     padding: [usize; 2],
     act: u32,
     beta: f32,
@@ -395,6 +484,18 @@ impl Winograds {
         self.ops.iter().map(|(n, _, _)| n)
     }
 
+    /// Drops every built variant but `keep`; returns their weights' bytes.
+    fn release_except(&self, keep: &str) -> u64 {
+        let mut bytes = 0;
+        for (name, _, cell) in &self.ops {
+            if name != keep {
+                let mut op = cell.lock().unwrap_or_else(|p| p.into_inner());
+                bytes += op.take().map_or(0, |op| op.weight_bytes());
+            }
+        }
+        bytes
+    }
+
     /// `f` applied to variant `variant`, built first if need be; `None` when it is not one of
     /// these.
     fn with<T>(
@@ -406,17 +507,25 @@ impl Winograds {
         let (_, m, cell) = self.ops.iter().find(|(n, _, _)| n == variant)?;
         let mut op = cell.lock().unwrap_or_else(|p| p.into_inner());
         if op.is_none() {
-            match super::winograd::build(
-                gpu,
-                &self.node,
-                *m,
-                &self.weight,
-                self.bias.as_ref(),
-                self.padding,
-                self.act,
-                self.beta,
-                self.threshold,
-            ) {
+            let src = &self.source;
+            let built = src.weights(gpu).and_then(|weight| {
+                let bias = src.bias.as_ref().map(|b| ParamTensor {
+                    shape: vec![b.len()],
+                    data: b.clone(),
+                });
+                super::winograd::build(
+                    gpu,
+                    &src.node,
+                    *m,
+                    &weight,
+                    bias.as_ref(),
+                    self.padding,
+                    self.act,
+                    self.beta,
+                    self.threshold,
+                )
+            });
+            match built {
                 Ok(built) => *op = Some(built),
                 Err(e) => return Some(Err(e)),
             }
@@ -441,18 +550,18 @@ enum Mode {
     Gated { up: usize },
 }
 
-/// The `ACT` code of a fused activation, the one table for every conv family shader
-/// (`activate` in shaders/activation.wgsl); `None` for a name it does not know.
+/// The fused activations of the conv family, indexed by their `ACT` code: the one table for
+/// every conv family shader (`activate` in shaders/activation.wgsl).
+pub(crate) const ACTIVATIONS: [&str; 6] =
+    ["none", "relu", "sigmoid", "softplus", "elu", "leaky_relu"];
+
+/// The `ACT` code of a fused activation (its index in [`ACTIVATIONS`]); `None` for a name it
+/// does not know.
 pub(crate) fn activation_code(name: &str) -> Option<u32> {
-    Some(match name {
-        "none" => 0,
-        "relu" => 1,
-        "sigmoid" => 2,
-        "softplus" => 3,
-        "elu" => 4,
-        "leaky_relu" => 5,
-        _ => return None,
-    })
+    ACTIVATIONS
+        .iter()
+        .position(|a| *a == name)
+        .map(|i| i as u32)
 }
 
 /// `conv2d`: x `[N, C, H, W]`, weight `[O, C/groups, kh, kw]`, optional bias `[O]`.
@@ -682,18 +791,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         };
         let (chunks, bt) = match mode {
             Mode::Plain => {
-                let mut bt = vec![0f32; groups * tpg * ot];
-                if let Some(b) = bias {
-                    for g in 0..groups {
-                        for oc in 0..og {
-                            bt[(g * tpg + oc / ot) * ot + oc % ot] = b.data[g * og + oc];
-                        }
-                    }
-                }
-                (
-                    upload_chunks(ctx.gpu, &ctx.node.name, w, groups, tpg, ov)?,
-                    bt,
-                )
+                let bias = bias.map(|b| &b.data[..]);
+                return plain_layout(ctx.gpu, &ctx.node.name, w, bias, groups, ov);
             }
             Mode::Gated { .. } => {
                 // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
@@ -727,34 +826,49 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             bias: ctx.upload(&format!("bias_o{ot}"), &bt)?,
         })
     };
-    let mut layouts = vec![layout(ov)?];
-    if alt_ov {
-        layouts.push(layout(3 - ov)?);
-    }
+    let act = activation_code(activation)
+        .ok_or_else(|| ctx.err(format!("no fused activation '{activation}'")))?;
+    let layout = layout(ov)?;
+    let winograd_applies = tuning
+        && registers
+        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain);
+    // Both first-use builds read the default layout back; neither exists for gated convs.
+    let source = (mode == Mode::Plain && (alt_ov || winograd_applies)).then(|| {
+        Arc::new(WeightSource {
+            node: ctx.node.name.clone(),
+            shape: [o, cg, kh, kw],
+            groups,
+            layout: layout.clone(),
+            bias: bias.map(|b| b.data.clone()),
+        })
+    });
+    let alt_layout = match (&source, alt_ov) {
+        (Some(source), true) => Some(AltLayout {
+            ov: 3 - ov,
+            source: source.clone(),
+            built: std::sync::Mutex::new(None),
+        }),
+        _ => None,
+    };
     // Winograd F(4x4, 3x3) and F(2x2, 3x3) (ops::winograd) for 3x3 stride-1 convolutions: fewer
     // multiply-adds, a little more rounding (every golden holds with either: BENCHMARKS.md,
     // "Winograd"); offered to the tuner, which keeps them where they are faster.
-    let winograd = (tuning
-        && registers
-        && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain))
-    .then(|| Winograds {
-        node: ctx.node.name.clone(),
-        weight: w.clone(),
-        bias: bias.cloned(),
-        padding,
-        act: ["none", "relu", "sigmoid", "softplus"]
-            .iter()
-            .position(|a| *a == activation)
-            .unwrap_or(0) as u32,
-        beta,
-        threshold,
-        ops: [4, 2]
-            .into_iter()
-            .filter(|m| (m + 2) * (m + 2) * o * cg * 4 <= WINOGRAD_FILTERS_MAX)
-            .map(|m| (format!("wino{m}"), m, std::sync::Mutex::new(None)))
-            .collect(),
-    })
-    .filter(|wino| !wino.ops.is_empty());
+    let winograd = source
+        .as_ref()
+        .filter(|_| winograd_applies)
+        .map(|source| Winograds {
+            source: source.clone(),
+            padding,
+            act,
+            beta,
+            threshold,
+            ops: [4, 2]
+                .into_iter()
+                .filter(|m| (m + 2) * (m + 2) * o * cg * 4 <= WINOGRAD_FILTERS_MAX)
+                .map(|m| (format!("wino{m}"), m, std::sync::Mutex::new(None)))
+                .collect(),
+        })
+        .filter(|wino| !wino.ops.is_empty());
     // 1x1 convolutions as a matrix product (ops::conv_gemm), offered to the tuner likewise;
     // not for a fused input, since the GEMM reads one source.
     let gemm = if tuning
@@ -771,8 +885,6 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
         Mode::Gated { .. } => o / 2,
     };
 
-    let act = activation_code(activation)
-        .ok_or_else(|| ctx.err(format!("no fused activation '{activation}'")))?;
     // Layers with many weights (ops::conv_deep), read as one input or a plain fused concat.
     let deep = if registers
         && mode == Mode::Plain
@@ -790,8 +902,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
             ctx.gpu,
             &ctx.node.name,
             [cg, o],
-            vec![layouts[0].chunks.clone()],
-            layouts[0].ov,
+            vec![layout.chunks.clone()],
+            layout.ov,
             bias,
             vec![grid],
             act,
@@ -865,7 +977,8 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     Ok(Box::new(Conv2d {
         kernel,
         kernel_x4,
-        layouts,
+        layout,
+        alt_layout,
         out_channels,
         groups,
         cg,
@@ -939,7 +1052,10 @@ pub(crate) fn upload_chunks(
             let buffer = gpu.create_buffer(
                 &format!("{node}/weight{}", chunks.len()),
                 (CHUNK_VEC4 * 16) as u64,
-                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                // COPY_SRC: read back by read_chunks for the layouts built on first use.
+                wgpu::BufferUsages::UNIFORM
+                    | wgpu::BufferUsages::COPY_DST
+                    | wgpu::BufferUsages::COPY_SRC,
             )?;
             gpu.queue
                 .write_buffer(&buffer, 0, bytemuck::cast_slice(&data));
@@ -953,6 +1069,64 @@ pub(crate) fn upload_chunks(
         }
     }
     Ok(chunks)
+}
+
+/// The weights `[O, cg, kh, kw]` that [`upload_chunks`] laid out into `chunks` (with `groups`,
+/// `tpg`, `ov`), read back from the device: one copy into one staging buffer, one wait.
+pub(crate) fn read_chunks(
+    gpu: &Context,
+    node: &str,
+    chunks: &[Chunk],
+    shape: [usize; 4],
+    groups: usize,
+    tpg: usize,
+    ov: usize,
+) -> Result<ParamTensor> {
+    let [o, cg, kh, kw] = shape;
+    let (og, ot, taps) = (o / groups, 4 * ov, kh * kw);
+    let chunk_bytes = (CHUNK_VEC4 * 16) as u64;
+    let staging = gpu.create_buffer(
+        &format!("{node}/weights_read_back"),
+        chunk_bytes * chunks.len().max(1) as u64,
+        wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+    )?;
+    let mut encoder = gpu
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some(&format!("{node}/weights_read_back")),
+        });
+    for (i, ch) in chunks.iter().enumerate() {
+        encoder.copy_buffer_to_buffer(&ch.buffer, 0, &staging, i as u64 * chunk_bytes, chunk_bytes);
+    }
+    gpu.submit_and_wait(encoder.finish(), std::slice::from_ref(&staging))?;
+    let mut data = vec![0f32; o * cg * taps];
+    {
+        // The chunks hold f32 whatever the storage (uniforms are not converted).
+        let mapped = staging
+            .get_mapped_range(..)
+            .map_err(|e| Error::Gpu(format!("reading the weights of '{node}' back: {e}")))?;
+        let all: &[f32] = bytemuck::cast_slice(&mapped[..]);
+        for (i, ch) in chunks.iter().enumerate() {
+            let chunk = &all[i * CHUNK_VEC4 * 4..(i + 1) * CHUNK_VEC4 * 4];
+            for tl in 0..ch.tiles {
+                let (g, t) = ((ch.ct0 + tl) / tpg, (ch.ct0 + tl) % tpg);
+                for j in 0..ot.min(og - t * ot) {
+                    let oc = g * og + t * ot + j;
+                    for cl in 0..ch.cic {
+                        let dst = (oc * cg + ch.ci0 + cl) * taps;
+                        for k in 0..taps {
+                            data[dst + k] = chunk[((tl * ch.cic + cl) * taps + k) * ot + j];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    staging.unmap();
+    Ok(ParamTensor {
+        shape: shape.to_vec(),
+        data,
+    })
 }
 
 impl Conv2d {
@@ -1068,7 +1242,7 @@ impl Conv2d {
             return Ok(None);
         };
         let gpu = match gpu {
-            Some(g) if (t.ov, t.pt) != (self.layouts[0].ov, self.pt) => g,
+            Some(g) if (t.ov, t.pt) != (self.layout.ov, self.pt) => g,
             _ => return Ok(Some(tr.kernel.clone())),
         };
         // Tile variants exist for the register kernels only.
@@ -1127,7 +1301,7 @@ impl Op for Conv2d {
             fused.as_ref(),
             tiling.rt,
             self.pt,
-            &self.layouts[0],
+            &self.layout,
             inputs,
             outputs,
         )
@@ -1159,6 +1333,26 @@ impl Op for Conv2d {
 
     fn default_variant(&self, inputs: &[Shape]) -> Option<String> {
         self.deep_default(inputs)
+    }
+
+    fn release_unchosen(&self, chosen: &str) -> u64 {
+        let wino = self
+            .winograd
+            .as_ref()
+            .map_or(0, |wino| wino.release_except(chosen));
+        let alt = match &self.alt_layout {
+            Some(alt)
+                if !self
+                    .tiles_x4
+                    .iter()
+                    .chain(&self.tiles_scalar)
+                    .any(|t| t.ov == alt.ov && t.name() == chosen) =>
+            {
+                alt.release()
+            }
+            _ => 0,
+        };
+        wino + alt
     }
 
     fn tune_class(&self, inputs: &[Shape]) -> String {
@@ -1260,11 +1454,15 @@ impl Op for Conv2d {
                 tiles.iter().map(|t| t.name()).collect::<Vec<_>>()
             )));
         };
-        let Some(layout) = self.layouts.iter().find(|l| l.ov == t.ov) else {
-            return Err(Error::Gpu(format!(
-                "conv2d variant '{variant}': no weights laid out for {} channels",
-                4 * t.ov
-            )));
+        let layout = match &self.alt_layout {
+            _ if t.ov == self.layout.ov => self.layout.clone(),
+            Some(alt) if alt.ov == t.ov => alt.get(gpu)?,
+            _ => {
+                return Err(Error::Gpu(format!(
+                    "conv2d variant '{variant}': no weights laid out for {} channels",
+                    4 * t.ov
+                )))
+            }
         };
         let (def, pw) = match (x4, t.rt) {
             (true, 2) => (&CONV2D_R2, self.padding[1]),
@@ -1280,7 +1478,15 @@ impl Op for Conv2d {
         ]);
         let kernel = compile(gpu, def, &constants)?;
         let fused = self.fused_kernel(Some(gpu), t)?;
-        Ok(self.encode_with(&kernel, fused.as_ref(), t.rt, t.pt, layout, inputs, outputs))
+        Ok(self.encode_with(
+            &kernel,
+            fused.as_ref(),
+            t.rt,
+            t.pt,
+            &layout,
+            inputs,
+            outputs,
+        ))
     }
 }
 
@@ -1439,6 +1645,33 @@ mod tests {
     use crate::graph::{passes, Dim, Graph, NodeSpec, ParamTensor, ValueInfo};
     use crate::testing::{self, assert_close, rel_l2, run_op, Rng};
     use serde_json::json;
+
+    /// What the layouts built on first use start from: every weight comes back in its place,
+    /// bit for bit, for one and several groups, channel tiles past O and input channels split
+    /// over chunks (300 channels x 9 taps x 8 lanes > one 64 KiB chunk).
+    #[test]
+    fn weights_read_back_from_chunks_are_the_uploaded_ones() {
+        let gpu = testing::gpu();
+        let mut rng = Rng::fresh("weights_read_back_from_chunks_are_the_uploaded_ones");
+        for (o, cg, k, groups) in [(13, 5, 3, 1), (10, 3, 1, 2), (8, 300, 3, 1), (1, 2, 5, 1)] {
+            for ov in [1, 2] {
+                let w = ParamTensor {
+                    shape: vec![o, cg, k, k],
+                    data: rng.vec(o * cg * k * k, -1.0, 1.0),
+                };
+                let tpg = (o / groups).div_ceil(4 * ov);
+                let chunks = super::upload_chunks(&gpu, "t", &w, groups, tpg, ov).unwrap();
+                let back =
+                    super::read_chunks(&gpu, "t", &chunks, [o, cg, k, k], groups, tpg, ov).unwrap();
+                assert_eq!(back.shape, w.shape);
+                assert!(
+                    back.data == w.data,
+                    "O{o} cg{cg} {k}x{k} groups {groups} ov {ov}: {} chunks read back differ",
+                    chunks.len()
+                );
+            }
+        }
+    }
 
     #[derive(Clone, Debug)]
     struct Case {

@@ -114,6 +114,13 @@ pub trait Op: Send + Sync {
     ) -> Result<Vec<Step>> {
         Ok(self.encode(inputs, outputs))
     }
+    /// The tuner has timed this node's variants and `chosen` won: what was built on first use
+    /// only to be timed (Winograd's transformed filters) may go; a later session that picks
+    /// it builds it again. Sessions already running one keep its buffers alive. Default:
+    /// nothing to drop. Returns the bytes of device memory let go.
+    fn release_unchosen(&self, _chosen: &str) -> u64 {
+        0
+    }
     /// The variant [`Op::encode_variant`] runs when the tuner chooses none (tuning off, or no
     /// choice cached yet), where that is not [`Op::encode`]'s: an implementation that needs the
     /// device to build (e.g. `ops::conv_deep`'s weights, laid out on first use). Default: none.

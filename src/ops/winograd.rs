@@ -176,7 +176,7 @@ pub(crate) fn build(
             weight.shape
         )));
     }
-    if act > 5 {
+    if act as usize >= super::conv::ACTIVATIONS.len() {
         return Err(err(format!("Winograd: unknown activation code {act}")));
     }
     let [o, c] = [weight.shape[0], weight.shape[1]];
@@ -250,6 +250,11 @@ impl Op for Winograd {
 }
 
 impl Winograd {
+    /// Bytes of the transformed filters and the bias on the device.
+    pub(crate) fn weight_bytes(&self) -> u64 {
+        self.chunks.iter().map(|c| c.buffer.size()).sum::<u64>() + self.bias.size()
+    }
+
     /// The kernel reading a fused input's transformed source (`FUSE` = `mode`: 1 nearest, 2
     /// bilinear), compiled on first use.
     pub(crate) fn fused_kernel(&self, gpu: &Context, mode: u32) -> Result<Arc<Kernel>> {
@@ -535,6 +540,49 @@ mod tests {
         cs.bias = false;
         cases.push(cs);
         check_all("conv2d_winograd_matches_reference", &cases, 1.0);
+    }
+
+    /// What the tuner does after timing a node whose Winograd variant lost: the built filters
+    /// go (and their bytes are counted), a session already running the variant keeps its
+    /// buffers, and a later session builds it again with the same result.
+    #[test]
+    fn a_released_winograd_variant_is_rebuilt_on_next_use() {
+        let gpu = winograd_gpu(4);
+        let mut rng = Rng::fresh("a_released_winograd_variant_is_rebuilt_on_next_use");
+        let (c, o) = (5, 7);
+        let w = ParamTensor {
+            shape: vec![o, c, 3, 3],
+            data: rng.vec(o * c * 9, -0.3, 0.3),
+        };
+        let graph =
+            testing::one_node_graph("conv2d", 1, 1, json!({"padding": [1, 1]}), &[("weight", w)]);
+        let model = Model::from_graph(&gpu, graph, "winograd release test").unwrap();
+        let x = Tensor::new(vec![1, c, 9, 13], rng.vec(c * 9 * 13, -1.0, 1.0)).unwrap();
+        let op = &model.nodes[0].op;
+        assert_eq!(op.release_unchosen("o8p4r1"), 0, "nothing was built yet");
+        let mut first = Session::for_inputs(&model, &[("in0", &x)]).unwrap();
+        assert_eq!(first.variants()[0].1, "wino4");
+        let want = first.run(&[("in0", &x)]).unwrap().remove(0).1;
+        assert_eq!(op.release_unchosen("wino4"), 0, "the chosen variant stays");
+        let released = op.release_unchosen("o8p4r1");
+        // At least the filters U = G g G^T: 36 values per (output, input) channel pair.
+        assert!(
+            released >= (36 * o * c * 4) as u64,
+            "released {released} bytes"
+        );
+        assert_eq!(op.release_unchosen("o8p4r1"), 0, "released twice");
+        let again = first.run(&[("in0", &x)]).unwrap().remove(0).1;
+        assert_eq!(
+            again.data, want.data,
+            "the running session lost its buffers"
+        );
+        let mut later = Session::for_inputs(&model, &[("in0", &x)]).unwrap();
+        let rebuilt = later.run(&[("in0", &x)]).unwrap().remove(0).1;
+        assert_eq!(rebuilt.data, want.data, "the rebuilt variant differs");
+        assert!(
+            op.release_unchosen("o8p4r1") > 0,
+            "the later session did not rebuild it"
+        );
     }
 
     /// Every activation conv2d fuses, with outputs on both sides of softplus's threshold.
