@@ -106,3 +106,46 @@ fn profile_without_timestamps_falls_back_to_one_submission_per_node() {
         }
     });
 }
+
+/// `depthc bench`'s summary counts the nodes that offer a choice of kernel variants and those
+/// running one other than their default, whatever made the choice (it once printed the length
+/// of `Session::variants`, which counted a forced default as no choice at all).
+#[test]
+fn bench_counts_the_nodes_with_a_choice_of_variants() {
+    with_timeout(300, || {
+        // One 3x3 stride-1 conv2d: it offers register tiles (and, built for tuning, Winograd);
+        // with the tuner off it runs its default.
+        let model = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/conv2d__k3_pad1_batch2.safetensors"
+        );
+        for (tune, variant, want) in [
+            ("off", None, "nodes with a choice 1, off their default 0"),
+            (
+                "off",
+                Some("default"),
+                "nodes with a choice 1, off their default 0",
+            ),
+            (
+                "off",
+                Some("wino2"),
+                "nodes with a choice 1, off their default 1",
+            ),
+        ] {
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_depthc"));
+            cmd.args(["bench", model, "--size", "16x24", "--iters", "1"])
+                .env("DEPTHC_TUNE", tune)
+                .env_remove("DEPTHC_TUNE_VARIANT");
+            if let Some(v) = variant {
+                cmd.env("DEPTHC_TUNE_VARIANT", v);
+            }
+            let out = cmd.output().unwrap();
+            let text = String::from_utf8_lossy(&out.stdout).into_owned();
+            assert!(
+                out.status.success() && text.contains(want),
+                "DEPTHC_TUNE={tune} DEPTHC_TUNE_VARIANT={variant:?}: want '{want}' in\n{text}{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    });
+}

@@ -62,13 +62,27 @@ pub fn main(args: BenchArgs) -> Result<()> {
     session.run(&named)?;
     let first = t_first.elapsed();
     let tuner = ctx.tuner();
+    // Nodes offering two or more variants at these shapes, and how many of them run one other
+    // than their op's default (the first offered). `Session::variants` also lists nodes whose
+    // op's own default needs the device (the deep kernel), so its length counts neither.
+    let options = session.variant_options();
+    let running = session.variants();
+    let off_default = options
+        .iter()
+        .filter(|(node, offered)| {
+            running
+                .iter()
+                .any(|(n, v)| n == node && Some(*v) != offered.first().map(String::as_str))
+        })
+        .count();
     println!(
-        "model loaded in {:.0} ms, session created in {:.0} ms (kernel variants: DEPTHC_TUNE={}{}, {} nodes with a choice; cache {}), first run {:.0} ms",
+        "model loaded in {:.0} ms, session created in {:.0} ms (kernel variants: DEPTHC_TUNE={}{}, nodes with a choice {}, off their default {}; cache {}), first run {:.0} ms",
         load.as_secs_f64() * 1e3,
         planned.as_secs_f64() * 1e3,
         tuner.mode().name(),
         tuner.forced().map(|v| format!(", forced {v}")).unwrap_or_default(),
-        session.variants().len(),
+        options.len(),
+        off_default,
         tuner
             .cache_path()
             .map_or("none".to_string(), |p| p.display().to_string()),
