@@ -1352,7 +1352,8 @@ impl Op for Conv2d {
             }
             _ => 0,
         };
-        wino + alt
+        let deep = self.deep.as_ref().map_or(0, |d| d.release_unless(chosen));
+        wino + alt + deep
     }
 
     fn tune_class(&self, inputs: &[Shape]) -> String {

@@ -179,12 +179,6 @@ struct Built {
     woff: Vec<usize>,
 }
 
-enum State {
-    /// Not built yet: the bias, `4 * o4` values.
-    Pending(Vec<f32>),
-    Built(Arc<Built>),
-}
-
 /// The deep implementation of one conv2d or conv_transpose2d node.
 pub(crate) struct ConvDeep {
     node: String,
@@ -201,7 +195,9 @@ pub(crate) struct ConvDeep {
     act: u32,
     beta: f32,
     threshold: f32,
-    state: Mutex<State>,
+    /// The bias, `4 * o4` values (kept to lay out again after a release).
+    bias: Vec<f32>,
+    built: Mutex<Option<Arc<Built>>>,
 }
 
 /// The shader's hash, for the tuning cache's key of the convolutions that offer it.
@@ -250,8 +246,19 @@ impl ConvDeep {
             act,
             beta,
             threshold,
-            state: Mutex::new(State::Pending(b)),
+            bias: b,
+            built: Mutex::new(None),
         })
+    }
+
+    /// Drops the laid-out weights unless `chosen` is one of this kernel's variants (the tuner
+    /// picked another); returns their bytes. A later use lays them out again.
+    pub(crate) fn release_unless(&self, chosen: &str) -> u64 {
+        if TILES.iter().any(|t| t.name() == chosen) {
+            return 0;
+        }
+        let mut state = self.built.lock().unwrap_or_else(|p| p.into_inner());
+        state.take().map_or(0, |b| b.weights.size() + b.bias.size())
     }
 
     /// The variant names, `default` (one of them) first.
@@ -271,11 +278,11 @@ impl ConvDeep {
     /// The buffers, laid out on the device on first use: one relayout dispatch per chunk,
     /// submitted ahead of anything that reads them (the queue keeps the order).
     fn built(&self, gpu: &Context) -> Result<Arc<Built>> {
-        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
-        let bias = match &*state {
-            State::Built(b) => return Ok(b.clone()),
-            State::Pending(b) => b,
-        };
+        let mut state = self.built.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(b) = &*state {
+            return Ok(b.clone());
+        }
+        let bias = &self.bias;
         let mut woff = Vec::with_capacity(self.grids.len());
         let mut vec4s = 0;
         for g in &self.grids {
@@ -359,7 +366,7 @@ impl ConvDeep {
             bias: super::upload_f32(gpu, &format!("{}/deep_bias", self.node), bias)?,
             woff,
         });
-        *state = State::Built(built.clone());
+        *state = Some(built.clone());
         Ok(built)
     }
 
@@ -710,6 +717,57 @@ mod tests {
             }
         }
         eprintln!("conv_deep_matches_reference: worst relative L2 error {worst:.2e}");
+    }
+
+    /// What the tuner does after timing a node where the deep kernel lost: its laid-out weights
+    /// go (not when deep won), a session already running it is unaffected, and a later one lays
+    /// them out again with the same result; conv2d and conv_transpose2d alike.
+    #[test]
+    fn released_deep_weights_are_laid_out_again_on_next_use() {
+        use crate::exec::{Model, Session};
+        let mut rng = Rng::fresh("released_deep_weights_are_laid_out_again_on_next_use");
+        let ctx = forcing(None);
+        let (c, o) = (128, 130);
+        for (op, other) in [("conv2d", "o8p8r1"), ("conv_transpose2d", "tiled")] {
+            let wshape = if op == "conv2d" {
+                [o, c, 3, 3]
+            } else {
+                [c, o, 3, 3]
+            };
+            let w = ParamTensor {
+                shape: wshape.to_vec(),
+                data: rng.vec(c * o * 9, -0.1, 0.1),
+            };
+            let graph =
+                testing::one_node_graph(op, 1, 1, json!({"padding": [1, 1]}), &[("weight", w)]);
+            let model = Model::from_graph(&ctx, graph, "deep release test").unwrap();
+            let x = Tensor::new(vec![1, c, 4, 4], rng.vec(c * 16, -1.0, 1.0)).unwrap();
+            let node = &model.nodes[0].op;
+            assert_eq!(
+                node.release_unchosen(other),
+                0,
+                "{op}: nothing was laid out yet"
+            );
+            let mut first = Session::for_inputs(&model, &[("in0", &x)]).unwrap();
+            assert_eq!(first.variants()[0].1, TILES[0].name(), "{op}");
+            let want = first.run(&[("in0", &x)]).unwrap().remove(0).1;
+            assert_eq!(node.release_unchosen(&TILES[1].name()), 0, "{op}: deep won");
+            let released = node.release_unchosen(other);
+            assert!(
+                released >= (c * o * 9 * 4) as u64,
+                "{op}: released {released} bytes"
+            );
+            assert_eq!(node.release_unchosen(other), 0, "{op}: released twice");
+            let again = first.run(&[("in0", &x)]).unwrap().remove(0).1;
+            assert_eq!(
+                again.data, want.data,
+                "{op}: the running session lost its buffers"
+            );
+            let mut later = Session::for_inputs(&model, &[("in0", &x)]).unwrap();
+            let relaid = later.run(&[("in0", &x)]).unwrap().remove(0).1;
+            assert_eq!(relaid.data, want.data, "{op}: laid out again, it differs");
+            assert!(node.release_unchosen(other) > 0, "{op}: not laid out again");
+        }
     }
 
     /// The default: deep (8 x 4, then 4 x 4) at few output pixels, the tiled kernels beyond.

@@ -553,6 +553,10 @@ impl Op for ConvTranspose2d {
         self.deep_default(inputs)
     }
 
+    fn release_unchosen(&self, chosen: &str) -> u64 {
+        self.deep.as_ref().map_or(0, |d| d.release_unless(chosen))
+    }
+
     fn tune_class(&self, inputs: &[Shape]) -> String {
         // What the best kernel depends on: the window, the channels and the input's size
         // (rounded up to powers of two), and both kernels' sources.

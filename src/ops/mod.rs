@@ -115,7 +115,8 @@ pub trait Op: Send + Sync {
         Ok(self.encode(inputs, outputs))
     }
     /// The tuner has timed this node's variants and `chosen` won: what was built on first use
-    /// only to be timed (Winograd's transformed filters) may go; a later session that picks
+    /// only to be timed (Winograd's filters, the other channel-tile width's layout, the deep
+    /// kernel's weights) may go; a later session that picks
     /// it builds it again. Sessions already running one keep its buffers alive. Default:
     /// nothing to drop. Returns the bytes of device memory let go.
     fn release_unchosen(&self, _chosen: &str) -> u64 {
