@@ -783,52 +783,40 @@ fn build(ctx: &BuildCtx, mode: Mode) -> Result<Box<dyn Op>> {
     }
     let alt_ov = tiles_x4.iter().chain(&tiles_scalar).any(|t| t.ov != ov);
 
-    let layout = |ov: usize| -> Result<Layout> {
-        let ot = 4 * ov;
-        let tpg = match mode {
-            Mode::Plain => og.div_ceil(ot),
-            Mode::Gated { .. } => (o / 2).div_ceil(4),
-        };
-        let (chunks, bt) = match mode {
-            Mode::Plain => {
-                let bias = bias.map(|b| &b.data[..]);
-                return plain_layout(ctx.gpu, &ctx.node.name, w, bias, groups, ov);
-            }
-            Mode::Gated { .. } => {
-                // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero
-                // past C.
-                let c = o / 2;
-                let taps = cg * kh * kw;
-                let mut vw = vec![0f32; 8 * tpg * taps];
-                let mut bt = vec![0f32; 8 * tpg];
-                for oc in 0..c {
-                    for (half, src) in [(0, oc), (4, c + oc)] {
-                        let v = 8 * (oc / 4) + half + oc % 4;
-                        vw[v * taps..(v + 1) * taps]
-                            .copy_from_slice(&w.data[src * taps..(src + 1) * taps]);
-                        bt[v] = bias.map_or(0.0, |b| b.data[src]);
-                    }
-                }
-                let virtual_weight = ParamTensor {
-                    shape: vec![8 * tpg, cg, kh, kw],
-                    data: vw,
-                };
-                (
-                    upload_chunks(ctx.gpu, &ctx.node.name, &virtual_weight, 1, tpg, ov)?,
-                    bt,
-                )
-            }
-        };
-        Ok(Layout {
-            ov,
-            tpg,
-            chunks,
-            bias: ctx.upload(&format!("bias_o{ot}"), &bt)?,
-        })
-    };
     let act = activation_code(activation)
         .ok_or_else(|| ctx.err(format!("no fused activation '{activation}'")))?;
-    let layout = layout(ov)?;
+    let layout = match mode {
+        Mode::Plain => {
+            let bias = bias.map(|b| &b.data[..]);
+            plain_layout(ctx.gpu, &ctx.node.name, w, bias, groups, ov)?
+        }
+        Mode::Gated { .. } => {
+            // Virtual channel 8t + j: feature 4t + j (j < 4) or gate 4t + j - 4; zero past C.
+            let c = o / 2;
+            let tpg = c.div_ceil(4);
+            let taps = cg * kh * kw;
+            let mut vw = vec![0f32; 8 * tpg * taps];
+            let mut bt = vec![0f32; 8 * tpg];
+            for oc in 0..c {
+                for (half, src) in [(0, oc), (4, c + oc)] {
+                    let v = 8 * (oc / 4) + half + oc % 4;
+                    vw[v * taps..(v + 1) * taps]
+                        .copy_from_slice(&w.data[src * taps..(src + 1) * taps]);
+                    bt[v] = bias.map_or(0.0, |b| b.data[src]);
+                }
+            }
+            let virtual_weight = ParamTensor {
+                shape: vec![8 * tpg, cg, kh, kw],
+                data: vw,
+            };
+            Layout {
+                ov,
+                tpg,
+                chunks: upload_chunks(ctx.gpu, &ctx.node.name, &virtual_weight, 1, tpg, ov)?,
+                bias: ctx.upload(&format!("bias_o{}", 4 * ov), &bt)?,
+            }
+        }
+    };
     let winograd_applies = tuning
         && registers
         && super::winograd::applies([kh, kw], stride, dilation, groups, mode == Mode::Plain);
