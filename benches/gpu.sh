@@ -10,4 +10,6 @@ if [ -z "${DEPTHC_BIN:-}" ]; then
   cargo build --release --quiet --manifest-path "$repo/Cargo.toml"
   DEPTHC_BIN="$repo/target/release/depthc"
 fi
+# This checkout's depthc_torch / depthc_models first, even where another copy is installed.
+export PYTHONPATH="$repo/weights-format${PYTHONPATH:+:$PYTHONPATH}"
 exec python3 "$repo/benches/gpu_bench.py" --depthc "$DEPTHC_BIN" "$@"

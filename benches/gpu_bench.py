@@ -26,11 +26,19 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
-WF = os.path.join(REPO, "weights-format")
-sys.path.insert(0, WF)
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+
+
+def _tool(name):
+    """A script of weights-format/tools/ as a module (by path: tools/ is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, os.path.join(REPO, "weights-format", "tools", name + ".py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def sparse(h, w, seed=0):
@@ -48,7 +56,7 @@ def ncnn_model(file_name, arch):
         have = os.path.join(models, file_name)
         if os.path.exists(have):
             return have
-        import convert
+        from depthc_models import convert
         path = os.path.join(work, f"{arch}_random.safetensors")
         if not os.path.exists(path):
             convert.export_state_dict(convert.random_state_dict(arch, width=32), path, arch=arch)
@@ -58,7 +66,7 @@ def ncnn_model(file_name, arch):
 
 def ncnn_reference(arch):
     def make(h, w):
-        from reference import nets
+        from depthc_models import nets
         torch.manual_seed(0)
         net = nets.NCNNUnguided() if arch == "ncnn_unguided" else nets.NCNNConf(width=32)
         return net.float().eval(), (sparse(h, w),), "reference/nets.py"
@@ -78,55 +86,54 @@ def written(file_name, write):
 
 
 def rgb_guided_entry(arch):
-    import_name = "rgb_guided"
+    from depthc_models.files import rgb_guided as rg
 
     def write(path):
-        __import__(import_name).write_model(path, arch, seed=6)
+        rg.write_model(path, arch, seed=6)
 
     def reference(h, w):
-        rg = __import__(import_name)
         x = rg.random_inputs(1, h, w, 0)
         return rg.make(arch), (x["sparse_depth"], x["rgb"], x["intrinsics"]), f"rgb_guided.make('{arch}')"
     return written(f"{arch}_seed6.safetensors", write), reference
 
 
 def eirnet_write(path):
-    import eirnet
+    from depthc_models.files import eirnet
     eirnet.write_model(path, "final")
 
 
 def eirnet_reference(h, w):
-    import eirnet
+    from depthc_models.files import eirnet
     return eirnet.make("final")[0], (eirnet.sparse_input(1, h, w, 0),), "eirnet.make('final')"
 
 
 def m2g_write(path):
-    import m2g
+    from depthc_models.files import m2g
     m2g.main(["-o", path])
 
 
 def m2g_reference(h, w):
-    import m2g
+    from depthc_models.files import m2g
     return m2g.make(), tuple(m2g.synthetic_scan(1, h, w, seed=1)), "m2g.make()"
 
 
 def dav2_write(path):
-    import dav2
+    from depthc_models.files import dav2
     dav2.write_model(path, "vits")
 
 
 def dav2_reference(h, w):
-    import bench_dav2
+    bench_dav2 = _tool("bench_dav2")
     return bench_dav2.make("dav2", "vits"), bench_dav2.inputs("dav2", h, w), "reference/dav2.py (ViT-S)"
 
 
 def hfd_write(path):
-    import hfd
+    from depthc_models.files import hfd
     hfd.write_model(path, "vits")
 
 
 def hfd_reference(h, w):
-    import bench_dav2
+    bench_dav2 = _tool("bench_dav2")
     return bench_dav2.make("hfd", "vits"), bench_dav2.inputs("hfd", h, w), "reference/hfd.py (ViT-S)"
 
 
@@ -135,7 +142,7 @@ FEATURES = 4
 
 def propagation_write(which):
     def write(path):
-        import export_propagation as ex
+        from depthc_models.files import propagation as ex
         if which == "cspnpp":
             ex.export_cspnpp(ex.cspnpp_state(FEATURES, 1), FEATURES, path)
         else:
@@ -145,7 +152,7 @@ def propagation_write(which):
 
 def propagation_reference(which):
     def make(h, w):
-        import export_propagation as ex
+        from depthc_models.files import propagation as ex
         r = np.random.default_rng(0)
         sp = torch.from_numpy((r.uniform(1, 80, (1, 1, h, w)) * (r.random((1, 1, h, w)) < 0.05)).astype(np.float32))
         coarse = torch.from_numpy(r.uniform(1, 80, (1, 1, h, w)).astype(np.float32))
@@ -161,7 +168,7 @@ def propagation_reference(which):
 
 
 def ipbasic_reference(h, w):
-    from reference import ipbasic
+    from depthc_models import ipbasic
     depth = sparse(h, w)[0, 0].numpy()
     fn = ipbasic.VARIANTS["ipbasic_fast_gaussian_extrapolate"]
     return (lambda d: fn(d)), (depth,), "OpenCV on the CPU (bench_ipbasic.py)"

@@ -135,7 +135,7 @@ fn scans_complete_only_under_the_mask_and_bad_scans_are_skipped() {
     let dir = tmp("masks");
     let model_path = dir.join("m2g8.safetensors");
     common::python(&[
-        "weights-format/m2g.py",
+        "weights-format/tools/m2g.py",
         "-o",
         model_path.to_str().unwrap(),
         "--cnum",

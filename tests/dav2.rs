@@ -1,9 +1,9 @@
-//! Depth Anything V2 (issue 11; `weights-format/reference/dav2.py`), exported by the generic
+//! Depth Anything V2 (issue 11; `weights-format/depthc_models/dav2.py`), exported by the generic
 //! exporter: ViT-S with seeded random weights under the public checkpoint's keys matches its
 //! float64 PyTorch module (relative L2 ≤ 1e-4), and a checkpoint-shaped
 //! `depth_anything_v2_vits.pth` converted by `convert.py` without renaming reproduces the authors'
 //! own module (`tests/fixtures/authors/dav2_vits_authors.safetensors`, made by
-//! `weights-format/dav2_authors_fixture.py`) within 1e-4. Measured (lavapipe, debug build): rel L2
+//! `weights-format/tools/dav2_authors_fixture.py`) within 1e-4. Measured (lavapipe, debug build): rel L2
 //! 1.3e-6 at 2x84x112, 1.4e-6 / 1.0e-6 on the authors' 2x70x98 / 1x56x84 cases, 1.6e-5 at
 //! 1x350x1204 (float32 PyTorch is as far: 1.6e-6, 1.6e-5).
 //!
@@ -46,11 +46,11 @@ fn check_conventions(model: &Model) {
     );
 }
 
-/// `weights-format/dav2.py --fixtures` at `size` (HxW, multiples of 14), then the model on the
+/// `weights-format/tools/dav2.py --fixtures` at `size` (HxW, multiples of 14), then the model on the
 /// device against the float64 module.
 fn random_weights_match(size: &str, batch: usize, timeout_s: u64) {
     common::network_fixture_matches(
-        "weights-format/dav2.py",
+        "weights-format/tools/dav2.py",
         "dav2_vits",
         size,
         batch,
@@ -77,7 +77,7 @@ fn dav2_vits_matches_pytorch_350x1204() {
     random_weights_match("350x1204", 1, 1800);
 }
 
-/// `weights-format/dav2.py --authors-check` writes `depth_anything_v2_vits.pth` (a plain state dict
+/// `weights-format/tools/dav2.py --authors-check` writes `depth_anything_v2_vits.pth` (a plain state dict
 /// with every key of `reference/dav2_keys.json`, the release's layout, holding the weights of the
 /// fixture made by running the authors' module) and that fixture's inputs and float64 outputs;
 /// `convert.py` converts the file (recognised by its tensor names, nothing renamed) and the model
@@ -89,11 +89,11 @@ fn converted_dav2_checkpoint_reproduces_the_authors_module() {
     let d = dir.to_string_lossy().to_string();
     eprintln!(
         "{}",
-        common::python(&["weights-format/dav2.py", "--authors-check", &d])
+        common::python(&["weights-format/tools/dav2.py", "--authors-check", &d])
     );
     let model_path = dir.join("model.safetensors");
     let log = common::python(&[
-        "weights-format/convert.py",
+        "weights-format/tools/convert.py",
         &format!("{d}/depth_anything_v2_vits.pth"),
         "-o",
         &model_path.to_string_lossy(),

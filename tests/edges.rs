@@ -1,6 +1,6 @@
 //! `depthc eval --edges`: the iBims-1 depth-boundary errors (ε_acc, ε_comp) of predictions of the
 //! NYU frames in ../shared agree with an independent OpenCV computation
-//! (weights-format/reference/edges_opencv.py: `cv2.Canny`, `cv2.distanceTransform`) within 0.01 px
+//! (weights-format/tools/edges_opencv.py: `cv2.Canny`, `cv2.distanceTransform`) within 0.01 px
 //! per frame and metric, and the edge maps agree pixel for pixel; the same comparison against a
 //! perturbed reference (another Canny threshold) fails, so the check can fail. So do the edge maps
 //! of synthetic frames made to stress Canny's tie and sector rules (no ../shared needed). Then the report's
@@ -202,7 +202,7 @@ fn edge_errors_of_nyu_predictions_match_opencv() {
         // must fail: the figures depend on the pipeline's details, not only on the data.
         let perturbed = dir.join(format!("{name}-high025.json"));
         common::python(&[
-            "weights-format/reference/edges_opencv.py",
+            "weights-format/tools/edges_opencv.py",
             "--pred",
             pred_dir.to_str().unwrap(),
             "--gt",
@@ -247,7 +247,7 @@ fn compare_with_opencv(
     let maps = dir.join(format!("{name}-maps"));
     let reference = dir.join(format!("{name}.json"));
     common::python(&[
-        "weights-format/reference/edges_opencv.py",
+        "weights-format/tools/edges_opencv.py",
         "--pred",
         pred_dir.to_str().unwrap(),
         "--gt",

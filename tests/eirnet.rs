@@ -1,8 +1,8 @@
-//! EIR-Net (issue 9, `weights-format/reference/eirnet.py`): every configuration exported by the
+//! EIR-Net (issue 9, `weights-format/depthc_models/eirnet.py`): every configuration exported by the
 //! generic exporter matches the float64 PyTorch module; the model initialised from the official
 //! NCNN-conf KITTI L1 checkpoint carries its tensors bit for bit and completes a KITTI frame.
 //! The per-op parity of the re-aggregation is in `tests/fixtures/reaggregation__*` (every fixture
-//! runs in `tests/fixtures.rs`; made by `weights-format/eirnet.py --op-fixtures tests/fixtures`).
+//! runs in `tests/fixtures.rs`; made by `weights-format/tools/eirnet.py --op-fixtures tests/fixtures`).
 
 mod common;
 
@@ -96,7 +96,7 @@ fn variants_match(sizes: &str, batch: usize, extra: &[&str], every_variant: bool
     let dir_s = dir.to_string_lossy().to_string();
     let batch_s = batch.to_string();
     let mut args = vec![
-        "weights-format/eirnet.py",
+        "weights-format/tools/eirnet.py",
         "--fixtures",
         &dir_s,
         "--sizes",
@@ -187,7 +187,7 @@ fn eirnet_init_from_ncnn_conf_is_bit_identical_and_completes_k1() {
     let model = dir.join("eirnet_final_init_ncnn_conf_l1_kitti.safetensors");
     let ckpt = shared.join("weights/official").join(checkpoint);
     let log = common::python(&[
-        "weights-format/eirnet.py",
+        "weights-format/tools/eirnet.py",
         "-o",
         &model.to_string_lossy(),
         "--config",

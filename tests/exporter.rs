@@ -26,7 +26,7 @@ fn python_exporter_tests_pass() {
 fn op_table_matches_the_registry() {
     let out = common::python(&[
         "-c",
-        "import json, sys; sys.path.insert(0, 'weights-format'); \
+        "import json; \
          from depthc_torch.optable import OPS; print(json.dumps(sorted(OPS)))",
     ]);
     let line = out.lines().last().unwrap_or_default();
@@ -67,7 +67,7 @@ fn random_exported_networks_match_pytorch() {
     let _ = std::fs::remove_dir_all(&dir);
     let dir_s = dir.to_string_lossy().to_string();
     let log = common::python(&[
-        "weights-format/random_nets.py",
+        "weights-format/tools/random_nets.py",
         "--out",
         &dir_s,
         "--count",
@@ -190,7 +190,7 @@ fn interpreter_reproduces_every_fixture() {
         .map(|p| p.to_string_lossy().to_string())
         .collect();
     files.sort();
-    let mut args = vec!["weights-format/run_graph.py", "--fixtures"];
+    let mut args = vec!["weights-format/tools/run_graph.py", "--fixtures"];
     args.extend(files.iter().map(String::as_str));
     let out = common::python(&args);
     let last = out.lines().last().unwrap_or_default().to_string();

@@ -1,4 +1,4 @@
-//! Every fixture in `tests/fixtures/` (made by `weights-format/make_fixtures.py` from the
+//! Every fixture in `tests/fixtures/` (made by `weights-format/tools/make_fixtures.py` from the
 //! PyTorch reference) is a model file plus `fixture.input.*` and `fixture.expected.*`
 //! tensors: load it, run it on the device, compare with the declared tolerance.
 

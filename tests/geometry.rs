@@ -1,6 +1,6 @@
 //! The geometric-encoding ops on real data: `new_normals` of the KITTI sparse frames in
 //! `../shared/data/kitti/velodyne_raw/` against an independent numpy computation
-//! (`weights-format/reference/new_normals_numpy.py`: `np.pad(mode="reflect")` and explicit Sobel sums).
+//! (`weights-format/tools/new_normals_numpy.py`: `np.pad(mode="reflect")` and explicit Sobel sums).
 
 mod common;
 
@@ -25,7 +25,7 @@ fn new_normals_match_numpy_on_kitti_frames() {
             .collect();
         let out =
             std::env::temp_dir().join(format!("depthc-normals-{}.safetensors", std::process::id()));
-        let mut args = vec!["weights-format/reference/new_normals_numpy.py"];
+        let mut args = vec!["weights-format/tools/new_normals_numpy.py"];
         args.extend(pngs.iter().map(String::as_str));
         let out_s = out.to_string_lossy().into_owned();
         args.extend(["-o", &out_s]);

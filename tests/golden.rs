@@ -1,4 +1,4 @@
-//! The official checkpoints, converted by `weights-format/convert.py`, reproduce the outputs
+//! The official checkpoints, converted by `weights-format/tools/convert.py`, reproduce the outputs
 //! of the original PyTorch implementations stored in `../shared/golden/official/`.
 
 mod common;

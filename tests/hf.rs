@@ -1,5 +1,5 @@
 //! `depthc hf`: the high-frequency maps of the real KITTI and NYU frames in ../shared agree with
-//! PyWavelets (weights-format/reference/hf_pywt.py: `wavedec2`, the deepest LL zeroed, `waverec2`,
+//! PyWavelets (weights-format/tools/hf_pywt.py: `wavedec2`, the deepest LL zeroed, `waverec2`,
 //! cropped) for both wavelets, all three modes and levels 1–3, and `--levels adaptive` (ALWT) agrees
 //! with its PyTorch reference (`depthc_torch.semantics.alwt`); bad arguments are refused by name.
 
@@ -159,7 +159,7 @@ fn hf_maps_of_real_frames_match_pywavelets_and_alwt_its_reference() {
     }
     let reference = dir.join("pywt.safetensors");
     let mut args = vec![
-        "weights-format/reference/hf_pywt.py",
+        "weights-format/tools/hf_pywt.py",
         reference.to_str().unwrap(),
     ];
     args.extend(specs.iter().map(String::as_str));

@@ -1,4 +1,4 @@
-//! The HFD-Teacher student (issue 11; `weights-format/reference/hfd.py`): Depth Anything V2's
+//! The HFD-Teacher student (issue 11; `weights-format/depthc_models/hfd.py`): Depth Anything V2's
 //! ViT-S encoder and DPT head with a second patch stem for the sparse depth, exported by the
 //! generic exporter with seeded random weights (the stem's included, so the fixture checks it),
 //! matches its float64 PyTorch module: relative L2 ≤ 1e-4 (issue 11's bar for the ViT networks).
@@ -16,11 +16,11 @@ fn check_conventions(model: &Model) {
     assert_eq!(conv["units"], "metres", "{conv}");
 }
 
-/// `weights-format/hfd.py --fixtures` at `size` (HxW, multiples of 14), then the model on the
+/// `weights-format/tools/hfd.py --fixtures` at `size` (HxW, multiples of 14), then the model on the
 /// device against the float64 module.
 fn student_matches(size: &str, batch: usize, timeout_s: u64) {
     common::network_fixture_matches(
-        "weights-format/hfd.py",
+        "weights-format/tools/hfd.py",
         "hfd_vits",
         size,
         batch,

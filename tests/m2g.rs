@@ -1,4 +1,4 @@
-//! M²G-Net (issue 10; `weights-format/reference/m2g.py`), exported by the generic exporter with
+//! M²G-Net (issue 10; `weights-format/depthc_models/m2g.py`), exported by the generic exporter with
 //! seeded random weights, matches its float64 PyTorch module: relative L2 ≤ 1e-5 for `xyz` and
 //! `intensity` over the dynamic-mask pixels (where the network predicts; elsewhere the output is
 //! the input, compared exactly).
@@ -126,7 +126,7 @@ fn check_outputs(
 
 fn network_matches(size: &str, batch: usize, timeout_s: u64) {
     common::network_fixture_matches(
-        "weights-format/m2g.py",
+        "weights-format/tools/m2g.py",
         "m2g",
         size,
         batch,

@@ -1,5 +1,5 @@
-//! The spatial-propagation refinements (exported by `weights-format/export_propagation.py` from the
-//! PyTorch reference modules of `weights-format/reference/refine.py`, random weights) at reduced
+//! The spatial-propagation refinements (exported by `weights-format/tools/export_propagation.py` from the
+//! PyTorch reference modules of `weights-format/depthc_models/refine.py`, random weights) at reduced
 //! sizes on the test device, plus what the fixture runner does not check: that each propagation is one
 //! node recording one dispatch per iteration inside the single submission of a run, that the CSPN++
 //! model refuses sizes its half-resolution stage cannot take, and both CSPN kernels (W % 4 == 0 or not).
@@ -149,7 +149,7 @@ fn cspnpp_refinement_rejects_odd_sizes() {
 }
 
 /// The refinements at the full KITTI size 352×1216 (files from
-/// `python3 weights-format/make_propagation_fixtures.py --full-size DIR`, too large for the repository):
+/// `python3 weights-format/tools/make_propagation_fixtures.py --full-size DIR`, too large for the repository):
 /// `DEPTHC_PROPAGATION_FULL=DIR cargo test --release --test propagation -- --ignored`.
 #[test]
 #[ignore = "needs 352x1216 files made outside the repository (DEPTHC_PROPAGATION_FULL=DIR), minutes on lavapipe"]

@@ -1,7 +1,7 @@
 //! `depthc eval --range-images`: every metric of synthetic frames (odd sizes, empty pixels,
 //! predictions at the origin, masks as 8- and 16-bit PNG and as EXR) agrees within 1e-6 relative
 //! with an independent numpy / scikit-image computation
-//! (weights-format/reference/range_metrics_numpy.py), an empty pixel set is marked "no pixels",
+//! (weights-format/tools/range_metrics_numpy.py), an empty pixel set is marked "no pixels",
 //! and a frame without ground truth or of the wrong size is reported by name while the others are
 //! scored.
 
@@ -247,7 +247,7 @@ fn range_eval_matches_numpy_and_scikit_image() {
 
     let reference = dir.join("reference.json");
     common::python(&[
-        "weights-format/reference/range_metrics_numpy.py",
+        "weights-format/tools/range_metrics_numpy.py",
         dir.join("src").to_str().unwrap(),
         "-o",
         reference.to_str().unwrap(),

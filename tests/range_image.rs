@@ -1,5 +1,5 @@
 //! `depthc range-image`: the real scans in ../shared projected by the CLI agree with an independent
-//! numpy projection (weights-format/reference/range_image_numpy.py), the PLY written back holds every
+//! numpy projection (weights-format/tools/range_image_numpy.py), the PLY written back holds every
 //! projected point (read by `plyfile`, an independent reader), and bad input is refused by name.
 
 mod common;
@@ -84,7 +84,7 @@ fn real_scans_match_numpy_and_round_trip_through_ply() {
             ply.to_str().unwrap(),
         ]));
         common::python(&[
-            "weights-format/reference/range_image_numpy.py",
+            "weights-format/tools/range_image_numpy.py",
             scan.to_str().unwrap(),
             ply.to_str().unwrap(),
             reference.to_str().unwrap(),

@@ -1,5 +1,5 @@
 //! The frame resize of models with a resize rule (Depth Anything V2) against OpenCV's
-//! `cv2.resize(INTER_CUBIC)` (weights-format/reference/resize_cv2.py).
+//! `cv2.resize(INTER_CUBIC)` (weights-format/tools/resize_cv2.py).
 
 mod common;
 
@@ -10,10 +10,7 @@ fn bicubic_resize_matches_opencv() {
     let dir = std::env::temp_dir().join(format!("depthc-resize-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("resize_cv2.safetensors");
-    common::python(&[
-        "weights-format/reference/resize_cv2.py",
-        out.to_str().unwrap(),
-    ]);
+    common::python(&["weights-format/tools/resize_cv2.py", out.to_str().unwrap()]);
     let inputs = common::tensors_with_prefix(&out, "");
     let mut cases = 0;
     for (name, input) in inputs.iter().filter(|(n, _)| n.ends_with(".input")) {

@@ -1,8 +1,8 @@
-//! The RGB-guided networks (issue 8): ENet, PENet (`weights-format/reference/penet.py`) and NNNet
+//! The RGB-guided networks (issue 8): ENet, PENet (`weights-format/depthc_models/penet.py`) and NNNet
 //! (`reference/nnnet.py`), exported by the generic exporter with seeded random weights, match their
 //! float64 PyTorch modules; a PENet checkpoint-shaped state dict converts with `convert.py`
 //! without renaming; the converted model reproduces the authors' own PENet_C2 and ENet
-//! (`tests/fixtures/penet_authors_*.safetensors`, made by `weights-format/penet_authors_fixture.py`).
+//! (`tests/fixtures/penet_authors_*.safetensors`, made by `weights-format/tools/penet_authors_fixture.py`).
 
 mod common;
 
@@ -84,7 +84,7 @@ fn networks_match(sizes: &str, batch: usize, every_variant: bool, timeout_s: u64
     let dir = common::tmp_dir(&format!("rgb_guided_{}", sizes.replace(',', "_")));
     let (dir_s, batch_s) = (dir.to_string_lossy().to_string(), batch.to_string());
     let log = common::python(&[
-        "weights-format/rgb_guided.py",
+        "weights-format/tools/rgb_guided.py",
         "--fixtures",
         &dir_s,
         "--sizes",
@@ -151,7 +151,7 @@ fn rgb_guided_networks_match_pytorch_full_size() {
 }
 
 /// `convert.py` on a checkpoint shaped like the authors' release (`rgb_guided.py --authors-check`:
-/// every key of `weights-format/reference/penet_keys.json` — for PENet the training class's 12
+/// every key of `weights-format/depthc_models/penet_keys.json` — for PENet the training class's 12
 /// extra tensors and the int64 step counters too — holding the weights of the fixture made by
 /// running the authors' own module), then the converted model on that fixture's inputs in
 /// depthc's conventions (rgb / 255, cy − 11.5): within 1e-5 of the authors' float64 output, with
@@ -162,7 +162,7 @@ fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
     eprintln!(
         "{}",
         common::python(&[
-            "weights-format/rgb_guided.py",
+            "weights-format/tools/rgb_guided.py",
             "--authors-check",
             &d,
             "--arch",
@@ -171,7 +171,7 @@ fn reproduces_the_authors_module(arch: &str, outputs: &[&str]) {
     );
     let model_path = dir.join("model.safetensors");
     let log = common::python(&[
-        "weights-format/convert.py",
+        "weights-format/tools/convert.py",
         &format!("{d}/checkpoint.pth.tar"),
         "-o",
         &model_path.to_string_lossy(),

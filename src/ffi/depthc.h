@@ -136,7 +136,7 @@ depthc_status depthc_context_destroy(depthc_context *context);
 
 /* Loads a built-in model by name ("ipbasic-gaussian-extrapolate", "ipbasic-fast",
  * "ipbasic-multiscale") or a model file (UTF-8 path; convert checkpoints with
- * weights-format/convert.py). */
+ * weights-format/tools/convert.py). */
 depthc_status depthc_model_load(const depthc_context *context, const char *name_or_path,
                                 depthc_model **out);
 

@@ -25,7 +25,7 @@ pub fn graph_from_bytes(bytes: &[u8], label: &str) -> Result<Graph> {
         .metadata()
         .as_ref()
         .and_then(|m| m.get(METADATA_KEY))
-        .ok_or_else(|| file_err(format!("no '{METADATA_KEY}' entry in the metadata: not a depthc model file (convert checkpoints with weights-format/convert.py)")))?
+        .ok_or_else(|| file_err(format!("no '{METADATA_KEY}' entry in the metadata: not a depthc model file (convert checkpoints with weights-format/tools/convert.py)")))?
         .clone();
     let tensors = SafeTensors::deserialize(bytes)
         .map_err(|e| file_err(format!("tensor data unreadable ({e})")))?;

@@ -5,7 +5,7 @@
 //!
 //! Edges of one depth map ([`depth_edges`]), every step exact integer arithmetic after the
 //! normalisation, so that OpenCV reproduces the map pixel for pixel
-//! (`weights-format/reference/edges_opencv.py`):
+//! (`weights-format/tools/edges_opencv.py`):
 //!
 //! 1. **Valid pixels**: depth > 0 and finite. The map is normalised over them,
 //!    n = (d − min) / (max − min) in f64 (a map with one depth value has no edges), and quantised

@@ -14,7 +14,7 @@ pub const DEFAULT_MODEL: &str = "ipbasic-gaussian-extrapolate";
 /// Built-in name → graph JSON (weights-free graphs; see `weights-format/SPEC.md`).
 ///
 /// IP-Basic (Ku et al., CRV 2018), written from the paper as graphs of the image-processing ops;
-/// `weights-format/reference/ipbasic.py` is the step-by-step reference they are checked against.
+/// `weights-format/tools/ipbasic.py` is the step-by-step reference they are checked against.
 pub const BUILTINS: &[(&str, &str)] = &[
     // fill_in_fast(max_depth=100, extrapolate=False, blur_type='bilateral')
     ("ipbasic-fast", include_str!("ipbasic_fast.json")),

@@ -61,7 +61,7 @@ pub fn tensors_with_prefix(path: &Path, prefix: &str) -> Vec<(String, Tensor)> {
         .collect()
 }
 
-/// Converts an official checkpoint with `weights-format/convert.py` into `target/models/`
+/// Converts an official checkpoint with `weights-format/tools/convert.py` into `target/models/`
 /// (cached by name). `shared` is what [`shared_or_skip`] returned for `weights/official/CHECKPOINT`.
 /// Needs python3 with torch, numpy and safetensors (`.ci/setup` installs them).
 pub fn converted_model(shared: &Path, checkpoint: &str) -> PathBuf {
@@ -73,20 +73,20 @@ pub fn converted_model(shared: &Path, checkpoint: &str) -> PathBuf {
     std::fs::create_dir_all(&out_dir).expect("create target/models");
     let stem = checkpoint.split('.').next().unwrap_or(checkpoint);
     let dst = out_dir.join(format!("{stem}.safetensors"));
-    let script = repo().join("weights-format/convert.py");
-    // Stale when any exporter source (convert.py, depthc_torch/, reference/) is newer.
+    let script = repo().join("weights-format/tools/convert.py");
+    // Stale when any exporter source (tools/, depthc_torch/, depthc_models/) is newer.
     let fresh = dst.exists()
         && std::fs::metadata(&dst).and_then(|m| m.modified()).ok()
             >= newest_mtime(&repo().join("weights-format"));
     if !fresh {
         let tmp = out_dir.join(format!("{stem}.{}.tmp.safetensors", std::process::id()));
-        let out = std::process::Command::new("python3")
+        let out = python_command()
             .arg(&script)
             .arg(&src)
             .arg("-o")
             .arg(&tmp)
             .output()
-            .expect("run python3 weights-format/convert.py (is python3 installed?)");
+            .expect("run python3 weights-format/tools/convert.py (is python3 installed?)");
         assert!(
             out.status.success(),
             "convert.py {checkpoint} failed:\n{}\n{}",
@@ -136,7 +136,7 @@ pub const FIXTURE_TOLERANCE_CAP: f64 = 1e-5;
 /// they may declare, why). Every other fixture made by `weights-format/` declares 1e-5. An entry
 /// needs a reason a reviewer can check (e.g. an op whose PyTorch reference is itself float32).
 pub const LOOSE_FIXTURES: &[(&str, f64, &str)] = &[
-    // Depth Anything V2 (tests/dav2.rs, weights-format/dav2.py): issue 11 sets 1e-4 for the ViT
+    // Depth Anything V2 (tests/dav2.rs, weights-format/tools/dav2.py): issue 11 sets 1e-4 for the ViT
     // networks; float32 PyTorch itself is 1.6e-6 (2x84x112) and 1.6e-5 (1x350x1204) from float64.
     (
         "dav2_vits__b2_84x112",
@@ -148,7 +148,7 @@ pub const LOOSE_FIXTURES: &[(&str, f64, &str)] = &[
         1e-4,
         "issue 11's ViT bar; float32 PyTorch is 1.6e-5 from float64",
     ),
-    // The HFD student (tests/hfd.rs, weights-format/hfd.py): the same bar; float32 PyTorch is
+    // The HFD student (tests/hfd.rs, weights-format/tools/hfd.py): the same bar; float32 PyTorch is
     // 1.4e-7 (2x56x84) and 1.4e-6 (1x350x1204) from float64.
     (
         "hfd_vits__b2_56x84",
@@ -444,9 +444,8 @@ pub fn compare_outputs(
 
 /// Runs `python3 ARGS...` from the repository root; panics with its output when it fails.
 pub fn python(args: &[&str]) -> String {
-    let out = std::process::Command::new("python3")
+    let out = python_command()
         .args(args)
-        .current_dir(repo())
         .output()
         .expect("run python3 (is it installed? .ci/setup installs torch, numpy, safetensors)");
     let text = format!(
@@ -456,6 +455,26 @@ pub fn python(args: &[&str]) -> String {
     );
     assert!(out.status.success(), "python3 {args:?} failed:\n{text}");
     text
+}
+
+/// `python3` in the repository root with this checkout's `weights-format` first on PYTHONPATH, so
+/// the tests exercise the packages `depthc_torch` and `depthc_models` of the tree under test even
+/// where another checkout's copy is installed (`.ci/setup` installs it; `tests/training.rs` checks
+/// the install itself in a fresh venv).
+pub fn python_command() -> std::process::Command {
+    let mut cmd = std::process::Command::new("python3");
+    let package = repo().join("weights-format");
+    let path = match std::env::var_os("PYTHONPATH") {
+        Some(old) if !old.is_empty() => {
+            let mut p = package.into_os_string();
+            p.push(":");
+            p.push(old);
+            p
+        }
+        _ => package.into_os_string(),
+    };
+    cmd.current_dir(repo()).env("PYTHONPATH", path);
+    cmd
 }
 
 /// A model file holding `graph` and `params`.

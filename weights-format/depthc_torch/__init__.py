@@ -1,5 +1,5 @@
 """depthc_torch: PyTorch layers for the engine's own ops, and ``export`` of a PyTorch module to one
-depthc model file (SPEC.md). ``weights-format`` must be on ``sys.path``.
+depthc model file (SPEC.md). Installed with ``pip install ./weights-format``.
 
     from depthc_torch import export, NConv2d
     export(net, {"sparse_depth": torch.rand(1, 1, 64, 96)}, "net.safetensors")

@@ -3,7 +3,6 @@ method name to a lowering; each names the ops it may emit (``emits``), which the
 the op table. Anything without an entry is refused with the module path, the op and the source line.
 """
 
-import math
 import operator
 
 import torch
@@ -11,7 +10,7 @@ import torch.fx as fx
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .export import Cmp, Const, Dim, ShapeV, T
+from .values import Cmp, Const, Dim, ShapeV, T
 from .layers import DepthcLayer
 
 LOWERINGS = {}   # key -> (fn, emits)

@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 
 import numpy as np
 import torch
@@ -25,7 +24,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 from PIL import Image
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from depthc_torch import NConv2d, export  # noqa: E402
 
 REF_FOCAL = 721.5377  # KITTI's: depth is normalised by fx / REF_FOCAL so the net is camera-independent

@@ -8,14 +8,12 @@
 depth tells which intrinsics (after crop) and which colour reached the model (tests/exporter.rs).
 """
 
-import os
 import sys
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from depthc_torch import export  # noqa: E402
 
 

@@ -12,7 +12,6 @@ import hashlib
 import io
 import json
 import os
-import sys
 import tempfile
 import unittest
 
@@ -22,12 +21,11 @@ import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 WF = os.path.dirname(HERE)
-sys.path.insert(0, WF)
-import convert  # noqa: E402
-import dav2 as dav2_files  # noqa: E402
-from reference import dav2  # noqa: E402
+from depthc_models import convert  # noqa: E402
+from depthc_models.files import dav2 as dav2_files  # noqa: E402
+from depthc_models import dav2  # noqa: E402
 
-with open(os.path.join(WF, "reference", "dav2_keys.json")) as _f:
+with open(os.path.join(WF, "depthc_models", "dav2_keys.json")) as _f:
     FACTS = json.load(_f)
 
 

@@ -6,7 +6,6 @@ NCNN-conf, every configuration exports, and the losses. The engine comparison is
 """
 
 import os
-import sys
 import tempfile
 import unittest
 
@@ -14,12 +13,11 @@ import torch
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-import convert  # noqa: E402
+from depthc_models import convert  # noqa: E402
 from depthc_torch import export  # noqa: E402
 from depthc_torch.interpret import Model  # noqa: E402
-from reference import eirnet, nets  # noqa: E402
-from reference.losses import depth_loss  # noqa: E402
+from depthc_models import eirnet, nets  # noqa: E402
+from depthc_models.losses import depth_loss  # noqa: E402
 
 
 def explicit_reaggregation(w, c0):

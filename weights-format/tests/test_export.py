@@ -17,7 +17,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 import depthc_torch as dt  # noqa: E402
 from depthc_torch import ExportError, export  # noqa: E402
 from depthc_torch.interpret import Model  # noqa: E402

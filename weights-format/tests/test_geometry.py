@@ -6,7 +6,6 @@ in numpy (``np.pad(mode="reflect")`` + explicit Sobel sums); export as one node 
 """
 
 import os
-import sys
 import tempfile
 import unittest
 
@@ -16,7 +15,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 import depthc_torch as dt  # noqa: E402
 from depthc_torch import export  # noqa: E402
 from depthc_torch.geometry import pooled_coords  # noqa: E402

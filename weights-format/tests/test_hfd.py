@@ -9,17 +9,15 @@ matching against brute force, and one training step of the student lowering the 
 
 import itertools
 import os
-import sys
 import tempfile
 import unittest
 
 import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 from depthc_torch import export, semantics as S  # noqa: E402
 from depthc_torch.interpret import Model  # noqa: E402
-from reference import dav2, hfd, hfd_losses as L  # noqa: E402
+from depthc_models import dav2, hfd, hfd_losses as L  # noqa: E402
 
 
 _THREADS = torch.get_num_threads()

@@ -9,7 +9,6 @@ is luminance × contrast × structure when C3 = C2 / 2.
 
 import colorsys
 import os
-import sys
 import unittest
 
 import numpy as np
@@ -18,7 +17,6 @@ from scipy.ndimage import gaussian_filter
 from skimage.metrics import structural_similarity
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 from depthc_torch import semantics as S  # noqa: E402
 
 C1, C2 = 0.01 ** 2, 0.03 ** 2

@@ -6,15 +6,13 @@ generator and discriminator parameter).
 """
 
 import os
-import sys
 import unittest
 
 import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-from m2g import synthetic_scan  # noqa: E402
-from reference import m2g, m2g_losses  # noqa: E402
+from depthc_models.files.m2g import synthetic_scan  # noqa: E402
+from depthc_models import m2g, m2g_losses  # noqa: E402
 
 
 class M2GTests(unittest.TestCase):

@@ -8,7 +8,6 @@ train what they should.
 
 import json
 import os
-import sys
 import unittest
 
 import numpy as np
@@ -16,12 +15,11 @@ import torch
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-import convert  # noqa: E402
+from depthc_models import convert  # noqa: E402
 from depthc_torch import KernelTrans  # noqa: E402
-from reference import losses, nnnet, penet  # noqa: E402
+from depthc_models import losses, nnnet, penet  # noqa: E402
 
-FACTS = json.load(open(os.path.join(os.path.dirname(HERE), "reference", "penet_keys.json")))
+FACTS = json.load(open(os.path.join(os.path.dirname(HERE), "depthc_models", "penet_keys.json")))
 
 
 def shapes(module):

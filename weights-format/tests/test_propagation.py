@@ -8,7 +8,6 @@ nearest-upsampling them first. The engine side is src/ops/propagation.rs and tes
 import collections
 import json
 import os
-import sys
 import tempfile
 import unittest
 
@@ -17,8 +16,7 @@ import torch.nn.functional as F
 from safetensors import safe_open
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-import export_propagation as ex  # noqa: E402
+from depthc_models.files import propagation as ex  # noqa: E402
 from depthc_torch import CSPN  # noqa: E402
 from depthc_torch import propagation as P  # noqa: E402
 from depthc_torch.interpret import Model  # noqa: E402

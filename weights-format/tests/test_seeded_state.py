@@ -6,19 +6,17 @@ weights regenerate from penet_keys.json alone (numpy + safetensors, no torch, no
 
 import json
 import os
-import sys
 import unittest
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 WF = os.path.dirname(HERE)
-sys.path.insert(0, WF)
-from reference.seeded_state import (  # noqa: E402
+from depthc_models.seeded_state import (  # noqa: E402
     ENET_INPUT_SCALE, iter_seeded_state, iter_seeded_state_vit, prefixed, roles, seeded_state_dict,
     seeded_state_dict_vit, state_sha256, vit_roles)
 
-KEYS = os.path.join(WF, "reference", "penet_keys.json")
+KEYS = os.path.join(WF, "depthc_models", "penet_keys.json")
 FIXTURES = os.path.join(os.path.dirname(WF), "tests", "fixtures", "authors")
 
 
@@ -126,7 +124,7 @@ class VitRecipe(unittest.TestCase):
 
         with safe_open(os.path.join(FIXTURES, "dav2_vits_authors.safetensors"), "np") as f:
             meta = json.loads(f.metadata()["depthc.authors_fixture"])["weights"]
-        with open(os.path.join(WF, "reference", "dav2_keys.json")) as f:
+        with open(os.path.join(WF, "depthc_models", "dav2_keys.json")) as f:
             keys = [(k, v["shape"]) for k, v in json.load(f)["encoders"]["vits"]["keys"].items()]
         gen = iter_seeded_state_vit(keys, meta["seed"], gain=meta["gain"], scale=meta["scale"])
         self.assertEqual(state_sha256(gen), meta["state_sha256"])

@@ -9,7 +9,6 @@ prepend_token against their one-line definitions, and pos_embed_interpolate agai
 
 import math
 import os
-import sys
 import unittest
 
 import numpy as np
@@ -17,7 +16,6 @@ import torch
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 import depthc_torch as dt  # noqa: E402
 from depthc_torch import tokens as K  # noqa: E402
 

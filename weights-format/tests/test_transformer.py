@@ -7,7 +7,6 @@ evaluated by the interpreter like the module.
 """
 
 import os
-import sys
 import tempfile
 import unittest
 
@@ -16,7 +15,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 import depthc_torch as dt  # noqa: E402
 from depthc_torch import export  # noqa: E402
 from depthc_torch.interpret import Model  # noqa: E402

@@ -7,7 +7,6 @@ reconstruction (``waverec2 ∘ wavedec2`` is the input, cropped) and the exporte
 """
 
 import os
-import sys
 import unittest
 import warnings
 
@@ -16,7 +15,6 @@ import pywt
 import torch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
 from depthc_torch import Dwt2, Idwt2, semantics as S  # noqa: E402
 
 SHAPES = [(2, 1, 13, 17), (2, 3, 16, 10), (2, 1, 9, 24), (2, 2, 5, 3)]

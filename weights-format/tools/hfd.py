@@ -1,0 +1,8 @@
+#!/usr/bin/env python3
+"""Command line of ``depthc_models.files.hfd`` (the same as ``python3 -m depthc_models.files.hfd``); ``--help``
+lists its options."""
+
+from depthc_models.files.hfd import main
+
+if __name__ == "__main__":
+    main()
