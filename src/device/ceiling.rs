@@ -5,7 +5,7 @@
 //! median of the repetitions. The figures an op reaches are read against these.
 //!
 //! Kernels: `shaders/ceiling.wgsl`. [`fma_loop`], [`sgemm`] and [`copy`] run one kernel and read
-//! its result back (`tests/ceiling.rs` checks them against [`fma_loop_reference`], a CPU sgemm
+//! its result back (`tests/integration/ceiling.rs` checks them against [`fma_loop_reference`], a CPU sgemm
 //! and the input); [`measure`] times every variant.
 
 use super::{Context, Kernel};

@@ -284,7 +284,7 @@ fn rewrite_accesses(
 }
 
 /// The f16-storage variant of the shader `src` (see the module doc), or why it cannot be made.
-/// The result is WGSL for naga to validate like any shader (`tests/f16_storage.rs` validates the
+/// The result is WGSL for naga to validate like any shader (`tests/integration/f16_storage.rs` validates the
 /// variant of every shader).
 pub fn f16_storage_wgsl(src: &str) -> std::result::Result<F16Shader, String> {
     if src.contains("/*") {

@@ -157,6 +157,8 @@ pub struct Tuner {
     entries: Mutex<BTreeMap<String, TuneEntry>>,
     /// Classes timed by this process (so [`TuneMode::Force`] times each once).
     timed: Mutex<BTreeSet<String>>,
+    /// [`TuneOptions::force_variant`], switchable on a live context ([`Tuner::set_forced`]).
+    forced: Mutex<Option<String>>,
 }
 
 impl Tuner {
@@ -196,6 +198,7 @@ impl Tuner {
             path,
             entries: Mutex::new(entries),
             timed: Mutex::new(BTreeSet::new()),
+            forced: Mutex::new(options.force_variant.clone()),
         }
     }
 
@@ -210,8 +213,17 @@ impl Tuner {
     }
 
     /// The variant forced everywhere it is offered, if any.
-    pub fn forced(&self) -> Option<&str> {
-        self.options.force_variant.as_deref()
+    pub fn forced(&self) -> Option<String> {
+        locked(&self.forced).clone()
+    }
+
+    /// Forces `variant` (or nothing) for the sessions and model loads that follow, on this live
+    /// context: the variant sweeps of the tests run every variant on one device, so the kernels
+    /// the variants share compile once (on lavapipe, compiling is most of a small model's time).
+    /// Models loaded before keep the weight layouts they were loaded with.
+    #[doc(hidden)]
+    pub fn set_forced(&self, variant: Option<&str>) {
+        *locked(&self.forced) = variant.map(str::to_string);
     }
 
     /// The cache file, if there is a place for one.

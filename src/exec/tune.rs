@@ -43,7 +43,7 @@ pub(super) fn choose_variants(
             continue;
         }
         if let Some(v) = tuner.forced().filter(|f| variants.iter().any(|v| v == f)) {
-            out.push(Some(v.to_string()));
+            out.push(Some(v));
             continue;
         }
         if tuner.mode() == TuneMode::Off {

@@ -6,7 +6,7 @@
  *     cargo rustc --lib --release --features capi --crate-type cdylib   -> target/release/libdepthc.so
  *     cc app.c -Isrc/ffi -Ltarget/release -ldepthc
  *
- * Written by hand, beside the Rust files in src/ffi/ it declares; tests/c_abi.rs checks that every
+ * Written by hand, beside the Rust files in src/ffi/ it declares; tests/integration/c_abi.rs checks that every
  * prototype, struct field and enumerator here matches the Rust side.
  *
  * Conventions:

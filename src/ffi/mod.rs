@@ -6,7 +6,7 @@
 //! stores a message naming the problem, read with [`depthc_last_error`] on the same thread. Every
 //! body runs inside `guard`, so a panic becomes [`Status::Panic`] and never unwinds into C.
 //! Pointers are checked for null and alignment, lengths are passed explicitly and checked
-//! against the session's shapes. `tests/c_abi.rs` checks the header against these signatures
+//! against the session's shapes. `tests/integration/c_abi.rs` checks the header against these signatures
 //! and runs the C and C++ test programs in `tests/c/`.
 
 mod model;

@@ -2,7 +2,7 @@
 //! kernel. `qkv [N, T, 3C]` (the qkv Linear's output, packed `[3][heads][D]` along the last dim)
 //! → `[N, T, C]`, heads concatenated: `softmax(scale · q kᵀ) v` per head, the softmax taken online
 //! over tiles of keys (running max and sum), so no `T × T` tensor exists and the op needs no
-//! memory beyond its input and output — O(T), `tests/transformer.rs` checks it.
+//! memory beyond its input and output — O(T), `tests/integration/transformer.rs` checks it.
 //!
 //! The head dim D = C / heads is a compile-time constant of the kernel (its registers); the
 //! kernel is built at load for each supported D ([`HEAD_DIMS`]), and a session whose qkv has

@@ -8,7 +8,7 @@
 //! side both sets as a pipeline constant and uses for the dispatch grid. Every family module lists
 //! its definitions in a `KERNELS` table; [`super::kernels`] collects them.
 //!
-//! Checked twice: `tests/shader_contracts.rs` reflects every entry point with naga (the bindings it
+//! Checked twice: `tests/integration/shader_contracts.rs` reflects every entry point with naga (the bindings it
 //! uses, the uniform struct's size, field names and offsets, the workgroup size override), and a
 //! session refuses a dispatch whose uniform or binding count differs from its kernel's definition.
 

@@ -425,7 +425,7 @@ pub fn build(ctx: &BuildCtx) -> Result<Box<dyn Op>> {
     }
 }
 
-/// Every kernel definition the ops dispatch, by family: what `tests/shader_contracts.rs` checks
+/// Every kernel definition the ops dispatch, by family: what `tests/integration/shader_contracts.rs` checks
 /// against the shaders.
 pub fn kernels() -> Vec<&'static KernelDef> {
     let families: &[&[&KernelDef]] = &[

@@ -1,7 +1,7 @@
 //! Python bindings: the module `depthc` (feature `python`; `pip install .` builds it with maturin
 //! from `pyproject.toml`). Numpy arrays in and out; every engine error is raised as
 //! `depthc.DepthcError` with the engine's message; the GIL is released while a model loads or
-//! runs. `tests/python/test_bindings.py` is its test suite (run by `tests/python_bindings.rs`).
+//! runs. `tests/python/test_bindings.py` is its test suite (run by `tests/integration/python_bindings.rs`).
 //!
 //! - `Model(path_or_builtin)`: [`crate::models::resolve`] on a device shared by the module;
 //!   `model.run(**inputs)` plans one [`Session`] per distinct set of input shapes, keeps the last

@@ -1,4 +1,4 @@
-/* The C test program of depthc.h, compiled and run by tests/c_abi.rs.
+/* The C test program of depthc.h, compiled and run by tests/integration/c_abi.rs.
  *
  *   abi_test run MODEL H W OUTDIR [SMALL_H SMALL_W]
  *                                   runs MODEL (a built-in name or a model file) on one 1 x H x W

@@ -1,4 +1,4 @@
-// The C++ test program of depthc.hpp (RAII wrappers over depthc.h), run by tests/c_abi.rs with
+// The C++ test program of depthc.hpp (RAII wrappers over depthc.h), run by tests/integration/c_abi.rs with
 // the same commands as abi_test.c:
 //
 //   abi_test_cpp run MODEL H W OUTDIR [SMALL_H SMALL_W]

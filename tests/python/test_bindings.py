@@ -1,9 +1,9 @@
 """The Python bindings (src/python/): `pip install .`, then `pytest tests/python`.
 
-`tests/python_bindings.rs` installs the module into a virtual environment under target/ and runs
+`tests/integration/python_bindings.rs` installs the module into a virtual environment under target/ and runs
 this file, so `cargo test` covers it. The CLI it compares with is `$DEPTHC_CLI` (the harness sets
 it), else target/debug/depthc. Tests that need ../shared skip, saying so, when it is absent, and
-fail instead under DEPTHC_REQUIRE_SHARED=1 (as tests/common's shared_or_skip).
+fail instead under DEPTHC_REQUIRE_SHARED=1 (as tests/integration/common's shared_or_skip).
 """
 
 import json

@@ -87,6 +87,12 @@ and ``intrinsics`` always follows:
   is rows 23..375, columns 13..1229); cx −= left, cy −= top.
 * ``RandomCrop(h, w, seed=None, generator=None)``: a uniformly drawn h x w window; same
   intrinsics rule.
+* ``MaskedCrop(h, w, key="dynamic_mask", seed=None, generator=None)``: an h x w window holding
+  a masked pixel: one pixel drawn uniformly among those where ``key`` > 0.5, then the window's
+  top and left uniformly among those that contain it; uniform like ``RandomCrop`` when nothing is
+  masked. The trainer's range-image crop: a window with no masked pixel gives M²G-Net nothing to
+  fill (its reconstruction terms are 0), which a 64x128 crop of a 64x2048 scan with two cars is
+  most of the time. Same intrinsics rule.
 * ``HorizontalFlip(p=0.5, seed=None, generator=None)``: mirror the columns with probability p;
   cx' = W − 1 − cx (fx, fy unchanged). On range images the y channel is negated as well, so the
   points stay where the mirrored pixels say they are (column c ↔ W − 1 − c is yaw ↔ −yaw).
@@ -122,7 +128,7 @@ from torch.utils.data import Dataset
 __all__ = [
     "DatasetError", "IMAGE_KEYS", "KINDS", "make_dataset",
     "KittiDepthCompletion", "KittiValSelection", "FlatFolder", "NyuHdf5", "RangeImages",
-    "Compose", "BottomCrop", "RandomCrop", "HorizontalFlip", "ColorJitter",
+    "Compose", "BottomCrop", "RandomCrop", "MaskedCrop", "HorizontalFlip", "ColorJitter",
     "read_depth_png", "read_rgb", "read_kitti_intrinsics", "read_k_matrix", "read_velodyne_bin",
     "read_mask", "read_exr", "read_range_image_exr", "project_range",
     "KITTI_DEPTH_SCALE", "NYU_INTRINSICS", "RANGE_IMAGE_CHANNELS",
@@ -557,6 +563,36 @@ class RandomCrop(_Random):
 
     def __repr__(self):
         return f"RandomCrop({self.h}, {self.w})"
+
+
+class MaskedCrop(_Random):
+    """An h x w window containing a pixel drawn uniformly among the masked ones (``key`` > 0.5),
+    its top and left then uniform among the windows that contain that pixel; a uniform window
+    when nothing is masked. cx −= left, cy −= top."""
+
+    def __init__(self, h, w, key="dynamic_mask", seed=None, generator=None):
+        super().__init__(seed, generator)
+        self.h, self.w, self.key = int(h), int(w), key
+
+    def __call__(self, item, generator=None):
+        H, W = _check_fits(item, self.h, self.w, "masked crop")
+        if self.key not in item:
+            raise DatasetError(f"{item.get('name', '?')}: masked crop: no {self.key!r}")
+        hits = torch.nonzero(item[self.key].reshape(-1, H, W)[0] > 0.5)
+        if len(hits) == 0:
+            top = self._randint(generator, H - self.h + 1)
+            left = self._randint(generator, W - self.w + 1)
+        else:
+            r, c = (int(v) for v in hits[self._randint(generator, len(hits))])
+            # windows containing (r, c): top in [r − h + 1, r], clamped to the image
+            t0, t1 = max(0, r - self.h + 1), min(r, H - self.h)
+            l0, l1 = max(0, c - self.w + 1), min(c, W - self.w)
+            top = t0 + self._randint(generator, t1 - t0 + 1)
+            left = l0 + self._randint(generator, l1 - l0 + 1)
+        return _crop(item, top, left, self.h, self.w)
+
+    def __repr__(self):
+        return f"MaskedCrop({self.h}, {self.w}, key={self.key!r})"
 
 
 class HorizontalFlip(_Random):

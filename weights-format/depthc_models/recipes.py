@@ -72,6 +72,11 @@ class Recipe:
         """The module to export (eval mode, training-only outputs off)."""
         return net.eval()
 
+    def trained_module(self, net):
+        """The module whose forward a training step calls (``forward`` gets it, the trainer wraps it
+        in DistributedDataParallel): the network, or the part of it one stage trains."""
+        return net
+
     def aux_modules(self):
         """Modules trained beside the network (a discriminator), saved in the checkpoint."""
         return {}
@@ -116,16 +121,34 @@ class EIRNetRecipe(Recipe):
 
 # --- NNNet -------------------------------------------------------------------------------------------
 
+class _NNNetBranch1(torch.nn.Module):
+    """NNNet's branch 1 (``NNNet.branch1``) as a module of its own layers, shared with the network."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.geometry, self.normal_branch = net.geometry, net.normal_branch
+
+    def forward(self, sparse_depth, rgb, intrinsics):
+        from . import nnnet
+
+        return nnnet.NNNet.branch1(self, sparse_depth, rgb, intrinsics)
+
+
 class NNNetRecipe(Recipe):
     def build(self):
         from . import nnnet
 
         return nnnet.NNNet()
 
+    def trained_module(self, net):
+        # stage 1 trains branch 1 alone: a module of just its layers, so that DDP hooks its forward
+        # and sees no unused parameters (the depth branch's)
+        return _NNNetBranch1(net) if self.options["stage"] == 1 else net
+
     def forward(self, net, batch):
         args = [batch[k] for k in self.inputs]
         if self.options["stage"] == 1:
-            return {"normals": net.branch1(*args)}
+            return {"normals": net(*args)}
         return net(*args)
 
     def loss(self, outputs, batch):

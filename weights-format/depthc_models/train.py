@@ -52,14 +52,16 @@ def epoch_order(n, seed, epoch, rank=0, world=1):
 
 def build_dataset(recipe, kind, root, crop, train, seed=0):
     """The recipe's dataset of ``kind`` on ``root``: random crop (+ flip) to ``crop`` for training,
-    KITTI's bottom-centre crop for validation. Items are seeded by (seed, epoch, index)."""
+    KITTI's bottom-centre crop for validation; range images: a window holding masked pixels for
+    both. Items are seeded by (seed, epoch, index)."""
     from . import data
 
     if kind not in data.KINDS:
         raise TrainError(f"dataset kind {kind!r}: one of {', '.join(data.KINDS)}")
     h, w = crop
-    if kind == "range":  # the full height of the range image; columns cropped; no flip
-        transforms = [data.RandomCrop(h, w)] if train else [data.BottomCrop(h, w)]
+    if kind == "range":  # windows holding masked pixels (data.MaskedCrop), validation's too
+        # (seeded by index, the same every time; a window with nothing masked scores nothing); no flip
+        transforms = [data.MaskedCrop(h, w)]
     else:
         transforms = [data.RandomCrop(h, w), data.HorizontalFlip(0.5)] if train else [data.BottomCrop(h, w)]
     kw = {"transforms": transforms, "seed": seed}
@@ -98,6 +100,25 @@ def save_checkpoint(path, net, opt, sched, recipe, step, epoch, args):
                 "scheduler": sched.state_dict(), "aux": aux, "step": step, "epoch": epoch, "rng": _rng_states(),
                 "recipe": recipe.name, "recipe_options": dict(recipe.options), "args": args}, tmp)
     os.replace(tmp, path)  # a run killed while saving keeps the previous checkpoint
+
+
+def truncate_log(path, step):
+    """Drops the records of ``log.jsonl`` past ``step``: a run killed after its last checkpoint
+    logged steps that the resumed run takes again (atomic, like the checkpoint)."""
+    if not os.path.isfile(path):
+        return
+    keep = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:  # the line being written when the run was killed
+                continue
+            if rec.get("step", 0) <= step:
+                keep.append(line if line.endswith("\n") else line + "\n")
+    with open(path + ".tmp", "w") as f:
+        f.writelines(keep)
+    os.replace(path + ".tmp", path)
 
 
 def load_checkpoint(path, map_location="cpu"):
@@ -318,7 +339,11 @@ def train(argv=None):
             m.load_state_dict(ck["aux"][k])
         step, epoch = ck["step"], ck["epoch"]
         _set_rng_states(ck["rng"])
-    model = torch.nn.parallel.DistributedDataParallel(net) if world > 1 else net
+        if main:
+            truncate_log(os.path.join(args.out, "log.jsonl"), step)
+    model = recipe.trained_module(net)
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(model)
     scaler = torch.amp.GradScaler("cuda", enabled=args.amp and device.type == "cuda")
     exe = depthc_binary(args.depthc) if (val_ds is not None and main) else None
 
@@ -363,7 +388,7 @@ def train(argv=None):
                 sched.step()
             if main:
                 rec = {"step": step, "epoch": epoch, "loss": float(total.detach()),
-                       **{k: float(v) for k, v in terms.items()}, "lr": lr, "seconds": round(time.time() - ts, 4)}
+                       **{k: float(v.detach() if torch.is_tensor(v) else v) for k, v in terms.items()}, "lr": lr, "seconds": round(time.time() - ts, 4)}
                 log.write(json.dumps(rec) + "\n")
                 log.flush()
                 if bar:

@@ -1,7 +1,7 @@
 """The op table: every engine op (SPEC.md) → its arity, attributes with defaults, parameter roles and
 PyTorch semantics. The exporter checks the nodes it emits against it (``check_node``), the float64
 interpreter (``interpret.py``, behind ``run_graph.py``) evaluates nodes with ``OPS[op].ref``, and the
-fixture generator computes expectations through the interpreter. ``tests/exporter.rs`` fails when
+fixture generator computes expectations through the interpreter. ``tests/integration/exporter.rs`` fails when
 this table and the Rust registry (``src/ops/mod.rs``) differ. How PyTorch calls lower onto these
 ops is ``lowering.py``; each lowering names the ops it emits, and a test checks that together with
 the layers they reach every op here.

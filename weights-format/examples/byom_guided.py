@@ -9,7 +9,7 @@ exported with ``depthc_torch.export`` and run with ``depthc run`` and ``depthc c
 Steps (each prints what it did): synthesise frames; train ``TinyGuidedNet`` on random 96×160 crops;
 export it; ``depthc run`` one frame and compare with PyTorch on the same input (they must agree to
 float rounding); ``depthc complete`` the folder with ``--rgb`` and ``--calib`` and ``depthc eval`` the
-result against the synthetic ground truth. ``tests/byom.rs`` runs this script. Needs torch, numpy,
+result against the synthetic ground truth. ``tests/integration/byom.rs`` runs this script. Needs torch, numpy,
 Pillow and safetensors.
 """
 

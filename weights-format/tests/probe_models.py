@@ -5,7 +5,7 @@
 
 ``intrinsics``: inputs ``sparse_depth``, ``rgb``, ``intrinsics``; ``depth = maxpool3x3(sparse_depth)
 + 1e-4·fx + 0.01·cx + 0.001·cy + 0.1·mean_c(rgb)`` — where no measurement is near, the completed
-depth tells which intrinsics (after crop) and which colour reached the model (tests/exporter.rs).
+depth tells which intrinsics (after crop) and which colour reached the model (tests/integration/exporter.rs).
 """
 
 import sys

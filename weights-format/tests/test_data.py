@@ -419,7 +419,7 @@ class RangeImageTests(TempDir):
         self.assertEqual(float(item["dynamic_mask"][0, 20, 1000]), 1.0)
         self.assertTrue(torch.equal(item["gt_range_image"], ri))  # the target is the scan itself
         self.assertEqual(ds.target, "scan")
-        # the independent numpy projection, as tests/range_image.rs runs it
+        # the independent numpy projection, as tests/integration/range_image.rs runs it
         ply = f"{self.tmp}/one.ply"
         write(ply, b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
                    b"property float y\nproperty float z\nproperty float intensity\nend_header\n"
@@ -600,6 +600,27 @@ class TransformTests(unittest.TestCase):
             torch.testing.assert_close(out["rgb"][0] * 10000, out["sparse_depth"][0])
             self.assertEqual(out["intrinsics"].tolist(), [100.0, 110.0, 3.0 - left, 2.0 - top])
         self.assertGreater(len(seen), 3)
+
+    def test_masked_crop_holds_a_masked_pixel(self):
+        item = self.coded_item()  # 6 x 10
+        item["dynamic_mask"] = torch.zeros(1, 6, 10)
+        item["dynamic_mask"][0, 4, 8] = 1.0  # one masked pixel: every window must hold it
+        seen = set()
+        for s in range(20):
+            out = D.MaskedCrop(3, 4, seed=s)(item)
+            corner = int(out["sparse_depth"][0, 0, 0])
+            top, left = corner // 1000, corner % 1000
+            seen.add((top, left))
+            self.assertTrue(top <= 4 < top + 3 and left <= 8 < left + 4, (top, left))
+            self.assertEqual(float(out["dynamic_mask"].sum()), 1.0)
+            self.assertEqual(out["intrinsics"].tolist(), [100.0, 110.0, 3.0 - left, 2.0 - top])
+        # tops 2..3 and lefts 5..6 are the windows inside the 6 x 10 image that contain (4, 8)
+        self.assertEqual(seen, {(t, l) for t in (2, 3) for l in (5, 6)})
+        item["dynamic_mask"].zero_()  # nothing masked: a uniform window
+        self.assertGreater(len({int(D.MaskedCrop(3, 4, seed=s)(item)["sparse_depth"][0, 0, 0])
+                                for s in range(12)}), 3)
+        with self.assertRaises(D.DatasetError):
+            D.MaskedCrop(3, 4)(self.coded_item())
 
     def test_color_jitter_touches_rgb_only(self):
         item = self.coded_item()

@@ -1,6 +1,6 @@
 """EIR-Net reference checks that need only PyTorch (reference/eirnet.py, reference/losses.py):
 the re-aggregation is the written sum, the coordinate grid is exact, the baseline configuration is
-NCNN-conf, every configuration exports, and the losses. The engine comparison is tests/eirnet.rs.
+NCNN-conf, every configuration exports, and the losses. The engine comparison is tests/integration/eirnet.rs.
 
     python3 -m unittest discover -s weights-format/tests -v
 """

@@ -3,7 +3,7 @@ the op table, the lowerings and the layers cover each other; exported graphs eva
 
     python3 -m unittest discover -s weights-format/tests -v
 
-(``cargo test --test exporter`` runs this, the registry comparison and the engine property test.)
+(``cargo test --test integration exporter::`` runs this, the registry comparison and the engine property test.)
 """
 
 import inspect

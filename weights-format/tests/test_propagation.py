@@ -1,6 +1,6 @@
 """``cspn`` with ``guidance_scale`` (depthc_torch/propagation.py, layers.CSPN) and the two forms of the
 CSPN++ refinement (reference/refine.py): half-resolution maps read at (y/s, x/s) are the same as
-nearest-upsampling them first. The engine side is src/ops/propagation.rs and tests/propagation.rs.
+nearest-upsampling them first. The engine side is src/ops/propagation.rs and tests/integration/propagation.rs.
 
     python3 -m unittest discover -s weights-format/tests -v
 """

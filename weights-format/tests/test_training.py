@@ -5,7 +5,7 @@ and the exported model.safetensors, run by ``depthc run``, reproduces the checkp
 PyTorch output on a held-back frame; ``--resume`` is bit-exact; bad input gets one clear error.
 
 These runs prove that the recipes work, not that they give usable models (20 steps, batch 1, small
-crops). Needs the depthc binary (``DEPTHC_BIN``; ``tests/training.rs`` sets it) and ../shared.
+crops). Needs the depthc binary (``DEPTHC_BIN``; ``tests/integration/training.rs`` sets it) and ../shared.
 """
 
 import json
@@ -14,13 +14,14 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 import unittest
 
 import numpy as np
 import torch
 from PIL import Image
 
-from depthc_models import data, load_checkpoint, recipes, train
+from depthc_models import load_checkpoint, recipes, train
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
@@ -34,7 +35,7 @@ RUNS = [
     ("eirnet", "flat", (64, 96), []),
     ("nnnet-stage1", "flat", (64, 96), []),
     ("nnnet-stage2", "flat", (64, 96), []),
-    ("m2g", "range", (64, 128), []),
+    ("m2g", "range", (64, 128), ["cnum=8"]),
     ("hfd-vits", "nyu", (56, 84), ["teacher_encoder=vits"]),
 ]
 
@@ -45,7 +46,7 @@ def _need():
             raise AssertionError(f"{SHARED} is missing and DEPTHC_REQUIRE_SHARED=1")
         raise unittest.SkipTest("../shared not found")
     if not EXE:
-        raise unittest.SkipTest("DEPTHC_BIN not set (tests/training.rs runs these with the built binary)")
+        raise unittest.SkipTest("DEPTHC_BIN not set (tests/integration/training.rs runs these with the built binary)")
 
 
 def kitti_flat(root, frames, h, w):
@@ -124,7 +125,21 @@ def held_back_error(out, kind, held_root, crop):
         want = {"depth": want}
     with tempfile.TemporaryDirectory() as tmp:
         got = train.run_engine(EXE, os.path.join(out, "model.safetensors"), {k: item[k] for k in recipe.inputs}, tmp)
-    errs = {k: float((got[k] - want[k]).norm() / want[k].norm()) for k in got if k in want}
+    def sel(t, k):
+        # range images: where the mask is (elsewhere the output is the input, copied); the window
+        # holds masked pixels (data.MaskedCrop)
+        if "dynamic_mask" not in item:
+            return t
+        m = (item["dynamic_mask"] > 0.5).expand(t.shape[0], t.shape[1], *t.shape[2:])
+        assert int(m.sum()) > 0, f"{k}: nothing masked in the held-back window"
+        return t[m]
+
+    # (an all-zero reference, as a saturated output under the mask can be after 20 steps: the
+    # absolute difference)
+    errs = {k: float((sel(got[k].double(), k) - sel(want[k], k)).norm() / max(float(sel(want[k], k).norm()), 1.0)
+                     if float(sel(want[k], k).norm()) == 0 else
+                     (sel(got[k].double(), k) - sel(want[k], k)).norm() / sel(want[k], k).norm())
+            for k in got if k in want}
     assert errs, f"no common outputs: engine {sorted(got)}, PyTorch {sorted(want)}"
     return errs
 
@@ -198,6 +213,100 @@ class Resume(unittest.TestCase):
             train.train(common + ["--out", c, "--steps", "10", "--seed", "1"])
             sc = torch.load(os.path.join(c, "checkpoint.pt"), weights_only=False)
             self.assertFalse(all(torch.equal(v, sc["model"][k]) for k, v in sa["model"].items()))
+
+
+    def test_a_killed_run_resumes_from_its_last_checkpoint(self):
+        """Done-when 3: a run killed (SIGKILL) between checkpoints, resumed with ``--resume``, ends
+        with the weights and the log of a run that was never stopped."""
+        with tempfile.TemporaryDirectory() as tmp:
+            root = kitti_flat(os.path.join(tmp, "train"), ["K1", "K3"], 64, 96)
+            cmd = [sys.executable, "-m", "depthc_models.train", "eirnet", "--data", root, "--dataset", "flat",
+                   "--batch", "1", "--crop", "64x96", "--no-progress", "--checkpoint-every", "2", "--set", "width=8"]
+            a, b = os.path.join(tmp, "a"), os.path.join(tmp, "b")
+            # all three runs are processes of their own, so all have torch's default thread count
+            subprocess.run(cmd + ["--out", a, "--steps", "12"], check=True, capture_output=True)
+            proc = subprocess.Popen(cmd + ["--out", b, "--steps", "100000"], stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL)
+            ck = os.path.join(b, "checkpoint.pt")
+            deadline = time.time() + 600
+            def logged_steps():
+                try:
+                    with open(os.path.join(b, "log.jsonl")) as f:
+                        return max([json.loads(line)["step"] for line in f if line.endswith("\n")] or [0])
+                except (OSError, ValueError):
+                    return 0
+
+            import signal
+
+            try:  # killed once the log is past a checkpoint of step >= 4: those steps are taken again
+                while proc.poll() is None and time.time() < deadline:
+                    proc.send_signal(signal.SIGSTOP)  # the files hold still while they are read
+                    saved = torch.load(ck, weights_only=False)["step"] if os.path.exists(ck) else 0
+                    if saved >= 4 and logged_steps() > saved:
+                        break
+                    proc.send_signal(signal.SIGCONT)
+                    time.sleep(0.02)
+            finally:
+                proc.kill()
+                proc.wait()
+            killed_at = torch.load(ck, weights_only=False)["step"]
+            logged = max(r["step"] for r in log_lines(b) if "step" in r)
+            print(f"killed with checkpoint step {killed_at}, log at step {logged}", file=sys.stderr)
+            self.assertTrue(4 <= killed_at < logged < 12, f"checkpoint step {killed_at}, log step {logged}: "
+                            "not killed between two checkpoints")
+            subprocess.run(cmd + ["--out", b, "--steps", "12", "--resume"], check=True, capture_output=True)
+            sa = torch.load(os.path.join(a, "checkpoint.pt"), weights_only=False)
+            sb = torch.load(ck, weights_only=False)
+            self.assertEqual(sb["step"], 12)
+            for k, v in sa["model"].items():
+                self.assertTrue(torch.equal(v, sb["model"][k]), f"{k} differs after the kill and resume")
+            self.assertEqual([(r["step"], r["loss"]) for r in log_lines(a)],
+                             [(r["step"], r["loss"]) for r in log_lines(b)])
+
+
+class Distributed(unittest.TestCase):
+    """Done-when 6: ``torchrun --nproc_per_node 2`` (gloo, CPU), batch 1 per process, gives the
+    weights of one process with batch 2. The recipe is m2g: it has no BatchNorm (under DDP a
+    BatchNorm's statistics are per process, the one difference left by construction: README,
+    "Training"); its masked means are normalised over the global batch (``losses.masked_mean``) and
+    its discriminator, outside DDP, has its gradients averaged by hand."""
+
+    def setUp(self):
+        _need()
+
+    def test_two_processes_equal_one_with_the_doubled_batch(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            root = range_scans(os.path.join(tmp, "train"), ["000003", "000006"])
+            args = ["m2g", "--data", root, "--dataset", "range", "--crop", "64x128", "--steps", "10",
+                    "--no-progress", "--checkpoint-every", "10", "--set", "cnum=8"]
+            env = dict(os.environ, OMP_NUM_THREADS="1")
+            train_py = [sys.executable, "-m", "depthc_models.train"]
+            torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                        "-m", "depthc_models.train"]
+            runs = {"one process, batch 2": train_py + args + ["--batch", "2"],
+                    "two processes, batch 1 each": torchrun + args + ["--batch", "1"],
+                    "one process, batch 1": train_py + args + ["--batch", "1"]}
+            weights = {}
+            for k, (label, cmd) in enumerate(runs.items()):
+                out = os.path.join(tmp, f"run{k}")
+                res = subprocess.run(cmd + ["--out", out], env=env, capture_output=True, text=True)
+                self.assertEqual(res.returncode, 0, f"{label}: {res.stderr[-3000:]}")
+                weights[label] = torch.load(os.path.join(out, "checkpoint.pt"), weights_only=False)["model"]
+            torch.manual_seed(0)  # the trainer's default seed: its initial weights
+            init = recipes.get("m2g", cnum=8).build().state_dict()
+
+            def moved(a, b):
+                """|a − b| over how far training moved the weights from their initial values."""
+                num = sum(float((a[k].double() - b[k].double()).norm() ** 2) for k in init)
+                den = sum(float((a[k].double() - init[k].double()).norm() ** 2) for k in init)
+                return (num / den) ** 0.5
+
+            one2, two1, one1 = (weights[k] for k in runs)
+            same, other = moved(one2, two1), moved(one2, one1)
+            print(f"DDP 2 x batch 1 vs 1 x batch 2: {same:.2e} of the training displacement; "
+                  f"1 x batch 1 vs 1 x batch 2: {other:.2e}", file=sys.stderr)
+            self.assertLess(same, 1e-3)
+            self.assertGreater(other, 1e-2, "half the batch should give other weights")
 
 
 class BadInput(unittest.TestCase):

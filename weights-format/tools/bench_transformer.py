@@ -11,7 +11,7 @@ small model files (random weights) and times the same ops in PyTorch (float32, C
 The models take tokens [N, H, C] (H = the token count, given as the H of ``--size HxW``; W is the
 fixed last dim): ``attention`` qkv [N, T, 1152] → 6 heads of 64 → [N, T, 384]; ``linear`` [N, T,
 384] → [N, T, 1536] (ViT-S's MLP fc1); ``vits_attention`` [N, T, 384] → qkv Linear → attention →
-proj Linear (the model ``tests/transformer.rs`` checks the planned memory of).
+proj Linear (the model ``tests/integration/transformer.rs`` checks the planned memory of).
 """
 import argparse
 import os

@@ -1,4 +1,4 @@
-"""Independent reference for `depthc eval --edges` (tests/edges.rs), built on OpenCV.
+"""Independent reference for `depthc eval --edges` (tests/integration/edges.rs), built on OpenCV.
 
 The iBims-1 depth-boundary errors (Koch et al., ECCV Workshops 2018) as src/metrics/edges.rs
 defines them, every image operation done by OpenCV: `cv2.sepFilter2D` (the masked binomial

@@ -1,4 +1,4 @@
-"""The high-frequency map with PyWavelets, the independent check of `depthc hf` (tests/hf.rs):
+"""The high-frequency map with PyWavelets, the independent check of `depthc hf` (tests/integration/hf.rs):
 `pywt.wavedec2` of the depth map to LEVELS, the deepest approximation set to zero, `pywt.waverec2`,
 cropped to the map's size. Computed in float64 from the depth PNG's integer values / SCALE (256 for
 KITTI, 1000 for NYU Depth v2), read with Pillow. LEVELS `adaptive` is ALWT, which PyWavelets lacks:

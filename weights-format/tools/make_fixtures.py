@@ -1104,7 +1104,7 @@ def token_cases():
     module_fixture("vit_stem__b2_m5_44x75", "ViT token path (patch 14 conv, class token, 5x5 pos_embed to 3x5, "
                    "LayerScale, tokens back to a map), batch 2, 44x75", TinyViTStem(), {"x": r.uniform(0, 1, (2, 3, 44, 75))})
     torch.manual_seed(14)
-    module_fixture("vit_tokens__m5_57x30", "ViT token path ending in the tokens [N, T, 8] (tests/exporter.rs runs it "
+    module_fixture("vit_tokens__m5_57x30", "ViT token path ending in the tokens [N, T, 8] (tests/integration/exporter.rs runs it "
                    "at other sizes), 57x30", TinyViTTokens(), {"x": r.uniform(0, 1, (1, 3, 57, 30))})
 
 

@@ -234,7 +234,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=os.path.join(HERE, "..", "..", "tests", "fixtures"))
     ap.add_argument("--full-size", metavar="DIR", help="write only the two refinements at 1x1x352x1216 into DIR "
-                    "(large files, not for the repository; tests/propagation.rs checks them when "
+                    "(large files, not for the repository; tests/integration/propagation.rs checks them when "
                     "DEPTHC_PROPAGATION_FULL=DIR)")
     a = ap.parse_args()
     if a.full_size:

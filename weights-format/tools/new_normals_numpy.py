@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """NNNet's "new normal map" of KITTI depth PNGs in plain numpy, written independently of the op table
-(depthc_torch) as the reference for ``tests/geometry.rs``:
+(depthc_torch) as the reference for ``tests/integration/geometry.rs``:
 
     python3 weights-format/tools/new_normals_numpy.py K1.png K3.png -o normals.safetensors
 

@@ -38,7 +38,7 @@ Outputs:
   the state dict keeps the value their constructor gives it: ``encoder3/5/7`` (fixed re-indexing
   tensors) and ``num_batches_tracked`` (unused in eval).
 
-The fixtures live in ``tests/fixtures/authors/``, not ``tests/fixtures/``: ``tests/fixtures.rs``
+The fixtures live in ``tests/fixtures/authors/``, not ``tests/fixtures/``: ``tests/integration/fixtures.rs``
 loads every ``tests/fixtures/*.safetensors`` as a depthc model file, which these are not. The
 metadata also records ``float32_rel_l2``: the same network run in float32 PyTorch against the
 float64 output (about 3e-7 to 5e-7 here, so 1e-5 checks are reachable in float32). At 352x1216

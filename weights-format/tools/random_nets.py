@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Random small networks from the exporter's supported layer set, exported as fixtures, for the
-property test (tests/exporter.rs): the engine must match PyTorch on each.
+property test (tests/integration/exporter.rs): the engine must match PyTorch on each.
 
     python3 weights-format/tools/random_nets.py --out DIR [--count 24] [--seed S]
 

@@ -1,5 +1,5 @@
 """Spherical range-image projection in numpy, written independently of the engine: the check for
-`depthc range-image` (tests/range_image.rs) and the projection M²G-Net's training data would use.
+`depthc range-image` (tests/integration/range_image.rs) and the projection M²G-Net's training data would use.
 
 The rule is RangeNet++'s (Milioto et al., IROS 2019; SemanticKITTI's `LaserScan.do_range_projection`),
 written here from its description: depth r = ‖p‖, yaw = −atan2(y, x), pitch = asin(z / r),

@@ -1,4 +1,4 @@
-"""Independent reference for `depthc eval --range-images` (tests/range_eval.rs).
+"""Independent reference for `depthc eval --range-images` (tests/integration/range_eval.rs).
 
 Reads every NAME.safetensors in a folder (tensors `pred` and `gt`: [6, H, W] float32 range images,
 channels range, x, y, z, intensity, mask; `masked`: [H, W], 1 = under the dynamic-object mask) and

@@ -5,9 +5,9 @@ here too).
 
     # a model file (seeded weights; a checkpoint: convert.py depth_anything_v2_vits.pth -o ...)
     python3 weights-format/tools/dav2.py -o dav2_vits.safetensors [--encoder vits|vitb|vitl] [--seed 0]
-    # whole-network fixtures (tests/dav2.rs): expectation = the float64 module
+    # whole-network fixtures (tests/integration/dav2.rs): expectation = the float64 module
     python3 weights-format/tools/dav2.py --fixtures DIR [--sizes 84x112] [--batch 2] [--encoder vits]
-    # the check against the authors' own code (tests/dav2.rs): depth_anything_v2_vits.pth, a plain
+    # the check against the authors' own code (tests/integration/dav2.rs): depth_anything_v2_vits.pth, a plain
     # state dict like the release holding the weights of tests/fixtures/authors/dav2_vits_authors,
     # and that fixture's inputs / outputs under depthc's names (inputs_<case>, expected_<case>)
     python3 weights-format/tools/dav2.py --authors-check DIR

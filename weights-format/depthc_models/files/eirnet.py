@@ -5,7 +5,7 @@
     # --init-from, the NCNN-conf-shaped layers copied from an NCNN-conf state dict / checkpoint
     python3 weights-format/tools/eirnet.py -o eirnet.safetensors [--config final] [--width 32] [--seed 0]
         [--init-from ../shared/weights/official/ncnn_conf_l1_kitti.state_dict.safetensors]
-    # whole-network fixtures of every configuration (tests/eirnet.rs): input unpadded, expectation =
+    # whole-network fixtures of every configuration (tests/integration/eirnet.rs): input unpadded, expectation =
     # the float64 module on the input zero-padded at the bottom/right to a multiple of 8, cropped back
     python3 weights-format/tools/eirnet.py --fixtures DIR [--sizes 40x56,37x53] [--batch 2] [--configs a,b]
     # (the 352x1216 check: --sizes 352x1216 --batch 1 --init-from CKPT --input-png K1.png)

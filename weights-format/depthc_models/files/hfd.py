@@ -5,7 +5,7 @@ sparse stem then zero: the student starts as the RGB model).
 
     # a model file (seeded weights; --init-from depth_anything_v2_vits.pth for the teacher's)
     python3 weights-format/tools/hfd.py -o hfd_vits.safetensors [--encoder vits|vitb|vitl] [--seed 0] [--max-depth 80]
-    # whole-network fixtures (tests/dav2.rs or tests/hfd.rs): rgb + sparse depth, expectation =
+    # whole-network fixtures (tests/integration/dav2.rs or tests/integration/hfd.rs): rgb + sparse depth, expectation =
     # the float64 module
     python3 weights-format/tools/hfd.py --fixtures DIR [--sizes 56x84] [--batch 2] [--encoder vits]
 """

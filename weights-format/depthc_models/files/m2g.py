@@ -4,7 +4,7 @@ official weights exist).
 
     # a model file (13.48 M parameters at the default width 38)
     python3 weights-format/tools/m2g.py -o m2g.safetensors [--seed 0] [--cnum 38]
-    # whole-network fixtures (tests/m2g.rs): a synthetic range image with a dynamic-object mask;
+    # whole-network fixtures (tests/integration/m2g.rs): a synthetic range image with a dynamic-object mask;
     # expectation = the float64 module
     python3 weights-format/tools/m2g.py --fixtures DIR [--sizes 64x512] [--batch 2]
 """

@@ -5,10 +5,10 @@ the authors' checkpoint (``convert.py`` does that; ``--init-from`` here too).
 
     # a model file
     python3 weights-format/tools/rgb_guided.py -o penet.safetensors --arch penet [--seed 0]
-    # whole-network fixtures (tests/rgb_guided.rs): inputs unpadded, expectation = the float64
+    # whole-network fixtures (tests/integration/rgb_guided.rs): inputs unpadded, expectation = the float64
     # module on the input zero-padded to a multiple of 32 (as depthc pads it), cropped back
     python3 weights-format/tools/rgb_guided.py --fixtures DIR [--archs enet,penet,nnnet] [--sizes 64x96,50x70] [--batch 2]
-    # the check against the authors' own code (tests/rgb_guided.rs): a checkpoint shaped like
+    # the check against the authors' own code (tests/integration/rgb_guided.rs): a checkpoint shaped like
     # pe.pth.tar / e.pth.tar (every key of penet_keys.json, the training-only layers and the int64
     # step counters included) holding the weights of tests/fixtures/authors/*, and that fixture's
     # inputs in depthc's conventions and its outputs under depthc's names
