@@ -162,7 +162,38 @@ fn ready_now<F: std::future::Future>(fut: F) -> F::Output {
     }
 }
 
+/// On a headless machine without `XDG_RUNTIME_DIR` (a CI runner, a container, a service), the
+/// Vulkan loader's Wayland code prints `error: XDG_RUNTIME_DIR is invalid or not set in the
+/// environment.` once per loaded driver: worded like depthc's own errors, read as a failure. Before
+/// the first instance, an unset or missing runtime directory is replaced by a private one,
+/// `$TMPDIR/depthc-runtime-UID` (0700, ours), which nothing uses: there is no display to find.
+fn quiet_headless_runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            let usable = |p: &std::path::Path| std::fs::metadata(p).is_ok_and(|m| m.is_dir());
+            if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| usable(d.as_ref())) {
+                return;
+            }
+            let Ok(uid) = std::fs::metadata("/proc/self").map(|m| m.uid()) else {
+                return;
+            };
+            let dir = std::env::temp_dir().join(format!("depthc-runtime-{uid}"));
+            let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+            let ours = std::fs::symlink_metadata(&dir)
+                .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.permissions().mode() & 0o077 == 0);
+            if ours {
+                // Before the loader (and its threads) exist; std's own readers take its env lock.
+                std::env::set_var("XDG_RUNTIME_DIR", &dir);
+            }
+        });
+    }
+}
+
 fn vulkan_instance() -> wgpu::Instance {
+    quiet_headless_runtime_dir();
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
     // Vulkan only: llvmpipe also shows up through the GL backend, which we do not want.
     desc.backends = wgpu::Backends::VULKAN;

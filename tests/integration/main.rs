@@ -23,6 +23,7 @@ mod fixtures;
 mod geometry;
 mod golden;
 mod gpu_bench;
+mod headless;
 mod hf;
 mod hfd;
 mod ipbasic_golden;

@@ -397,6 +397,35 @@ def _decode_exr(data):
     return planes
 
 
+def write_exr(path, planes):
+    """A one-part scanline EXR, no compression, FLOAT channels ``planes`` ({name: H x W}), as
+    ``depthc`` reads them (the trainer's range-image validation writes predictions with it)."""
+    names = sorted(planes)
+    h, w = np.asarray(planes[names[0]]).shape
+
+    def attr(name, typ, value):
+        return name.encode() + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(value)) + value
+
+    chlist = b"".join(n.encode() + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in names) + b"\0"
+    header = (b"\x76\x2f\x31\x01" + struct.pack("<I", 2)
+              + attr("channels", "chlist", chlist) + attr("compression", "compression", b"\x00")
+              + attr("dataWindow", "box2i", struct.pack("<4i", 0, 0, w - 1, h - 1))
+              + attr("displayWindow", "box2i", struct.pack("<4i", 0, 0, w - 1, h - 1))
+              + attr("lineOrder", "lineOrder", b"\x00")
+              + attr("pixelAspectRatio", "float", struct.pack("<f", 1.0))
+              + attr("screenWindowCenter", "v2f", struct.pack("<2f", 0, 0))
+              + attr("screenWindowWidth", "float", struct.pack("<f", 1.0)) + b"\0")
+    arrays = [np.asarray(planes[n], "<f4") for n in names]
+    lines = [struct.pack("<2i", y, 4 * w * len(names)) + b"".join(a[y].tobytes() for a in arrays)
+             for y in range(h)]
+    at, offsets = len(header) + 8 * h, []
+    for line in lines:
+        offsets.append(at)
+        at += len(line)
+    with open(path, "wb") as f:
+        f.write(header + struct.pack(f"<{h}Q", *offsets) + b"".join(lines))
+
+
 def read_exr(path):
     """``{channel name: float32 H x W}`` of an EXR file (single part, scanlines or one-level tiles,
     NONE / RLE / ZIPS / ZIP compression — what ``depthc`` writes)."""

@@ -180,9 +180,33 @@ def _depth_png(path, depth_m):
     Image.fromarray(v).save(path)
 
 
+def _range_files(tmp, i, got, ours, item):
+    """Frame ``i`` of a range-image validation as ``depthc eval --range-images`` reads it: the engine's
+    and PyTorch's completions and the ground truth as range-image EXRs (range = |x, y, z|, the
+    ground truth's valid channel), the dynamic mask as a PNG."""
+    from PIL import Image
+
+    from . import data
+
+    gt = item["gt_range_image"][0].double().cpu().numpy()
+    names = ("range", "x", "y", "z", "intensity", "mask")
+    for who, out in (("engine", got), ("pytorch", ours)):
+        xyz = out["xyz"][0].double().cpu().numpy()
+        inten = out["intensity"][0, 0].double().cpu().numpy()
+        planes = [np.sqrt((xyz ** 2).sum(0)), xyz[0], xyz[1], xyz[2], inten, gt[5]]
+        os.makedirs(os.path.join(tmp, f"range_{who}"), exist_ok=True)
+        data.write_exr(os.path.join(tmp, f"range_{who}", f"{i:05d}.exr"), dict(zip(names, planes)))
+    os.makedirs(os.path.join(tmp, "range_gt"), exist_ok=True)
+    data.write_exr(os.path.join(tmp, "range_gt", f"{i:05d}.exr"), dict(zip(names, gt)))
+    os.makedirs(os.path.join(tmp, "range_masks"), exist_ok=True)
+    mask = (item["dynamic_mask"][0, 0].cpu().numpy() > 0.5).astype(np.uint8) * 255
+    Image.fromarray(mask).save(os.path.join(tmp, "range_masks", f"{i:05d}.png"))
+
+
 def validate(recipe, net, val_ds, exe, model_path, max_frames=8):
     """PyTorch and engine metrics on up to ``max_frames`` items: ``depthc eval`` (devkit metrics) for
-    depth outputs; the engine's output against PyTorch's (rel L2) for every recipe."""
+    depth outputs, ``depthc eval --range-images`` for range-image completions; the engine's output
+    against PyTorch's (rel L2) for every recipe."""
     net.eval()
     rec = {"frames": 0, "engine_vs_pytorch_rel_l2": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
@@ -192,18 +216,30 @@ def validate(recipe, net, val_ds, exe, model_path, max_frames=8):
         for i in range(min(max_frames, len(val_ds))):
             item = {k: (v.unsqueeze(0) if torch.is_tensor(v) else v) for k, v in val_ds[i].items()}
             with torch.no_grad():
-                ours = {k: v.double().cpu() for k, v in recipe.forward(net, _to(item, next(net.parameters()).device)).items()
-                        if k != "teacher_disparity"}
+                # the whole network as exported (a stage's trained module or a teacher aside)
+                ours = {k: v.double().cpu() for k, v in
+                        R.Recipe.forward(recipe, net, _to(item, next(net.parameters()).device)).items()}
             got = run_engine(exe, model_path, {k: item[k] for k in recipe.inputs}, tmp)
+            if "xyz" in got and "gt_range_image" in item:  # range images: depthc eval --range-images
+                _range_files(tmp, i, got, ours, item)
             key = "depth" if "depth" in got else sorted(got)[0]
             want = ours[key] if key in ours else ours[sorted(ours)[0]]
-            err = float((got[key] - want).norm() / want.norm().clamp_min(1e-12))
-            rec["engine_vs_pytorch_rel_l2"] = max(rec["engine_vs_pytorch_rel_l2"], err)
+            for k in (k for k in got if k in ours):  # the worst output
+                err = float((got[k] - ours[k]).norm() / ours[k].norm().clamp_min(1e-12))
+                rec["engine_vs_pytorch_rel_l2"] = max(rec["engine_vs_pytorch_rel_l2"], err)
             if key == "depth" and "gt_depth" in item:
                 _depth_png(os.path.join(pred_dir, f"{i:05d}.png"), got[key][0, 0].numpy())
                 _depth_png(os.path.join(torch_dir, f"{i:05d}.png"), want[0, 0].numpy())
                 _depth_png(os.path.join(gt_dir, f"{i:05d}.png"), item["gt_depth"][0, 0].double().numpy())
             rec["frames"] += 1
+        if os.path.isdir(os.path.join(tmp, "range_gt")):
+            for who in ("engine", "pytorch"):
+                res = subprocess.run([exe, "eval", "--range-images", "--pred", os.path.join(tmp, f"range_{who}"),
+                                      "--gt", os.path.join(tmp, "range_gt"), "--masks", os.path.join(tmp, "range_masks"),
+                                      "--json"], capture_output=True, text=True)
+                if res.returncode != 0:
+                    raise TrainError(f"depthc eval --range-images failed:\n{res.stderr.strip()}")
+                rec[who] = json.loads(res.stdout).get("mean", json.loads(res.stdout))
         if os.listdir(pred_dir):
             for who, d in (("engine", pred_dir), ("pytorch", torch_dir)):
                 res = subprocess.run([exe, "eval", "--pred", d, "--gt", gt_dir, "--no-fill", "--json"],

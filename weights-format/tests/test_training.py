@@ -156,7 +156,8 @@ class EveryRecipeTrains(unittest.TestCase):
             root, held = make_data(tmp, kind, crop)
             out = os.path.join(tmp, "out")
             args = [name, "--data", root, "--dataset", kind, "--out", out, "--steps", "20", "--batch", "1",
-                    "--crop", f"{crop[0]}x{crop[1]}", "--no-progress", "--checkpoint-every", "20"]
+                    "--crop", f"{crop[0]}x{crop[1]}", "--no-progress", "--checkpoint-every", "20",
+                    "--val", held, "--val-every", "20", "--val-frames", "1"]
             for s in sets:
                 args += ["--set", s]
             torch.set_num_threads(2)
@@ -166,6 +167,14 @@ class EveryRecipeTrains(unittest.TestCase):
             first, last = np.mean([r["loss"] for r in lines[:5]]), np.mean([r["loss"] for r in lines[-5:]])
             print(f"{name}: mean loss of steps 1-5 {first:.5g}, 16-20 {last:.5g}", file=sys.stderr)
             self.assertLess(last, first, f"{name}: the loss did not fall: {[r['loss'] for r in lines]}")
+            # the validation at the end: the exported file through depthc run and depthc eval
+            val = [r["validation"] for r in log_lines(out) if "validation" in r]
+            self.assertEqual(len(val), 1, f"{name}: validations {val}")
+            print(f"{name}: validation {json.dumps(val[0])}", file=sys.stderr)
+            self.assertEqual(val[0]["frames"], 1)
+            self.assertLessEqual(val[0]["engine_vs_pytorch_rel_l2"], 1e-4)  # float32 PyTorch
+            for who in ("engine", "pytorch"):
+                self.assertIn(who, val[0], f"{name}: no depthc eval figures")
             errs = held_back_error(out, kind, held, crop)
             print(f"{name}: engine vs float64 PyTorch on the held-back frame, rel L2 {errs}", file=sys.stderr)
             for k, e in errs.items():
