@@ -151,7 +151,7 @@ class EveryRecipeTrains(unittest.TestCase):
     def test_every_recipe_is_run_here(self):
         self.assertEqual({r for r, *_ in RUNS} | {"hfd-vitb", "hfd-vitl"}, set(recipes.NAMES))
 
-    def run_recipe(self, name, kind, crop, sets):
+    def run_recipe(self, name, kind, crop, sets, extra=()):
         with tempfile.TemporaryDirectory() as tmp:
             root, held = make_data(tmp, kind, crop)
             out = os.path.join(tmp, "out")
@@ -160,6 +160,7 @@ class EveryRecipeTrains(unittest.TestCase):
                     "--val", held, "--val-every", "20", "--val-frames", "1"]
             for s in sets:
                 args += ["--set", s]
+            args += list(extra)
             torch.set_num_threads(2)
             train.train(args)
             lines = [r for r in log_lines(out) if "loss" in r]
