@@ -218,9 +218,9 @@ impl Tuner {
     }
 
     /// Forces `variant` (or nothing) for the sessions and model loads that follow, on this live
-    /// context: the variant sweeps of the tests run every variant on one device, so the kernels
-    /// the variants share compile once (on lavapipe, compiling is most of a small model's time).
-    /// Models loaded before keep the weight layouts they were loaded with.
+    /// context: the tests' variant sweeps load a model once and run each variant as a new session
+    /// of it (reloading PENet's 528 MB per variant cost seconds each). A model loaded while some
+    /// variant was forced holds the layouts every variant needs; one loaded without does not.
     #[doc(hidden)]
     pub fn set_forced(&self, variant: Option<&str>) {
         *locked(&self.forced) = variant.map(str::to_string);
